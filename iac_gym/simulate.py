@@ -1,0 +1,357 @@
+"""One closed-loop trial: plant (true E) + ISS controller (E_hat) + cost, integrated together.
+
+The trial integrates ``[z, J]`` (tracking errors and running cost) over ``[0, t_final]``. The
+robust term ``-Bt^T P z ||Q||^2`` makes the error dynamics stiff: for the paper's arm the
+fastest mode is about 3e3 1/s while the errors evolve over tenths of a second. Explicit methods
+are then limited by stability, and near that limit they also lose accuracy (the stiff mode
+tracks a moving slow manifold, as in Prothero-Robinson's problem): classical RK4 at 80% of its
+stability limit is 1e-5 off in J. The trial therefore uses Rodas4 (Hairer and Wanner, Solving
+ODEs II, Sec. IV.7), an L-stable, stiffly accurate Rosenbrock method of order 4 with an
+embedded order-3 error estimate, a Jacobian by finite differences, and standard step-size
+control on ``rtol``/``atol``: the step follows the accuracy the trial needs, whatever the gains,
+Q or the system, and no dt is hard-coded.
+
+Integrating the errors rather than the state is the same ODE (``z' = xi' - xi_ref'``), but it
+keeps ``z = 0`` exactly invariant when ``E_hat = E``.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from ._linalg import lu_factor, lu_solve
+from .control import ISSDesign, iss_control
+from .reference import PolynomialReference
+from .systems.base import ControlAffineSystem
+
+STATUS_NAMES = ("ok", "diverged", "max_steps", "record_full")
+
+# Rodas4 (Hairer & Wanner), in the form (I/(h gamma) - J) k_i = f(t + c_i h, y + sum_j a_ij k_j)
+#   + sum_j (C_ij / h) k_j + d_i h f_t;  y_new = y + sum_{j<5} a_5j k_j + k_5 + k_6;  error = k_6.
+_GAMMA = 0.25
+_A = np.array([
+    [0.0, 0.0, 0.0, 0.0, 0.0],
+    [1.544, 0.0, 0.0, 0.0, 0.0],
+    [0.9466785280815826, 0.2557011698983284, 0.0, 0.0, 0.0],
+    [3.314825187068521, 2.896124015972201, 0.9986419139977817, 0.0, 0.0],
+    [1.221224509226641, 6.019134481288629, 12.53708332932087, -0.687886036105895, 0.0],
+    [1.221224509226641, 6.019134481288629, 12.53708332932087, -0.687886036105895, 1.0],
+])
+_C = np.array([
+    [0.0, 0.0, 0.0, 0.0, 0.0],
+    [-5.6688, 0.0, 0.0, 0.0, 0.0],
+    [-2.430093356833875, -0.2063599157091915, 0.0, 0.0, 0.0],
+    [-0.1073529058151375, -9.594562251023355, -20.47028614809616, 0.0, 0.0],
+    [7.496443313967647, -10.24680431464352, -33.99990352819905, 11.7089089320616, 0.0],
+    [8.083246795921522, -7.981132988064893, -31.52159432874371, 16.31930543123136, -6.058818238834054],
+])
+_CT = np.array([0.0, 0.386, 0.21, 0.63, 1.0, 1.0])
+_D = np.array([0.25, -0.1043, 0.1035, -0.0362, 0.0, 0.0])
+
+
+@functools.lru_cache(maxsize=None)
+def _compile_trial(affine_terms):
+    """Build the compiled closed-loop trial for one system's ``affine_terms`` (once per process)."""
+
+    @numba.njit
+    def rhs(t, x, params, dref, rdeg, offs, K, P, W, E_true, E_hat, dx, xi, yd, b, A, Qv, vs, u, work, piv, tp):
+        # x = [z, J]. Reference and its derivatives at t, then xi = xi_ref + z.
+        n = xi.shape[0]
+        m = b.shape[0]
+        tp[0] = 1.0
+        for k in range(1, tp.shape[0]):
+            tp[k] = tp[k - 1] * t
+        for i in range(m):
+            r = rdeg[i]
+            off = offs[i]
+            for d in range(r + 1):
+                acc = 0.0
+                for k in range(tp.shape[0] - d):
+                    acc += dref[i, d, k] * tp[k]
+                yd[i, d] = acc
+            v = yd[i, r]
+            for d in range(r):
+                xi[off + d] = yd[i, d] + x[off + d]
+                v -= K[off + d] * x[off + d]
+            vs[i] = v
+        affine_terms(xi, t, params, b, A, Qv)
+        # Controller: sees the nominal model and E_hat only.
+        iss_control(x, vs, b, A, Qv, E_hat, P, offs, rdeg, u, work, piv)
+        # Plant: the same model with the true E; z' = xi' - xi_ref'.
+        for i in range(m):
+            r = rdeg[i]
+            off = offs[i]
+            for d in range(r - 1):
+                dx[off + d] = x[off + d + 1]
+            acc = b[i] - yd[i, r]
+            for j in range(m):
+                acc += A[i, j] * u[j] + E_true[i, j] * Qv[j]
+            dx[off + r - 1] = acc
+        c = 0.0
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += W[i, j] * x[j]
+            c += x[i] * s
+        dx[n] = c
+
+    @numba.njit
+    def trial(x0, t_final, params, dref, rdeg, offs, K, P, W, E_true, E_hat, rtol, atol, h0,
+              max_step, max_steps, z_limit, rec_t, rec_x, rec_u, record, TA, TC, TCT, TD, gam):
+        n = x0.shape[0]
+        m = rdeg.shape[0]
+        N = n + 1
+        y = np.zeros(N)
+        y[:n] = x0
+        f0 = np.empty(N)
+        ft = np.empty(N)
+        fp = np.empty(N)
+        ys = np.empty(N)
+        yn = np.empty(N)
+        jac = np.zeros((N, N))
+        Wm = np.empty((N, N))
+        wpiv = np.empty(N, dtype=np.int64)
+        S = TCT.shape[0]
+        ks = np.empty((S, N))
+        xi = np.empty(n)
+        yd = np.empty((m, dref.shape[1]))
+        b = np.empty(m)
+        A = np.empty((m, m))
+        Qv = np.empty(m)
+        vs = np.empty(m)
+        u = np.empty(m)
+        work = np.empty((m, m))
+        piv = np.empty(m, dtype=np.int64)
+        tp = np.empty(dref.shape[2])
+        max_abs_z = np.zeros(n)
+        t = 0.0
+        h = min(h0, max_step, t_final)
+        steps = 0
+        status = 0
+        nrec = 0
+        eps_fd = 1.4901161193847656e-08  # sqrt(machine epsilon)
+        rhs(t, y, params, dref, rdeg, offs, K, P, W, E_true, E_hat, f0, xi, yd, b, A, Qv, vs, u, work, piv, tp)
+        while True:
+            bad = not np.isfinite(y[n])
+            for j in range(n):
+                a = abs(y[j])
+                if not a <= z_limit:  # also catches NaN
+                    bad = True
+                if a > max_abs_z[j]:
+                    max_abs_z[j] = a
+            if record:
+                if nrec >= rec_t.shape[0]:
+                    status = 3
+                    break
+                rec_t[nrec] = t
+                rec_x[nrec, :] = y
+                rec_u[nrec, :] = u  # u of the last rhs call, which was at (t, y)
+                nrec += 1
+            if bad:
+                status = 1
+                break
+            if t >= t_final:
+                break
+            if steps >= max_steps:
+                status = 2
+                break
+            # Jacobian of f in z by forward differences (the cost J feeds nothing back: column 0),
+            # and df/dt likewise.
+            for j in range(n):
+                dz = eps_fd * max(1e-3, abs(y[j]))
+                for i in range(N):
+                    ys[i] = y[i]
+                ys[j] += dz
+                rhs(t, ys, params, dref, rdeg, offs, K, P, W, E_true, E_hat, fp, xi, yd, b, A, Qv, vs, u, work, piv, tp)
+                for i in range(N):
+                    jac[i, j] = (fp[i] - f0[i]) / dz
+            # Central differences in t: forward ones would put their O(eps / dt) noise into every
+            # stage through the d_i h f_t terms.
+            dt_fd = 6.0554544523933395e-06 * max(1.0, t)  # eps ** (1/3)
+            rhs(t + dt_fd, y, params, dref, rdeg, offs, K, P, W, E_true, E_hat, fp, xi, yd, b, A, Qv, vs, u, work, piv, tp)
+            rhs(t - dt_fd, y, params, dref, rdeg, offs, K, P, W, E_true, E_hat, ft, xi, yd, b, A, Qv, vs, u, work, piv, tp)
+            for i in range(N):
+                ft[i] = (fp[i] - ft[i]) / (2.0 * dt_fd)
+            while True:
+                last = False
+                if h >= t_final - t:
+                    h = t_final - t
+                    last = True
+                inv_hg = 1.0 / (h * gam)
+                for i in range(N):
+                    for j in range(N):
+                        Wm[i, j] = -jac[i, j]
+                    Wm[i, i] += inv_hg
+                lu_factor(Wm, wpiv)
+                for st in range(S):
+                    if st == 0:
+                        for i in range(N):
+                            ks[0, i] = f0[i] + h * TD[0] * ft[i]
+                    else:
+                        for i in range(N):
+                            acc = y[i]
+                            for j in range(st):
+                                acc += TA[st, j] * ks[j, i]
+                            ys[i] = acc
+                        rhs(t + TCT[st] * h, ys, params, dref, rdeg, offs, K, P, W, E_true, E_hat, fp, xi, yd,
+                            b, A, Qv, vs, u, work, piv, tp)
+                        for i in range(N):
+                            acc = fp[i] + h * TD[st] * ft[i]
+                            for j in range(st):
+                                acc += TC[st, j] / h * ks[j, i]
+                            ks[st, i] = acc
+                    lu_solve(Wm, wpiv, ks[st])
+                err = 0.0
+                for i in range(N):
+                    yn[i] = ys[i] + ks[S - 1, i]
+                    sc = atol + rtol * max(abs(y[i]), abs(yn[i]))
+                    e = ks[S - 1, i] / sc
+                    err += e * e
+                err = np.sqrt(err / N)
+                if not np.isfinite(err):
+                    err = 1e10
+                fac = 0.9 / np.sqrt(np.sqrt(max(err, 1e-10)))  # err ** (-1/4): order-3 estimate
+                if err <= 1.0:
+                    t = t_final if last else t + h
+                    for i in range(N):
+                        y[i] = yn[i]
+                    h = min(max_step, h * min(6.0, max(0.2, fac)))
+                    break
+                h = h * max(0.2, fac)
+            steps += 1
+            rhs(t, y, params, dref, rdeg, offs, K, P, W, E_true, E_hat, f0, xi, yd, b, A, Qv, vs, u, work, piv, tp)
+        return y[n], status, steps, max_abs_z, y[:n].copy(), nrec
+
+    return trial
+
+
+@dataclass
+class Trajectory:
+    """Time series of one trial, T samples at the integrator's steps.
+
+    Attributes:
+        t: (T,) s. xi: (T, n) state. xi_ref: (T, n) reference and its derivatives in xi's layout.
+        u: (T, m) control. cost: (T,) running cost J(t).
+    """
+
+    t: np.ndarray
+    xi: np.ndarray
+    xi_ref: np.ndarray
+    u: np.ndarray
+    cost: np.ndarray
+
+    @property
+    def z(self) -> np.ndarray:
+        """Tracking errors xi - xi_ref, (T, n)."""
+        return self.xi - self.xi_ref
+
+
+@dataclass
+class TrialResult:
+    """Outcome of one trial.
+
+    Attributes:
+        J: the cost (eq. cost). status: "ok", "diverged" or "max_steps".
+        n_steps: integrator steps taken. max_abs_error, final_error: (n,) over z.
+        trajectory: the time series when requested, else None.
+    """
+
+    J: float
+    status: str
+    n_steps: int
+    max_abs_error: np.ndarray
+    final_error: np.ndarray
+    trajectory: Trajectory | None = None
+
+
+def _matrix(name: str, value, shape: tuple[int, int]) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    return np.ascontiguousarray(arr)
+
+
+class TrialSimulator:
+    """Simulates closed-loop trials of one system under the ISS controller.
+
+    Args:
+        system: a ``ControlAffineSystem``.
+        design: the ``ISSDesign`` (gains, At, Bt, P) for the system's relative degrees.
+        reference: ``PolynomialReference`` with one polynomial per output.
+        cost_weight: (n, n) symmetric PSD W; the cost is ``J = int_0^tf z^T W z dt``.
+        t_final: trial length, s.
+        xi0: initial state (n,); default zeros.
+        rtol, atol: error-control tolerances of the integrator (relative; absolute, in the units of
+            z and J). With the defaults J stays within about 3e-7 relative of a
+            tight Radau solution on the paper's arm.
+        first_step: initial step, s (the controller adapts it from there).
+        max_step: largest step, s.
+        max_steps: a trial needing more steps stops with status "max_steps".
+        divergence_threshold: a trial with any |z_j| above it (or a non-finite state) stops
+            with status "diverged".
+    """
+
+    def __init__(self, system: ControlAffineSystem, design: ISSDesign, reference: PolynomialReference,
+                 cost_weight: np.ndarray, t_final: float, xi0: np.ndarray | None = None,
+                 rtol: float = 1e-6, atol: float = 1e-8, first_step: float = 1e-4,
+                 max_step: float = 0.1, max_steps: int = 100_000,
+                 divergence_threshold: float = 1e3):
+        n, m = system.n_states, system.n_outputs
+        if tuple(design.relative_degrees) != tuple(system.relative_degrees):
+            raise ValueError("design and system have different relative degrees")
+        if reference.coeffs.shape[0] != m:
+            raise ValueError(f"reference must have {m} polynomials, got {reference.coeffs.shape[0]}")
+        for name, v in (("t_final", t_final), ("rtol", rtol), ("atol", atol), ("first_step", first_step),
+                        ("max_step", max_step),
+                        ("divergence_threshold", divergence_threshold)):
+            if not np.isfinite(v) or v <= 0:
+                raise ValueError(f"{name} must be a positive finite number, got {v!r}")
+        if int(max_steps) < 1:
+            raise ValueError(f"max_steps must be >= 1, got {max_steps!r}")
+        self.system, self.design, self.reference = system, design, reference
+        self.cost_weight = _matrix("cost_weight", cost_weight, (n, n))
+        self.t_final = float(t_final)
+        self.xi0 = np.zeros(n) if xi0 is None else _matrix("xi0", np.reshape(xi0, (1, n)), (1, n))[0]
+        self.rtol, self.atol = float(rtol), float(atol)
+        self.first_step, self.max_step = float(first_step), float(max_step)
+        self.max_steps, self.divergence_threshold = int(max_steps), float(divergence_threshold)
+        self._rdeg = np.asarray(system.relative_degrees, dtype=np.int64)
+        self._dref = reference.derivative_table(int(self._rdeg.max()))
+        self._trial = _compile_trial(type(system).affine_terms)
+        self._record_capacity = 1024
+
+    def run(self, E_true: np.ndarray, E_hat: np.ndarray, record: bool = False) -> TrialResult:
+        """One trial with the plant's true ``E_true`` and the controller's ``E_hat`` (both m x m)."""
+        m, n = self.system.n_outputs, self.system.n_states
+        E_true = _matrix("E_true", E_true, (m, m))
+        E_hat = _matrix("E_hat", E_hat, (m, m))
+        while True:
+            cap = self._record_capacity if record else 0
+            rec_t, rec_x, rec_u = np.empty(cap), np.empty((cap, n + 1)), np.empty((cap, m))
+            J, status, steps, max_abs_z, final_z, nrec = self._trial(
+                self.xi0, self.t_final, self.system.params, self._dref, self._rdeg, self.design.offsets,
+                self.design.gains_flat, self.design.P, self.cost_weight, E_true, E_hat,
+                self.rtol, self.atol, self.first_step, self.max_step, self.max_steps,
+                self.divergence_threshold, rec_t, rec_x, rec_u, record, _A, _C, _CT, _D, _GAMMA)
+            if status != 3:
+                break
+            self._record_capacity *= 4
+        trajectory = None
+        if record:
+            trajectory = self._trajectory(rec_t[:nrec], rec_x[:nrec], rec_u[:nrec])
+        return TrialResult(J=float(J), status=STATUS_NAMES[status], n_steps=int(steps),
+                           max_abs_error=max_abs_z, final_error=final_z, trajectory=trajectory)
+
+    def _trajectory(self, t: np.ndarray, x: np.ndarray, u: np.ndarray) -> Trajectory:
+        n = self.system.n_states
+        xi_ref = np.empty((t.size, n))
+        for i, (off, r) in enumerate(zip(self.design.offsets, self.system.relative_degrees)):
+            for d in range(r):
+                xi_ref[:, off + d] = self.reference.evaluate(t, d)[:, i]
+        return Trajectory(t=t.copy(), xi=xi_ref + x[:, :n], xi_ref=xi_ref, u=u.copy(), cost=x[:, n].copy())

@@ -1,0 +1,69 @@
+"""The paper's class of systems, seen through its input-output linearisation.
+
+A system of the class (Benosman, Farahmand, Xia 2016, Sec. "Adaptive Controller Design")
+is written in its linearised coordinates ``xi = [xi^1, ..., xi^m]`` with
+``xi^i = [y_i, y_i', ..., y_i^(r_i - 1)]`` (so ``n = sum(r_i)`` states) and obeys
+
+    y^(r) = b(xi) + A(xi) u + E Q(xi, t),
+
+where ``E`` (m x m) holds the unknown constant parameters. A system supplies ``b``, ``A`` and
+``Q`` through one compiled function; the controller and the simulator need nothing else, so a
+new system is a new subclass and no change elsewhere.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+
+class ControlAffineSystem:
+    """Base class for systems of the paper's class.
+
+    Subclasses set:
+
+    - ``relative_degrees``: tuple of ints ``(r_1, ..., r_m)``, each >= 1.
+    - ``affine_terms``: a ``numba.njit`` function
+      ``affine_terms(xi, t, params, b_out, A_out, Q_out) -> None`` that writes ``b(xi)``
+      (shape ``(m,)``), ``A(xi)`` (``(m, m)``, non-singular) and ``Q(xi, t)`` (``(m,)``)
+      into the output arrays without allocating. ``xi`` may be longer than ``n``: read only
+      its first ``n`` entries. It is compiled into the closed loop, so it must be a
+      module-level njit function (one compilation per function per process).
+    - ``params``: 1-D float64 array handed to ``affine_terms`` (physical constants).
+
+    The true ``E`` is not part of the system object: the plant receives it per trial and the
+    controller never sees it.
+    """
+
+    relative_degrees: tuple[int, ...] = ()
+    affine_terms: Callable[..., None]
+    params: np.ndarray
+
+    @property
+    def n_outputs(self) -> int:
+        """Number of outputs m (and of inputs; E is m x m)."""
+        return len(self.relative_degrees)
+
+    @property
+    def n_states(self) -> int:
+        """Dimension n = sum(r_i) of the linearised state xi."""
+        return int(sum(self.relative_degrees))
+
+    def evaluate(self, xi: np.ndarray, t: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return ``(b, A, Q)`` at one point (a convenience for tests and plots, not the hot path)."""
+        m = self.n_outputs
+        xi = np.ascontiguousarray(xi, dtype=np.float64)
+        if xi.shape != (self.n_states,):
+            raise ValueError(f"xi must have shape ({self.n_states},), got {xi.shape}")
+        b, A, Q = np.zeros(m), np.zeros((m, m)), np.zeros(m)
+        type(self).affine_terms(xi, float(t), self.params, b, A, Q)
+        return b, A, Q
+
+
+def check_relative_degrees(relative_degrees: tuple[int, ...]) -> tuple[int, ...]:
+    """Validate a vector relative degree: a non-empty tuple of integers >= 1."""
+    rd = tuple(relative_degrees)
+    if not rd or any((not isinstance(r, (int, np.integer))) or r < 1 for r in rd):
+        raise ValueError(f"relative_degrees must be a non-empty tuple of integers >= 1, got {relative_degrees!r}")
+    return tuple(int(r) for r in rd)

@@ -1,0 +1,83 @@
+"""An independent plain-numpy implementation of the paper's two-link closed loop.
+
+Written straight from the paper's equations (robot, robot_c, robot_g, tau_nominal_robot,
+tau_robust_robot, uncertain_robot, cost), sharing no code with ``iac_gym``, and integrated with
+scipy's Radau at tight tolerances. The tests compare the library against it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.integrate
+import scipy.linalg
+
+PAPER = dict(m1=10.5, m2=5.5, l1=1.1, l2=1.1, lc1=0.5, lc2=0.5, I1=11 / 12, I2=5.5 / 12, g=9.8)
+
+
+def robot_matrices(q, qd, p, gravity="paper"):
+    """H, C, G of eqs. (robot_c), (robot_g)."""
+    m1, m2, l1, l2, lc1, lc2, I1, I2, g = (p[k] for k in ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "g"))
+    H11 = m1 * lc1**2 + I1 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * np.cos(q[1])) + I2
+    H12 = m2 * l1 * lc2 * np.cos(q[1]) + m2 * lc2**2 + I2
+    H22 = m2 * lc2**2 + I2
+    H = np.array([[H11, H12], [H12, H22]])
+    h = m2 * l1 * lc2 * np.sin(q[1])
+    C = np.array([[-h * qd[1], -h * qd[0] - h * qd[1]], [h * qd[0], 0.0]])
+    lever = l2 if gravity == "paper" else lc2
+    G = np.array([m1 * lc1 * g * np.cos(q[0]) + m2 * g * (lever * np.cos(q[0] + q[1]) + l1 * np.cos(q[0])),
+                  m2 * lc2 * g * np.cos(q[0] + q[1])])
+    return H, C, G
+
+
+def quintic(t, qf, tf):
+    """q_ref, q_ref', q_ref'' of the rest-to-rest quintic from 0 to qf in tf."""
+    s = t / tf
+    return (qf * (10 * s**3 - 15 * s**4 + 6 * s**5),
+            qf * (30 * s**2 - 60 * s**3 + 30 * s**4) / tf,
+            qf * (60 * s - 180 * s**2 + 120 * s**3) / tf**2)
+
+
+def lyapunov_P(Kp, Kd):
+    At = np.zeros((4, 4))
+    At[0, 1] = At[2, 3] = 1.0
+    At[1, :2] = [-Kp[0], -Kd[0]]
+    At[3, 2:] = [-Kp[1], -Kd[1]]
+    return scipy.linalg.solve_continuous_lyapunov(At.T, -np.eye(4))
+
+
+def closed_loop(delta_hat, true_delta=(0.3, 0.6), Kp=(10.0, 10.0), Kd=(5.0, 5.0), Q1=None, Q2=None,
+                qf=1.5, tf=2.0, params=None, gravity="paper"):
+    """Right-hand side f(t, [q1, q2, q1', q2', J]) of the paper's closed loop."""
+    p = dict(PAPER if params is None else params)
+    Q1 = 100 * np.eye(2) if Q1 is None else np.asarray(Q1, float)
+    Q2 = 100 * np.eye(2) if Q2 is None else np.asarray(Q2, float)
+    E = np.array([[true_delta[0], true_delta[1]], [0.0, 0.0]])
+    E_hat = np.array([[delta_hat[0], delta_hat[1]], [0.0, 0.0]])
+    P = lyapunov_P(Kp, Kd)
+    BtT = np.array([[0, 1, 0, 0], [0, 0, 0, 1.0]])
+    Kp, Kd = np.diag(Kp), np.diag(Kd)
+
+    def f(t, x):
+        q, qd = x[0:2], x[2:4]
+        qr, qrd, qrdd = (np.array([v, v]) for v in quintic(t, qf, tf))
+        H, C, G = robot_matrices(q, qd, p, gravity)
+        e, ed = q - qr, qd - qrd
+        z = np.array([e[0], ed[0], e[1], ed[1]])
+        tau_n = C @ qd + G + H @ (qrdd - Kd @ ed - Kp @ e)
+        tau_r = -H @ (BtT @ P @ z * (G @ G) - E_hat @ G)
+        tau = tau_n + tau_r
+        qdd = np.linalg.solve(H, tau) - np.linalg.solve(H, C @ qd + G) - E @ G
+        dJ = e @ Q1 @ e + ed @ Q2 @ ed
+        return np.concatenate([qd, qdd, [dJ]])
+
+    return f
+
+
+def radau_cost(delta_hat, rtol=1e-10, atol=1e-12, dense=False, **kw):
+    """J of one trial by scipy's Radau (and the solution object when ``dense``)."""
+    f = closed_loop(delta_hat, **kw)
+    tf = kw.get("tf", 2.0)
+    sol = scipy.integrate.solve_ivp(f, (0.0, tf), np.zeros(5), method="Radau", rtol=rtol, atol=atol,
+                                    dense_output=dense)
+    assert sol.success, sol.message
+    return (sol.y[4, -1], sol) if dense else sol.y[4, -1]
