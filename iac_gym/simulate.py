@@ -80,7 +80,7 @@ def _compile_trial(affine_terms):
             vs[i] = v
         affine_terms(xi, t, params, b, A, Qv)
         # Controller: sees the nominal model and E_hat only.
-        iss_control(x, vs, b, A, Qv, E_hat, P, offs, rdeg, u, work, piv)
+        q_sq = iss_control(x, vs, b, A, Qv, E_hat, P, offs, rdeg, u, work, piv)
         # Plant: the same model with the true E; z' = xi' - xi_ref'.
         for i in range(m):
             r = rdeg[i]
@@ -98,6 +98,7 @@ def _compile_trial(affine_terms):
                 s += W[i, j] * x[j]
             c += x[i] * s
         dx[n] = c
+        return q_sq
 
     @numba.njit
     def trial(x0, t_final, params, dref, rdeg, offs, K, P, W, E_true, E_hat, rtol, atol, h0,
@@ -226,7 +227,18 @@ def _compile_trial(affine_terms):
             rhs(t, y, params, dref, rdeg, offs, K, P, W, E_true, E_hat, f0, xi, yd, b, A, Qv, vs, u, work, piv, tp)
         return y[n], status, steps, max_abs_z, y[:n].copy(), nrec
 
-    return trial
+    @numba.njit
+    def field(t, x, params, dref, rdeg, offs, K, P, W, E_true, E_hat):
+        n = x.shape[0] - 1
+        m = rdeg.shape[0]
+        dx = np.empty(n + 1)
+        u = np.empty(m)
+        q_sq = rhs(t, x, params, dref, rdeg, offs, K, P, W, E_true, E_hat, dx, np.empty(n),
+                   np.empty((m, dref.shape[1])), np.empty(m), np.empty((m, m)), np.empty(m), np.empty(m), u,
+                   np.empty((m, m)), np.empty(m, dtype=np.int64), np.empty(dref.shape[2]))
+        return dx, u, q_sq
+
+    return trial, field
 
 
 @dataclass
@@ -323,7 +335,7 @@ class TrialSimulator:
         self.max_steps, self.divergence_threshold = int(max_steps), float(divergence_threshold)
         self._rdeg = np.asarray(system.relative_degrees, dtype=np.int64)
         self._dref = reference.derivative_table(int(self._rdeg.max()))
-        self._trial = _compile_trial(type(system).affine_terms)
+        self._trial, self._field = _compile_trial(type(system).affine_terms)
         self._record_capacity = 1024
 
     def run(self, E_true: np.ndarray, E_hat: np.ndarray, record: bool = False) -> TrialResult:
@@ -347,6 +359,20 @@ class TrialSimulator:
             trajectory = self._trajectory(rec_t[:nrec], rec_x[:nrec], rec_u[:nrec])
         return TrialResult(J=float(J), status=STATUS_NAMES[status], n_steps=int(steps),
                            max_abs_error=max_abs_z, final_error=final_z, trajectory=trajectory)
+
+    def error_derivative(self, t: float, z: np.ndarray, E_true: np.ndarray, E_hat: np.ndarray):
+        """The closed loop's vector field at one point, for inspection and tests (not the hot path).
+
+        Returns ``(z_dot, u, q_sq)``: the error derivative (n,), the control (m,) and ||Q||^2 at
+        time ``t`` (s) and tracking error ``z`` (n,).
+        """
+        m, n = self.system.n_outputs, self.system.n_states
+        x = np.zeros(n + 1)
+        x[:n] = _matrix("z", np.reshape(z, (1, n)), (1, n))[0]
+        dx, u, q_sq = self._field(float(t), x, self.system.params, self._dref, self._rdeg, self.design.offsets,
+                                  self.design.gains_flat, self.design.P, self.cost_weight,
+                                  _matrix("E_true", E_true, (m, m)), _matrix("E_hat", E_hat, (m, m)))
+        return dx[:n], u, float(q_sq)
 
     def _trajectory(self, t: np.ndarray, x: np.ndarray, u: np.ndarray) -> Trajectory:
         n = self.system.n_states

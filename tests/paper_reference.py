@@ -46,8 +46,12 @@ def lyapunov_P(Kp, Kd):
 
 
 def closed_loop(delta_hat, true_delta=(0.3, 0.6), Kp=(10.0, 10.0), Kd=(5.0, 5.0), Q1=None, Q2=None,
-                qf=1.5, tf=2.0, params=None, gravity="paper"):
-    """Right-hand side f(t, [q1, q2, q1', q2', J]) of the paper's closed loop."""
+                qf=1.5, tf=2.0, params=None, gravity="paper", robust=True):
+    """Right-hand side f(t, [q1, q2, q1', q2', J]) of the paper's closed loop.
+
+    ``robust=False`` drops the term ``Bt^T P z ||G||^2`` (keeping the certainty-equivalence part
+    ``E_hat G``), which voids the ISS guarantee; the tests use it to show that their checks can fail.
+    """
     p = dict(PAPER if params is None else params)
     Q1 = 100 * np.eye(2) if Q1 is None else np.asarray(Q1, float)
     Q2 = 100 * np.eye(2) if Q2 is None else np.asarray(Q2, float)
@@ -64,13 +68,29 @@ def closed_loop(delta_hat, true_delta=(0.3, 0.6), Kp=(10.0, 10.0), Kd=(5.0, 5.0)
         e, ed = q - qr, qd - qrd
         z = np.array([e[0], ed[0], e[1], ed[1]])
         tau_n = C @ qd + G + H @ (qrdd - Kd @ ed - Kp @ e)
-        tau_r = -H @ (BtT @ P @ z * (G @ G) - E_hat @ G)
+        tau_r = -H @ (BtT @ P @ z * (G @ G) * robust - E_hat @ G)
         tau = tau_n + tau_r
         qdd = np.linalg.solve(H, tau) - np.linalg.solve(H, C @ qd + G) - E @ G
         dJ = e @ Q1 @ e + ed @ Q2 @ ed
         return np.concatenate([qd, qdd, [dJ]])
 
+    f.P = P
+    f.E_error = E - E_hat
     return f
+
+
+def state_to_z(q, qd, t, qf=1.5, tf=2.0):
+    """z = [e1, e1', e2, e2'] from angles and velocities (T, 2) at times t (T,)."""
+    qr, qrd, _ = quintic(t, qf, tf)
+    e, ed = q - qr[:, None], qd - qrd[:, None]
+    return np.stack([e[:, 0], ed[:, 0], e[:, 1], ed[:, 1]], axis=1)
+
+
+def error_derivative(f, t, q, qd, qf=1.5, tf=2.0):
+    """z' = [e1', e1'', e2', e2''] of the closed loop f at time t, angles q and velocities qd."""
+    _, qrd, qrdd = quintic(t, qf, tf)
+    out = f(t, np.concatenate([q, qd, [0.0]]))
+    return np.array([out[0] - qrd, out[2] - qrdd, out[1] - qrd, out[3] - qrdd])
 
 
 def radau_cost(delta_hat, rtol=1e-10, atol=1e-12, dense=False, **kw):

@@ -1,0 +1,94 @@
+"""Numerical correctness against an independent Radau solution of the paper's equations."""
+
+import numpy as np
+import pytest
+import scipy.integrate
+
+from conftest import delta_matrix
+from iac_gym.envs import TwoLinkISSEnv
+from paper_reference import PAPER, closed_loop, error_derivative, quintic, radau_cost, state_to_z
+
+NON_DEFAULT = dict(true_delta=(-0.2, 0.45), Kp=(15.0, 8.0), Kd=(6.0, 4.0),
+                   Q1=[[50.0, 10.0], [10.0, 20.0]], Q2=[[5.0, 0.0], [0.0, 30.0]], t_final=3.0, q_final=1.0,
+                   m1=8.0, m2=4.0, l1=1.0, l2=0.8, lc1=0.45, lc2=0.35, I1=0.7, I2=0.3, g=9.81, gravity="textbook")
+
+
+def reference_kwargs(kw):
+    params = dict(PAPER)
+    params.update({k: kw[k] for k in PAPER if k in kw})
+    return dict(true_delta=kw.get("true_delta", (0.3, 0.6)), Kp=kw.get("Kp", (10.0, 10.0)),
+                Kd=kw.get("Kd", (5.0, 5.0)), Q1=kw.get("Q1"), Q2=kw.get("Q2"), qf=kw.get("q_final", 1.5),
+                tf=kw.get("t_final", 2.0), params=params, gravity=kw.get("gravity", "paper"))
+
+
+@pytest.mark.parametrize("kwargs", [{}, NON_DEFAULT], ids=["default", "non-default"])
+@pytest.mark.parametrize("action", [(0.0, 0.0), (1.0, -1.0), (-0.7, 0.9), (0.25, 0.65), (0.301, 0.598)])
+def test_cost_matches_radau(kwargs, action):
+    env = TwoLinkISSEnv(**kwargs)
+    J = env.simulate(np.array(action))["J"]
+    J_ref = radau_cost(action, **reference_kwargs(kwargs))
+    assert J == pytest.approx(J_ref, rel=1e-6, abs=1e-9)
+
+
+def test_vector_field_matches_paper_formula():
+    """The compiled plant + controller equals the paper's tau_n + tau_r and eq. (uncertain_robot)."""
+    rng = np.random.default_rng(0)
+    for kwargs in ({}, NON_DEFAULT):
+        env = TwoLinkISSEnv(**kwargs)
+        ref = reference_kwargs(kwargs)
+        E_true = delta_matrix(ref["true_delta"])
+        for _ in range(20):
+            d_hat = rng.uniform(-1, 1, 2)
+            t = rng.uniform(0, ref["tf"])
+            z = rng.normal(0, 0.2, 4)
+            dz, tau, _ = env.simulator.error_derivative(t, z, E_true, delta_matrix(d_hat))
+            f = closed_loop(d_hat, **ref)
+            qr, qrd, _ = quintic(t, ref["qf"], ref["tf"])
+            q = np.array([qr + z[0], qr + z[2]])
+            qd = np.array([qrd + z[1], qrd + z[3]])
+            expected = error_derivative(f, t, q, qd, ref["qf"], ref["tf"])
+            np.testing.assert_allclose(dz, expected, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("kwargs", [{}, NON_DEFAULT], ids=["default", "non-default"])
+def test_exact_estimate_gives_perfect_tracking(kwargs):
+    env = TwoLinkISSEnv(**kwargs)
+    info = env.simulate(np.array(reference_kwargs(kwargs)["true_delta"], dtype=np.float64))
+    assert np.all(info["max_abs_e"] < 1e-8) and np.all(info["max_abs_e_dot"] < 1e-8)
+    assert abs(info["J"]) < 1e-12
+
+
+def iss_margin(env, action, E_true):
+    """min over the trajectory of (-|z|^2 + 0.5 |e_Delta|^2) - dV/dt, with V = z^T P z (Theorem case3)."""
+    info = env.simulate(np.asarray(action, dtype=np.float64), record=True)
+    tr = info["trajectory"]
+    E_hat = delta_matrix(info["delta_hat"])
+    e_delta_sq = float(np.sum((E_true - E_hat) ** 2))
+    P = env.design.P
+    margins = []
+    for t, q, qd, qr, qdr in zip(tr["t"], tr["q"], tr["q_dot"], tr["q_ref"], tr["q_dot_ref"]):
+        z = np.array([q[0] - qr[0], qd[0] - qdr[0], q[1] - qr[1], qd[1] - qdr[1]])
+        dz, _, _ = env.simulator.error_derivative(t, z, E_true, E_hat)
+        V_dot = 2.0 * z @ P @ dz
+        margins.append(-z @ z + 0.5 * e_delta_sq - V_dot)
+    return np.array(margins), e_delta_sq
+
+
+@pytest.mark.parametrize("action", [(0.0, 0.0), (1.0, -1.0), (-1.0, -1.0), (0.35, 0.5)])
+def test_iss_inequality_along_trajectory(env, action):
+    margins, e_delta_sq = iss_margin(env, action, delta_matrix((0.3, 0.6)))
+    assert margins.size > 50
+    assert np.all(margins >= -1e-9 * max(1.0, e_delta_sq))
+
+
+def test_iss_check_can_fail_without_robust_term():
+    """Without Bt^T P z ||G||^2 the same inequality is violated somewhere: the check discriminates."""
+    f = closed_loop((0.0, 0.0), robust=False)
+    sol = scipy.integrate.solve_ivp(f, (0.0, 2.0), np.zeros(5), method="Radau", rtol=1e-9, atol=1e-11)
+    z = state_to_z(sol.y[0:2].T, sol.y[2:4].T, sol.t)
+    e_delta_sq = float(np.sum(f.E_error ** 2))
+    margins = []
+    for t, x, zi in zip(sol.t, sol.y.T, z):
+        dz = error_derivative(f, t, x[0:2], x[2:4])
+        margins.append(-zi @ zi + 0.5 * e_delta_sq - 2 * zi @ f.P @ dz)
+    assert min(margins) < -1e-3

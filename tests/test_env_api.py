@@ -1,0 +1,109 @@
+"""Gymnasium / Stable-Baselines3 API compliance of TwoLinkISS-v0."""
+
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+
+import iac_gym
+
+
+def test_gymnasium_checker_passes_without_warnings():
+    env = gym.make("TwoLinkISS-v0")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        gym_check_env(env.unwrapped)
+
+
+def test_sb3_checker_passes_without_warnings():
+    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    env = gym.make("TwoLinkISS-v0")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sb3_checker.check_env(env)
+
+
+def test_make_with_module_prefix_in_fresh_interpreter():
+    code = ("import gymnasium as gym, numpy as np; env = gym.make('iac_gym:TwoLinkISS-v0'); env.reset(seed=0); "
+            "print(env.step(np.zeros(2, dtype=np.float32))[1])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert float(out.stdout.strip()) < 0
+
+
+def test_step_contract(env):
+    obs, info = env.reset(seed=1)
+    assert obs.dtype == np.float32 and obs.shape == (1,) and env.observation_space.contains(obs)
+    obs2, reward, terminated, truncated, info = env.step(np.array([0.1, 0.2], dtype=np.float32))
+    assert obs2 is not obs and env.observation_space.contains(obs2)
+    assert type(reward) is float and reward == -info["J"] and reward < 0
+    assert terminated is True and truncated is False
+    for key in ("J", "delta_hat", "clipped", "diverged", "status", "max_abs_e", "final_e", "max_abs_e_dot",
+                "final_e_dot", "n_steps"):
+        assert key in info
+    assert "trajectory" not in info  # time series only on request
+    np.testing.assert_allclose(info["delta_hat"], np.float32([0.1, 0.2]))
+    assert info["diverged"] is False and info["status"] == "ok" and info["clipped"] is False
+    # The uncertainty acts on q1 only: q2 tracks (almost) perfectly, q1 does not.
+    assert info["max_abs_e"][0] > 1e-3 and info["max_abs_e"][1] < 1e-8
+
+
+def test_paper_note_figures_at_zero_estimate():
+    """PAPER-NOTES: with Q1 = Q2 = I and E_hat = 0, final q1 error ~0.055 rad, peak q1' error ~0.25 rad/s."""
+    env = gym.make("TwoLinkISS-v0", Q1=np.eye(2), Q2=np.eye(2)).unwrapped
+    info = env.simulate(np.zeros(2))
+    assert info["final_e"][0] == pytest.approx(0.055, abs=0.002)
+    assert info["max_abs_e_dot"][0] == pytest.approx(0.25, abs=0.01)
+    assert 1e-3 < info["J"] < 1e-1  # "about 1e-2"
+
+
+def test_trajectory_on_request():
+    env = gym.make("TwoLinkISS-v0", record_trajectory=True)
+    env.reset(seed=0)
+    info = env.step(np.zeros(2, dtype=np.float32))[4]
+    tr = info["trajectory"]
+    T = tr["t"].shape[0]
+    assert tr["t"][0] == 0.0 and tr["t"][-1] == pytest.approx(2.0)
+    assert np.all(np.diff(tr["t"]) > 0)
+    for key in ("q", "q_dot", "q_ref", "q_dot_ref", "tau"):
+        assert tr[key].shape == (T, 2) and np.all(np.isfinite(tr[key]))
+    np.testing.assert_allclose(tr["q_ref"][-1], [1.5, 1.5], atol=1e-12)
+    assert tr["cost"][-1] == pytest.approx(info["J"], rel=1e-12)
+    # Time series and summaries describe the same trial.
+    e1 = tr["q"][:, 0] - tr["q_ref"][:, 0]
+    assert np.max(np.abs(e1)) == pytest.approx(info["max_abs_e"][0], rel=1e-12)
+
+
+def test_render_rgb_array():
+    env = gym.make("TwoLinkISS-v0", render_mode="rgb_array")
+    env.reset(seed=0)
+    blank = env.render()
+    env.step(np.zeros(2, dtype=np.float32))
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert frame.shape == blank.shape and not np.array_equal(frame, blank)
+    assert frame.std() > 10  # a picture, not a flat image
+
+
+def test_render_mode_none_returns_none(env):
+    assert env.render() is None
+
+
+def test_same_seed_same_result():
+    actions = np.random.default_rng(0).uniform(-1, 1, (3, 2)).astype(np.float32)
+    runs = []
+    for _ in range(2):
+        env = gym.make("TwoLinkISS-v0")
+        env.reset(seed=123)
+        runs.append([env.step(a)[4]["J"] for a in actions])
+    assert runs[0] == runs[1]
+    assert len(set(runs[0])) == 3
+
+
+def test_registered_once_and_importable():
+    assert "TwoLinkISS-v0" in gym.registry
+    assert gym.spec("TwoLinkISS-v0").entry_point == "iac_gym.envs.two_link_iss:TwoLinkISSEnv"
+    assert iac_gym.__version__

@@ -1,0 +1,92 @@
+"""A second system of the paper's class plugs into the same controller and simulator unchanged."""
+
+import math
+
+import numba
+import numpy as np
+import pytest
+import scipy.integrate
+
+from iac_gym.control import ISSDesign
+from iac_gym.reference import PolynomialReference, quintic_coefficients
+from iac_gym.simulate import TrialSimulator
+from iac_gym.systems import ControlAffineSystem
+
+
+@numba.njit
+def toy_affine_terms(xi, t, p, b, A, Q):
+    y1, y2, y2d = xi[0], xi[1], xi[2]
+    b[0] = -p[0] * y1 + math.sin(y2)
+    b[1] = -0.5 * y2d - math.sin(y2)
+    A[0, 0] = 2.0 + math.cos(y1)
+    A[0, 1] = 0.3
+    A[1, 0] = 0.1
+    A[1, 1] = 1.5
+    Q[0] = math.cos(y2) + 1.5
+    Q[1] = math.sin(y1) * math.cos(t)
+
+
+class ToySystem(ControlAffineSystem):
+    """Two outputs with relative degrees (1, 2) and a full 2x2 uncertainty E."""
+
+    relative_degrees = (1, 2)
+    affine_terms = toy_affine_terms
+
+    def __init__(self):
+        self.params = np.array([1.0])
+
+
+E_TRUE = np.array([[0.4, -0.2], [0.1, 0.3]])
+GAINS = [(3.0,), (4.0, 4.0)]
+REF = np.stack([np.array([0.0, 0.5, 0.0, 0.0, 0.0, 0.0]), quintic_coefficients(0.0, 1.0, 2.0)])
+W = np.diag([10.0, 10.0, 1.0])
+
+
+def make_sim():
+    return TrialSimulator(ToySystem(), ISSDesign((1, 2), GAINS), PolynomialReference(REF), W, 2.0)
+
+
+def generic_closed_loop(E_hat):
+    """The paper's generic law (eqs. norm, feedback, case3) written out in numpy for this system."""
+    P = ISSDesign((1, 2), GAINS).P
+    ref = PolynomialReference(REF)
+
+    def f(t, x):
+        xi = x[:3]
+        b, A, Q = np.zeros(2), np.zeros((2, 2)), np.zeros(2)
+        toy_affine_terms(xi, t, np.array([1.0]), b, A, Q)
+        r1 = [ref.evaluate(np.array([t]), d)[0] for d in range(3)]
+        z = np.array([xi[0] - r1[0][0], xi[1] - r1[0][1], xi[2] - r1[1][1]])
+        v = np.array([r1[1][0] - 3.0 * z[0], r1[2][1] - 4.0 * z[1] - 4.0 * z[2]])
+        BtPz = np.array([(P @ z)[0], (P @ z)[2]])
+        u = np.linalg.solve(A, v - b) - np.linalg.solve(A, BtPz * (Q @ Q) + E_hat @ Q)
+        acc = b + A @ u + E_TRUE @ Q
+        return np.array([acc[0], xi[2], acc[1], z @ W @ z])
+
+    return f
+
+
+def test_exact_estimate_tracks_perfectly():
+    res = make_sim().run(E_TRUE, E_TRUE)
+    assert res.status == "ok"
+    assert np.all(res.max_abs_error < 1e-8) and abs(res.J) < 1e-12
+
+
+@pytest.mark.parametrize("E_hat", [np.zeros((2, 2)), np.array([[-0.5, 0.5], [0.5, -0.5]])])
+def test_cost_matches_radau_of_generic_law(E_hat):
+    res = make_sim().run(E_TRUE, E_hat)
+    sol = scipy.integrate.solve_ivp(generic_closed_loop(E_hat), (0, 2.0), np.zeros(4), method="Radau",
+                                    rtol=1e-10, atol=1e-12)
+    assert res.J > 1e-4
+    assert res.J == pytest.approx(sol.y[3, -1], rel=1e-6)
+
+
+def test_iss_inequality_holds_for_second_system():
+    sim = make_sim()
+    E_hat = np.zeros((2, 2))
+    res = sim.run(E_TRUE, E_hat, record=True)
+    P = sim.design.P
+    e_sq = float(np.sum((E_TRUE - E_hat) ** 2))
+    for t, z in zip(res.trajectory.t, res.trajectory.z):
+        dz, _, _ = sim.error_derivative(t, z, E_TRUE, E_hat)
+        assert 2 * z @ P @ dz <= -z @ z + 0.5 * e_sq + 1e-12
