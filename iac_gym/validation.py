@@ -1,8 +1,9 @@
-"""An independent plain-numpy implementation of the paper's two-link closed loop.
+"""A plain-numpy implementation of the paper's two-link closed loop, for validation.
 
 Written straight from the paper's equations (robot, robot_c, robot_g, tau_nominal_robot,
-tau_robust_robot, uncertain_robot, cost), sharing no code with ``iac_gym``, and integrated with
-scipy's Radau at tight tolerances. The tests compare the library against it.
+tau_robust_robot, uncertain_robot, cost) and sharing no code with the compiled simulator: it is
+what a user would write with scipy. The tests check the environment against its Radau solution
+at tight tolerances, and ``benchmarks/sim_speed.py`` times it as the baseline.
 """
 
 from __future__ import annotations
