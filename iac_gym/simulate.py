@@ -7,9 +7,10 @@ are then limited by stability, and near that limit they also lose accuracy (the 
 tracks a moving slow manifold, as in Prothero-Robinson's problem): classical RK4 at 80% of its
 stability limit is 1e-5 off in J. The trial therefore uses Rodas4 (Hairer and Wanner, Solving
 ODEs II, Sec. IV.7), an L-stable, stiffly accurate Rosenbrock method of order 4 with an
-embedded order-3 error estimate, a Jacobian by finite differences, and standard step-size
-control on ``rtol``/``atol``: the step follows the accuracy the trial needs, whatever the gains,
-Q or the system, and no dt is hard-coded.
+embedded order-3 error estimate and standard step-size control on ``rtol``/``atol``: the step
+follows the accuracy the trial needs, whatever the gains, Q or the system, and no dt is
+hard-coded. Its Jacobian comes from the structure of the ISS closed loop (see ``jacobian``),
+which needs only finite differences of the system's Q.
 
 Integrating the errors rather than the state is the same ODE (``z' = xi' - xi_ref'``), but it
 keeps ``z = 0`` exactly invariant when ``E_hat = E``.
@@ -57,22 +58,28 @@ _D = np.array([0.25, -0.1043, 0.1035, -0.0362, 0.0, 0.0])
 def _compile_trial(affine_terms):
     """Build the compiled closed-loop trial for one system's ``affine_terms`` (once per process)."""
 
-    @numba.njit
-    def rhs(t, x, params, dref, rdeg, offs, K, P, W, E_true, E_hat, dx, xi, yd, b, A, Qv, vs, u, work, piv, tp):
-        # x = [z, J]. Reference and its derivatives at t, then xi = xi_ref + z.
-        n = xi.shape[0]
-        m = b.shape[0]
+    @numba.njit(_nrt=False, inline="always")
+    def reference(t, dref, rdeg, tp, yd):
+        """yd[i, d] = d-th derivative of output i's reference at t, d = 0..r_i."""
         tp[0] = 1.0
         for k in range(1, tp.shape[0]):
             tp[k] = tp[k - 1] * t
-        for i in range(m):
-            r = rdeg[i]
-            off = offs[i]
-            for d in range(r + 1):
+        for i in range(rdeg.shape[0]):
+            for d in range(rdeg[i] + 1):
                 acc = 0.0
                 for k in range(tp.shape[0] - d):
                     acc += dref[i, d, k] * tp[k]
                 yd[i, d] = acc
+
+    @numba.njit(_nrt=False)
+    def rhs(t, x, params, dref, rdeg, offs, K, P, W, E_true, E_hat, dx, xi, yd, b, A, Qv, vs, u, work, piv, tp):
+        # x = [z, J]. Reference and its derivatives at t, then xi = xi_ref + z.
+        n = xi.shape[0]
+        m = b.shape[0]
+        reference(t, dref, rdeg, tp, yd)
+        for i in range(m):
+            r = rdeg[i]
+            off = offs[i]
             v = yd[i, r]
             for d in range(r):
                 xi[off + d] = yd[i, d] + x[off + d]
@@ -100,41 +107,91 @@ def _compile_trial(affine_terms):
         dx[n] = c
         return q_sq
 
-    @numba.njit
-    def trial(x0, t_final, params, dref, rdeg, offs, K, P, W, E_true, E_hat, rtol, atol, h0,
-              max_step, max_steps, z_limit, rec_t, rec_x, rec_u, record, TA, TC, TCT, TD, gam):
-        n = x0.shape[0]
-        m = rdeg.shape[0]
+    @numba.njit(_nrt=False)
+    def jacobian(t, y, params, dref, rdeg, offs, K, P, W, E_true, E_hat, jac, ft, xi, yd, b, A, Qv, tp, q0, dQ, dQt):
+        """Jacobian d[z', J']/d[z, J] and d[z', J']/dt at fixed (z, J), written into jac and ft.
+
+        In exact arithmetic the controller turns the plant into the error dynamics of eq. (dyn_z),
+        z_acc,i = -sum_d K z_d - (Bt^T P z)_i ||Q||^2 + ((E - E_hat) Q(xi, t))_i, so only dQ/dxi
+        and dQ/dt are needed: forward differences of the system's Q, no controller evaluation.
+        (E is the plant's: the integrator simulates the plant, and the controller never sees it.)
+        """
+        n = xi.shape[0]
+        m = b.shape[0]
+        eps = 1.4901161193847656e-08  # sqrt(machine epsilon)
+        reference(t, dref, rdeg, tp, yd)
+        for i in range(m):
+            for d in range(rdeg[i]):
+                xi[offs[i] + d] = yd[i, d] + y[offs[i] + d]
+        affine_terms(xi, t, params, b, A, Qv)
+        s = 0.0
+        for j in range(m):
+            q0[j] = Qv[j]
+            s += Qv[j] * Qv[j]
+        for k in range(n):
+            dk = eps * max(1.0, abs(xi[k]))
+            keep = xi[k]
+            xi[k] = keep + dk
+            affine_terms(xi, t, params, b, A, Qv)
+            xi[k] = keep
+            for j in range(m):
+                dQ[j, k] = (Qv[j] - q0[j]) / dk
+        # Along t at fixed z, xi moves with the reference: xi' = xi_ref'.
+        dt = eps * max(1.0, t)
+        for i in range(m):
+            for d in range(rdeg[i]):
+                xi[offs[i] + d] += dt * yd[i, d + 1]
+        affine_terms(xi, t + dt, params, b, A, Qv)
+        for j in range(m):
+            dQt[j] = (Qv[j] - q0[j]) / dt
+        for i in range(n + 1):
+            ft[i] = 0.0
+            for k in range(n + 1):
+                jac[i, k] = 0.0
+        for k in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += (W[k, j] + W[j, k]) * y[j]
+            jac[n, k] = acc
+        for i in range(m):
+            off = offs[i]
+            r = rdeg[i]
+            row = off + r - 1
+            for d in range(r - 1):
+                jac[off + d, off + d + 1] = 1.0
+            w = 0.0
+            for j in range(n):
+                w += P[row, j] * y[j]
+            for k in range(n):
+                ds = 0.0
+                de = 0.0
+                for j in range(m):
+                    ds += 2.0 * q0[j] * dQ[j, k]
+                    de += (E_true[i, j] - E_hat[i, j]) * dQ[j, k]
+                jac[row, k] = -s * P[row, k] - w * ds + de
+            for d in range(r):
+                jac[row, off + d] -= K[off + d]
+            ds = 0.0
+            de = 0.0
+            for j in range(m):
+                ds += 2.0 * q0[j] * dQt[j]
+                de += (E_true[i, j] - E_hat[i, j]) * dQt[j]
+            ft[row] = -w * ds + de
+
+    # The integrator allocates nothing and runs without reference counting (_nrt=False): with
+    # it, the atomic increments and decrements on the many small arrays cost about 40% of a trial.
+    @numba.njit(_nrt=False)
+    def integrate(y, t_final, params, dref, rdeg, offs, K, P, W, E_true, E_hat, rtol, atol, h0,
+                  max_step, max_steps, z_limit, rec_t, rec_x, rec_u, record, TA, TC, TCT, TD, gam,
+                  f0, ft, fp, ys, yn, jac, Wm, wpiv, ks, xi, yd, b, A, Qv, vs, u, work, piv, tp, max_abs_z, q0, dQ, dQt):
+        n = xi.shape[0]
         N = n + 1
-        y = np.zeros(N)
-        y[:n] = x0
-        f0 = np.empty(N)
-        ft = np.empty(N)
-        fp = np.empty(N)
-        ys = np.empty(N)
-        yn = np.empty(N)
-        jac = np.zeros((N, N))
-        Wm = np.empty((N, N))
-        wpiv = np.empty(N, dtype=np.int64)
         S = TCT.shape[0]
-        ks = np.empty((S, N))
-        xi = np.empty(n)
-        yd = np.empty((m, dref.shape[1]))
-        b = np.empty(m)
-        A = np.empty((m, m))
-        Qv = np.empty(m)
-        vs = np.empty(m)
-        u = np.empty(m)
-        work = np.empty((m, m))
-        piv = np.empty(m, dtype=np.int64)
-        tp = np.empty(dref.shape[2])
-        max_abs_z = np.zeros(n)
         t = 0.0
         h = min(h0, max_step, t_final)
         steps = 0
         status = 0
         nrec = 0
-        eps_fd = 1.4901161193847656e-08  # sqrt(machine epsilon)
         rhs(t, y, params, dref, rdeg, offs, K, P, W, E_true, E_hat, f0, xi, yd, b, A, Qv, vs, u, work, piv, tp)
         while True:
             bad = not np.isfinite(y[n])
@@ -149,8 +206,10 @@ def _compile_trial(affine_terms):
                     status = 3
                     break
                 rec_t[nrec] = t
-                rec_x[nrec, :] = y
-                rec_u[nrec, :] = u  # u of the last rhs call, which was at (t, y)
+                for j in range(N):
+                    rec_x[nrec, j] = y[j]
+                for j in range(u.shape[0]):
+                    rec_u[nrec, j] = u[j]  # u of the last rhs call, which was at (t, y)
                 nrec += 1
             if bad:
                 status = 1
@@ -160,29 +219,15 @@ def _compile_trial(affine_terms):
             if steps >= max_steps:
                 status = 2
                 break
-            # Jacobian of f in z by forward differences (the cost J feeds nothing back: column 0),
-            # and df/dt likewise.
-            for j in range(n):
-                dz = eps_fd * max(1e-3, abs(y[j]))
-                for i in range(N):
-                    ys[i] = y[i]
-                ys[j] += dz
-                rhs(t, ys, params, dref, rdeg, offs, K, P, W, E_true, E_hat, fp, xi, yd, b, A, Qv, vs, u, work, piv, tp)
-                for i in range(N):
-                    jac[i, j] = (fp[i] - f0[i]) / dz
-            # Central differences in t: forward ones would put their O(eps / dt) noise into every
-            # stage through the d_i h f_t terms.
-            dt_fd = 6.0554544523933395e-06 * max(1.0, t)  # eps ** (1/3)
-            rhs(t + dt_fd, y, params, dref, rdeg, offs, K, P, W, E_true, E_hat, fp, xi, yd, b, A, Qv, vs, u, work, piv, tp)
-            rhs(t - dt_fd, y, params, dref, rdeg, offs, K, P, W, E_true, E_hat, ft, xi, yd, b, A, Qv, vs, u, work, piv, tp)
-            for i in range(N):
-                ft[i] = (fp[i] - ft[i]) / (2.0 * dt_fd)
+            jacobian(t, y, params, dref, rdeg, offs, K, P, W, E_true, E_hat, jac, ft, xi, yd, b, A, Qv, tp,
+                     q0, dQ, dQt)
             while True:
                 last = False
                 if h >= t_final - t:
                     h = t_final - t
                     last = True
-                inv_hg = 1.0 / (h * gam)
+                inv_h = 1.0 / h
+                inv_hg = inv_h / gam
                 for i in range(N):
                     for j in range(N):
                         Wm[i, j] = -jac[i, j]
@@ -203,7 +248,7 @@ def _compile_trial(affine_terms):
                         for i in range(N):
                             acc = fp[i] + h * TD[st] * ft[i]
                             for j in range(st):
-                                acc += TC[st, j] / h * ks[j, i]
+                                acc += TC[st, j] * inv_h * ks[j, i]
                             ks[st, i] = acc
                     lu_solve(Wm, wpiv, ks[st])
                 err = 0.0
@@ -225,6 +270,44 @@ def _compile_trial(affine_terms):
                 h = h * max(0.2, fac)
             steps += 1
             rhs(t, y, params, dref, rdeg, offs, K, P, W, E_true, E_hat, f0, xi, yd, b, A, Qv, vs, u, work, piv, tp)
+        return status, steps, nrec
+
+    @numba.njit
+    def trial(x0, t_final, params, dref, rdeg, offs, K, P, W, E_true, E_hat, rtol, atol, h0,
+              max_step, max_steps, z_limit, rec_t, rec_x, rec_u, record, TA, TC, TCT, TD, gam):
+        n = x0.shape[0]
+        m = rdeg.shape[0]
+        N = n + 1
+        S = TCT.shape[0]
+        y = np.zeros(N)
+        y[:n] = x0
+        f0 = np.empty(N)
+        ft = np.empty(N)
+        fp = np.empty(N)
+        ys = np.empty(N)
+        yn = np.empty(N)
+        jac = np.empty((N, N))
+        Wm = np.empty((N, N))
+        wpiv = np.empty(N, dtype=np.int64)
+        ks = np.empty((S, N))
+        xi = np.empty(n)
+        yd = np.empty((m, dref.shape[1]))
+        b = np.empty(m)
+        A = np.empty((m, m))
+        Qv = np.empty(m)
+        vs = np.empty(m)
+        u = np.empty(m)
+        work = np.empty((m, m))
+        piv = np.empty(m, dtype=np.int64)
+        tp = np.empty(dref.shape[2])
+        max_abs_z = np.zeros(n)
+        q0 = np.empty(m)
+        dQ = np.empty((m, n))
+        dQt = np.empty(m)
+        status, steps, nrec = integrate(
+            y, t_final, params, dref, rdeg, offs, K, P, W, E_true, E_hat, rtol, atol, h0, max_step, max_steps,
+            z_limit, rec_t, rec_x, rec_u, record, TA, TC, TCT, TD, gam,
+            f0, ft, fp, ys, yn, jac, Wm, wpiv, ks, xi, yd, b, A, Qv, vs, u, work, piv, tp, max_abs_z, q0, dQ, dQt)
         return y[n], status, steps, max_abs_z, y[:n].copy(), nrec
 
     @numba.njit
@@ -357,7 +440,8 @@ class TrialSimulator:
         trajectory = None
         if record:
             trajectory = self._trajectory(rec_t[:nrec], rec_x[:nrec], rec_u[:nrec])
-        return TrialResult(J=float(J), status=STATUS_NAMES[status], n_steps=int(steps),
+        # The integrand z^T W z is >= 0: a negative total is round-off of an exact zero (E_hat = E).
+        return TrialResult(J=max(float(J), 0.0), status=STATUS_NAMES[status], n_steps=int(steps),
                            max_abs_error=max_abs_z, final_error=final_z, trajectory=trajectory)
 
     def error_derivative(self, t: float, z: np.ndarray, E_true: np.ndarray, E_hat: np.ndarray):
