@@ -26,15 +26,18 @@ from iac_gym.validation import closed_loop, radau_cost
 class Args:
     env_repeats: int = dataclasses.field(default=200, metadata={"help": "timed env.step calls per estimate"})
     lsoda_repeats: int = dataclasses.field(default=5, metadata={"help": "timed LSODA trials per estimate"})
-    lsoda_rtol: float = dataclasses.field(default=1e-6, metadata={"help": "LSODA relative tolerance"})
+    lsoda_rtol: float = dataclasses.field(default=1e-6, metadata={"help": "LSODA relative tolerance (the baseline)"})
+    lsoda_tight_rtol: float = dataclasses.field(
+        default=1e-8, metadata={"help": "a tighter LSODA rtol (atol = rtol / 100), closer to the env's accuracy"})
     estimates: list = dataclasses.field(
         default_factory=lambda: ["0,0", "1,-1", "0.25,0.65", "0.3,0.6"],
         metadata={"help": "estimates (D_hat1,D_hat2) to time, each as 'a,b'"})
 
 
-def lsoda_cost(delta_hat, rtol: float) -> float:
+def lsoda_cost(delta_hat, rtol: float, atol: float = 1e-6) -> float:
+    """J by LSODA on the plain-numpy closed loop (solve_ivp's default atol is 1e-6)."""
     f = closed_loop(delta_hat)
-    sol = scipy.integrate.solve_ivp(f, (0.0, 2.0), np.zeros(5), method="LSODA", rtol=rtol)
+    sol = scipy.integrate.solve_ivp(f, (0.0, 2.0), np.zeros(5), method="LSODA", rtol=rtol, atol=atol)
     return float(sol.y[4, -1])
 
 
@@ -45,28 +48,31 @@ def main(args: Args) -> None:
     env.step(np.zeros(2, dtype=np.float32))
     print(f"machine: {machine_line()}")
     print(f"first step (includes the one-off numba compilation): {time.perf_counter() - t0:.2f} s\n")
-    header = f"{'estimate':>12} | {'env [ms]':>9} | {'LSODA [ms]':>10} | {'speed-up':>8} | {'env J rel.err':>13} | {'LSODA J rel.err':>15} | {'J (Radau)':>10}"
+    header = (f"{'estimate':>10} | {'J (Radau)':>9} | {'env [ms]':>8} | {'env err':>8} | {'LSODA [ms]':>10} | "
+              f"{'speed-up':>8} | {'LSODA err':>9} | {'tight [ms]':>10} | {'speed-up':>8} | {'tight err':>9}")
+    print("err: |J - J_Radau| / J_Radau (absolute where J_Radau < 1e-9); tight: LSODA at "
+          f"rtol={args.lsoda_tight_rtol:g}, atol={args.lsoda_tight_rtol / 100:g}\n")
     print(header)
     print("-" * len(header))
-    env_all, lsoda_all = [], []
+    rows = []
     for text in args.estimates:
-        d = np.array([float(v) for v in text.split(",")], dtype=np.float32)
-        d64 = d.astype(np.float64)
-        J_ref = radau_cost(d64)
+        d = np.array([float(v) for v in text.split(",")])
+        J_ref = radau_cost(d)
+        scale = J_ref if abs(J_ref) >= 1e-9 else 1.0
+        err = lambda J: abs(J - J_ref) / scale  # noqa: E731
         J_env = env.step(d)[4]["J"]
         t_env = median_seconds(lambda: env.step(d), args.env_repeats)
-        J_lsoda = lsoda_cost(d64, args.lsoda_rtol)
-        t_lsoda = median_seconds(lambda: lsoda_cost(d64, args.lsoda_rtol), args.lsoda_repeats)
-        env_all.append(t_env)
-        lsoda_all.append(t_lsoda)
-        scale = max(abs(J_ref), 1e-300)
-        print(f"{text:>12} | {t_env * 1e3:9.3f} | {t_lsoda * 1e3:10.1f} | {t_lsoda / t_env:7.0f}x | "
-              f"{abs(J_env - J_ref) / scale:13.2e} | {abs(J_lsoda - J_ref) / scale:15.2e} | {J_ref:10.3e}")
-    t_env, t_lsoda = float(np.median(env_all)), float(np.median(lsoda_all))
-    print(f"\nmedian over estimates: env {t_env * 1e3:.3f} ms per trial, LSODA {t_lsoda * 1e3:.1f} ms, "
-          f"speed-up {t_lsoda / t_env:.0f}x")
-    print("(at the true estimate J is ~1e-20, so its relative errors compare rounding noise)")
-
+        tight = (args.lsoda_tight_rtol, args.lsoda_tight_rtol / 100)
+        J_ls, J_lt = lsoda_cost(d, args.lsoda_rtol), lsoda_cost(d, *tight)
+        t_ls = median_seconds(lambda: lsoda_cost(d, args.lsoda_rtol), args.lsoda_repeats)
+        t_lt = median_seconds(lambda: lsoda_cost(d, *tight), args.lsoda_repeats)
+        rows.append((t_env, t_ls, t_lt))
+        print(f"{text:>10} | {J_ref:9.3e} | {t_env * 1e3:8.3f} | {err(J_env):8.1e} | {t_ls * 1e3:10.1f} | "
+              f"{t_ls / t_env:7.0f}x | {err(J_ls):9.1e} | {t_lt * 1e3:10.1f} | {t_lt / t_env:7.0f}x | {err(J_lt):9.1e}")
+    t_env, t_ls, t_lt = np.median(np.array(rows), axis=0)
+    print(f"\nmedian over estimates: env {t_env * 1e3:.3f} ms per trial; LSODA rtol={args.lsoda_rtol:g}: "
+          f"{t_ls * 1e3:.1f} ms ({t_ls / t_env:.0f}x); LSODA rtol={args.lsoda_tight_rtol:g}: "
+          f"{t_lt * 1e3:.1f} ms ({t_lt / t_env:.0f}x)")
 
 if __name__ == "__main__":
     main(parse_args(Args, __doc__.splitlines()[0]))
