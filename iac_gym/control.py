@@ -107,7 +107,8 @@ def iss_control(z, v_s, b, A, Qv, E_hat, P, offsets, rdeg, u, work, piv):
     """The ISS control u = u_n + u_r (eqs. norm and case3), written into ``u``.
 
     Args:
-        z: tracking errors, shape (n,). v_s: virtual input of eq. (feedback), (m,).
+        z: tracking errors, shape (n,) or longer (only the first n entries are read).
+        v_s: virtual input of eq. (feedback), (m,).
         b, A, Qv: the system's b(xi) (m,), A(xi) (m, m), Q(xi, t) (m,).
         E_hat: the estimate of E, (m, m). P: Lyapunov matrix, (n, n).
         offsets, rdeg: block offsets and relative degrees, (m,) int.
@@ -117,7 +118,7 @@ def iss_control(z, v_s, b, A, Qv, E_hat, P, offsets, rdeg, u, work, piv):
         ||Q||^2, which sets the stiffness of the closed loop.
     """
     m = b.shape[0]
-    n = z.shape[0]
+    n = P.shape[0]  # z may carry extra trailing entries (the simulator's running cost): use n = dim P
     q_sq = 0.0
     for j in range(m):
         q_sq += Qv[j] * Qv[j]
