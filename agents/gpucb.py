@@ -1,0 +1,90 @@
+"""GP-UCB (Srinivas et al.) as in the paper's Sec. GP-UCB: a lower confidence bound on a grid."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import Agent
+
+
+def box_grid(low: np.ndarray, high: np.ndarray, spacing: float) -> np.ndarray:
+    """All points of a uniform grid over the box with the given spacing, (N, d); ends included."""
+    axes = [np.linspace(lo, hi, int(round((hi - lo) / spacing)) + 1) for lo, hi in zip(low, high)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(axes))
+
+
+class GPUCB(Agent):
+    """GP-UCB for minimisation: query argmin over D' of mu - sqrt(beta_t) sigma.
+
+    The paper's settings are the defaults: a zero-mean GP with the squared-exponential kernel
+    ``exp(-|x - x'|^2 / (2 l^2))``, ``l = 0.2``, observation noise ``sigma = 0.1``, fixed (not
+    fitted) hyperparameters, ``beta_t = 2 log(|D'| t^2 pi^2 / (6 delta))``, ``delta = 0.05``.
+    The GP is scikit-learn's ``GaussianProcessRegressor``.
+
+    Args:
+        action_space: Box of the estimates.
+        seed: seeds the random candidate set (only used with ``n_candidates``).
+        length_scale: l, in action units. noise_std: sigma, in units of J. delta: confidence.
+        grid_spacing: spacing of the uniform grid D' over the box (0.02: 101 x 101 points on
+            [-1, 1]^2).
+        n_candidates: if given, D' is this many points drawn uniformly from the box instead.
+        x0: the first query, before any data (the prior is flat there). Default: the box
+            centre, i.e. D_hat = 0 as in the paper's MES.
+
+    The ``estimate`` is the minimiser over D' of the posterior mean.
+    """
+
+    def __init__(self, action_space, seed: int | None = None, length_scale: float = 0.2,
+                 noise_std: float = 0.1, delta: float = 0.05, grid_spacing: float = 0.02,
+                 n_candidates: int | None = None, x0=None):
+        super().__init__(action_space, seed)
+        self.length_scale, self.noise_std, self.delta = length_scale, noise_std, delta
+        self.grid_spacing, self.n_candidates, self.x0 = grid_spacing, n_candidates, x0
+
+    def _setup(self) -> None:
+        from sklearn.gaussian_process import GaussianProcessRegressor
+        from sklearn.gaussian_process.kernels import RBF
+
+        for name in ("length_scale", "noise_std", "grid_spacing"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v <= 0:
+                raise ValueError(f"{name} must be a positive number, got {v!r}")
+        if not 0 < self.delta < 1:
+            raise ValueError(f"delta must be in (0, 1), got {self.delta!r}")
+        if self.n_candidates is None:
+            self.candidates_ = box_grid(self._low, self._high, self.grid_spacing)
+        else:
+            if int(self.n_candidates) < 1:
+                raise ValueError(f"n_candidates must be >= 1, got {self.n_candidates!r}")
+            self.candidates_ = self.rng_.uniform(self._low, self._high, (int(self.n_candidates), self._low.size))
+        self.gp_ = GaussianProcessRegressor(kernel=RBF(self.length_scale, length_scale_bounds="fixed"),
+                                            alpha=self.noise_std ** 2, optimizer=None, normalize_y=False)
+        self.X_, self.y_ = [], []
+        self.first_ = 0.5 * (self._low + self._high) if self.x0 is None else np.asarray(self.x0, dtype=np.float64)
+
+    def beta(self, t: int) -> float:
+        """beta_t = 2 log(|D'| t^2 pi^2 / (6 delta)) for round t = 1, 2, ..."""
+        return 2.0 * np.log(len(self.candidates_) * t ** 2 * np.pi ** 2 / (6.0 * self.delta))
+
+    def _posterior(self, return_std: bool):
+        self.gp_.fit(np.asarray(self.X_), np.asarray(self.y_))
+        return self.gp_.predict(self.candidates_, return_std=return_std)
+
+    def _ask(self) -> np.ndarray:
+        if not self.X_:
+            return self.first_
+        mu, sigma = self._posterior(return_std=True)
+        t = len(self.X_) + 1
+        return self.candidates_[int(np.argmin(mu - np.sqrt(self.beta(t)) * sigma))]
+
+    def _tell(self, action: np.ndarray, reward: float) -> None:
+        self.X_.append(action)
+        self.y_.append(-reward)  # the GP models the cost J
+        self.estimate_ = None
+
+    def _estimate(self) -> np.ndarray:
+        if not self.X_:
+            return self.first_
+        if getattr(self, "estimate_", None) is None:
+            self.estimate_ = self.candidates_[int(np.argmin(self._posterior(return_std=False)))]
+        return self.estimate_

@@ -1,0 +1,120 @@
+"""Multi-parametric extremum seeking (the paper's eq. esa)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from .base import Agent
+
+PHASES = ("aligned", "literal")
+
+
+def check_frequencies(omega: np.ndarray, sample_period: float, tol: float = 1e-9) -> None:
+    """The paper's conditions on the dither frequencies (Lemma case1), for the sampled dithers too.
+
+    omega_i > 0 distinct, omega_i + omega_j != omega_k for all i, j, k (i = j included), and the
+    same for the sampled frequencies omega_i * sample_period folded into [0, pi] (aliases of each
+    other would make two dithers indistinguishable to the demodulation).
+    """
+    if np.any(omega <= 0) or not np.all(np.isfinite(omega)):
+        raise ValueError(f"dither frequencies omega must be positive and finite, got {omega.tolist()}")
+    folded = np.abs(np.angle(np.exp(1j * omega * sample_period)))  # sampled frequency in [0, pi]
+    for name, w in (("omega", omega), ("omega * sample_period (mod 2 pi, folded)", folded)):
+        for i, j in itertools.combinations(range(w.size), 2):
+            if abs(w[i] - w[j]) < tol:
+                raise ValueError(f"dither frequencies must be distinct: {name} {i} and {j} are both {w[i]:.6g}")
+        for i, j, k in itertools.product(range(w.size), repeat=3):
+            s = w[i] + w[j]
+            if name.startswith("omega *"):
+                s = abs(np.angle(np.exp(1j * s)))
+            if abs(s - w[k]) < tol:
+                raise ValueError(f"dither frequencies must satisfy omega_i + omega_j != omega_k: "
+                                 f"{name} {i} + {j} = {k} ({w[i]:.6g} + {w[j]:.6g} = {w[k]:.6g})")
+    if np.any(folded < tol) or np.any(np.abs(folded - np.pi) < tol):
+        raise ValueError("a dither frequency is sampled at a multiple of pi / sample_period: its sampled "
+                         f"dither does not oscillate usefully (omega * sample_period = {(omega * sample_period).tolist()})")
+
+
+class MES(Agent):
+    """Discrete multi-parametric extremum seeking of eq. (esa), one iteration per trial.
+
+    ``x(k+1) = x(k) + gain * a t_f sin(omega t_f k + pi/2) J(k)``, and the trial ``k`` is run at
+    ``D_hat(k) = x(k) + a sin(omega t_f k - pi/2)``, starting from ``x(0) = D_hat(0) = x0``.
+
+    Args:
+        action_space: Box of the estimates (any dimension d, the paper's m^2).
+        seed: unused (MES is deterministic), kept for the common interface.
+        a: dither amplitudes, shape (d,), in action units. Default (0.1, 0.05) (the paper's, d = 2).
+        omega: dither frequencies, rad/s, shape (d,). Default (7, 5) (the paper's).
+        sample_period: t_f, s: the time between iterations (one trial). Default 2.0.
+        x0: initial estimate x(0) = D_hat(0). Default zeros.
+        phase: ``"aligned"`` (default) demodulates each cost with the dither phase its trial
+            was run with, as the continuous law (eq. mes) does. ``"literal"`` reads eq. (esa)
+            literally: D_hat(k+1) carries the phase-k dither while x(k+1) demodulates
+            J(D_hat(k)), one iteration late; the averaged update then scales with
+            cos(omega_i t_f), so with the paper's omega_2 t_f = 10 (cos = -0.84) D_hat2 climbs.
+        gain: extra factor on the update (the paper has none: 1.0).
+        washout: None (default, the paper) or h in (0, 1]: high-pass J with the filter
+            eta(k) = eta(k-1) + h (J(k) - eta(k-1)) and demodulate J(k) - eta(k-1).
+        dither_decay: the amplitude at iteration k is a * dither_decay ** k (default 1: constant).
+
+    Attributes (after the first ask): ``x_`` the un-dithered estimate (the ``estimate``),
+    ``k_`` the iteration index.
+    """
+
+    def __init__(self, action_space, seed: int | None = None, a=(0.1, 0.05), omega=(7.0, 5.0),
+                 sample_period: float = 2.0, x0=None, phase: str = "aligned", gain: float = 1.0,
+                 washout: float | None = None, dither_decay: float = 1.0):
+        super().__init__(action_space, seed)
+        self.a, self.omega, self.sample_period, self.x0 = a, omega, sample_period, x0
+        self.phase, self.gain, self.washout, self.dither_decay = phase, gain, washout, dither_decay
+
+    def _setup(self) -> None:
+        d = self.action_space.shape[0]
+        a = np.asarray(self.a, dtype=np.float64)
+        omega = np.asarray(self.omega, dtype=np.float64)
+        for name, v in (("a", a), ("omega", omega)):
+            if v.shape != (d,):
+                raise ValueError(f"{name} must have one entry per parameter ({d}), got {v.tolist()}")
+        if np.any(a <= 0) or not np.all(np.isfinite(a)):
+            raise ValueError(f"dither amplitudes a must be positive and finite, got {a.tolist()}")
+        if not np.isfinite(self.sample_period) or self.sample_period <= 0:
+            raise ValueError(f"sample_period must be a positive number of seconds, got {self.sample_period!r}")
+        check_frequencies(omega, self.sample_period)
+        if self.phase not in PHASES:
+            raise ValueError(f"phase must be one of {PHASES}, got {self.phase!r}")
+        if not np.isfinite(self.gain) or self.gain <= 0:
+            raise ValueError(f"gain must be positive and finite, got {self.gain!r}")
+        if self.washout is not None and not 0 < self.washout <= 1:
+            raise ValueError(f"washout must be None or in (0, 1], got {self.washout!r}")
+        if not 0 < self.dither_decay <= 1:
+            raise ValueError(f"dither_decay must be in (0, 1], got {self.dither_decay!r}")
+        self.a_, self.omega_ = a, omega
+        self.x_ = np.zeros(d) if self.x0 is None else np.asarray(self.x0, dtype=np.float64).reshape(d).copy()
+        self.k_ = 0
+        self.eta_ = None
+        self.next_ = self.x_.copy()  # D_hat(0) = x(0)
+
+    def _ask(self) -> np.ndarray:
+        return self.next_
+
+    def _tell(self, action: np.ndarray, reward: float) -> None:
+        J = -reward
+        k, tf = self.k_, self.sample_period
+        signal = J
+        if self.washout is not None:
+            if self.eta_ is None:
+                self.eta_ = J
+            signal = J - self.eta_
+            self.eta_ += self.washout * (J - self.eta_)
+        amp = self.a_ * self.dither_decay ** k
+        self.x_ = self.x_ + self.gain * amp * tf * np.sin(self.omega_ * tf * k + np.pi / 2) * signal
+        dither_phase = k + 1 if self.phase == "aligned" else k
+        amp_next = self.a_ * self.dither_decay ** (k + 1)
+        self.next_ = self.x_ + amp_next * np.sin(self.omega_ * tf * dither_phase - np.pi / 2)
+        self.k_ = k + 1
+
+    def _estimate(self) -> np.ndarray:
+        return self.x_

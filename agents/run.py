@@ -1,0 +1,69 @@
+"""The loop that drives any learner on any Box-action Gymnasium environment."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .base import Agent
+
+
+@dataclass
+class History:
+    """One learning run: row k is trial k.
+
+    Attributes:
+        actions: (n, d) estimates tried. costs: (n,) J = -reward. estimates: (n, d) the
+        learner's estimate after trial k. times: (n,) wall time of trial k including the
+        learner's ask/tell, s. infos: the environment's info dicts (None unless kept).
+    """
+
+    actions: np.ndarray
+    costs: np.ndarray
+    estimates: np.ndarray
+    times: np.ndarray
+    infos: list | None = None
+
+
+def run(agent: Agent, env, n_trials: int, seed: int | None = None, keep_infos: bool = False,
+        progress: bool = False) -> History:
+    """Drive ``ask -> env.step -> tell`` for ``n_trials`` one-step episodes.
+
+    Args:
+        agent: any learner with ``ask``, ``tell`` and ``estimate``.
+        env: a Gymnasium environment with a Box action space (one learning iteration per step;
+            multi-step episodes are reset whenever they end).
+        n_trials: number of trials (env steps).
+        seed: passed to the first ``env.reset`` (as a Python int).
+        keep_infos: keep each step's ``info`` dict in the history.
+        progress: show a tqdm progress bar (needs tqdm).
+    """
+    n_trials = int(n_trials)
+    if n_trials < 1:
+        raise ValueError(f"n_trials must be >= 1, got {n_trials}")
+    d = int(np.prod(env.action_space.shape))
+    actions, costs = np.empty((n_trials, d)), np.empty(n_trials)
+    estimates, times = np.empty((n_trials, d)), np.empty(n_trials)
+    infos = [] if keep_infos else None
+    env.reset(seed=None if seed is None else int(seed))
+    steps = range(n_trials)
+    if progress:
+        from tqdm.auto import tqdm
+
+        steps = tqdm(steps, desc=type(agent).__name__, leave=False)
+    for k in steps:
+        t0 = time.perf_counter()
+        action = agent.ask()
+        _, reward, terminated, truncated, info = env.step(action)
+        agent.tell(action, reward)
+        estimates[k] = agent.estimate
+        times[k] = time.perf_counter() - t0
+        actions[k] = np.asarray(action, dtype=np.float64).reshape(d)
+        costs[k] = -float(reward)
+        if keep_infos:
+            infos.append(info)
+        if terminated or truncated:
+            env.reset()
+    return History(actions=actions, costs=costs, estimates=estimates, times=times, infos=infos)

@@ -1,0 +1,136 @@
+"""Learners on cheap synthetic objectives: behaviour, the ask/tell contract, determinism."""
+
+import numpy as np
+import pytest
+
+import agents
+from bandits import FunctionBandit, quadratic, two_basins
+
+FAST = ["mes", "gpucb", "random", "best"]
+SB3 = ["ppo", "a2c", "sac", "td3"]
+
+
+def test_mes_descends_a_quadratic_in_1d():
+    env = FunctionBandit(quadratic([0.5]), 1)
+    mes = agents.MES(env.action_space, a=(0.05,), omega=(7.0,), gain=5.0)
+    h = agents.run(mes, env, 200)
+    assert abs(h.estimates[-1][0] - 0.5) < 0.05
+    assert abs(h.estimates[-1][0] - 0.5) < 0.2 * abs(0.0 - 0.5)
+
+
+def test_mes_descends_a_quadratic_in_3d():
+    center = np.array([0.4, -0.3, 0.2])
+    env = FunctionBandit(quadratic(center), 3)
+    mes = agents.MES(env.action_space, a=(0.05, 0.05, 0.05), omega=(7.0, 5.0, 3.0), gain=5.0)
+    h = agents.run(mes, env, 400)
+    start = np.linalg.norm(center)
+    assert np.linalg.norm(h.estimates[-1] - center) < 0.2 * start
+    assert np.linalg.norm(h.estimates[-50:].mean(axis=0) - center) < 0.1
+
+
+def test_mes_stays_in_the_shallow_basin_while_gpucb_finds_the_global_minimum():
+    env = FunctionBandit(two_basins, 2)
+    mes = agents.MES(env.action_space, a=(0.05, 0.05), x0=(-0.4, -0.4), gain=5.0, washout=0.2)
+    h_mes = agents.run(mes, env, 300)
+    assert np.linalg.norm(h_mes.estimates[-1] - [-0.5, -0.5]) < 0.1  # a local minimum, not left
+    gp = agents.GPUCB(env.action_space)  # the paper's settings
+    h_gp = agents.run(gp, env, 40)
+    assert np.linalg.norm(h_gp.estimates[-1] - [0.6, 0.5]) < 0.1  # the global basin
+    assert two_basins(h_gp.estimates[-1]) < two_basins(np.array([-0.5, -0.5])) - 0.3
+
+
+def test_random_search_estimate_is_best_seen():
+    env = FunctionBandit(quadratic([0.2, -0.1]), 2)
+    h = agents.run(agents.RandomSearch(env.action_space, seed=3), env, 40)
+    for k in range(40):
+        best = int(np.argmin(h.costs[: k + 1]))
+        np.testing.assert_array_equal(h.estimates[k], h.actions[best])
+    assert np.all(np.abs(h.actions) <= 1)
+
+
+@pytest.mark.parametrize("name", FAST)
+def test_ask_tell_contract(name):
+    env = FunctionBandit(quadratic([0.2, -0.1]), 2, low=-2.0, high=0.5)
+    agent = agents.make(name, env.action_space, seed=0)
+    with pytest.raises(ValueError, match="not asked"):
+        agent.tell(np.zeros(2, dtype=np.float32), -1.0)
+    for _ in range(8):
+        a = agent.ask()
+        assert a.shape == (2,) and a.dtype == np.float32 and env.action_space.contains(a)
+        with pytest.raises(RuntimeError, match="ask\\(\\) called twice"):
+            agent.ask()
+        with pytest.raises(ValueError, match="not asked"):
+            agent.tell(a + np.float32(0.25), -1.0)
+        with pytest.raises(ValueError, match="reward must be finite"):
+            agent.tell(a, np.nan)
+        agent.tell(a, -quadratic([0.2, -0.1])(a.astype(np.float64)))
+        est = agent.estimate
+        assert est.shape == (2,) and est.dtype == np.float64 and np.all(np.isfinite(est))
+
+
+@pytest.mark.parametrize("name", FAST + SB3)
+def test_same_seed_same_history(name):
+    runs = []
+    for _ in range(2):
+        env = FunctionBandit(quadratic([0.2, -0.1]), 2)
+        agent = agents.make(name, env.action_space, seed=7)
+        runs.append(agents.run(agent, env, 60 if name in SB3 else 20))
+        agent.close()
+    np.testing.assert_array_equal(runs[0].actions, runs[1].actions)
+    np.testing.assert_array_equal(runs[0].estimates, runs[1].estimates)
+    if name in ("random", "ppo", "sac"):
+        env = FunctionBandit(quadratic([0.2, -0.1]), 2)
+        other = agents.make(name, env.action_space, seed=8)
+        assert not np.array_equal(agents.run(other, env, 60).actions, runs[0].actions)
+        other.close()
+
+
+@pytest.mark.parametrize("name", SB3)
+def test_sb3_smoke_run_respects_the_trial_budget(name):
+    env = FunctionBandit(quadratic([0.2, -0.1]), 2)
+    with agents.make(name, env.action_space, seed=0) as agent:
+        h = agents.run(agent, env, 77)
+        assert env.n_steps == 77 and h.actions.shape == (77, 2) and h.costs.shape == (77,)
+        assert np.all(np.abs(h.actions) <= 1) and np.all(np.isfinite(h.estimates))
+    assert not agent.thread_.is_alive()
+
+
+@pytest.mark.parametrize("omega, message", [
+    ((5.0, 5.0), "must be distinct"),
+    ((2.0, 3.0, 5.0), "omega_i \\+ omega_j != omega_k"),
+    ((2.0, 4.0), "omega_i \\+ omega_j != omega_k"),
+    ((7.0, 7.0 + np.pi), "must be distinct"),  # the same sampled frequency at t_f = 2 s
+    ((-1.0, 5.0), "positive"),
+])
+def test_mes_rejects_bad_frequencies(omega, message):
+    space = FunctionBandit(quadratic(np.zeros(len(omega))), len(omega)).action_space
+    mes = agents.MES(space, a=np.full(len(omega), 0.1), omega=omega)
+    with pytest.raises(ValueError, match=message):
+        mes.ask()
+
+
+def test_mes_rejects_wrong_sizes_and_options():
+    space = FunctionBandit(quadratic(np.zeros(3)), 3).action_space
+    with pytest.raises(ValueError, match="one entry per parameter"):
+        agents.MES(space).ask()  # the paper's defaults are for 2 parameters
+    with pytest.raises(ValueError, match="phase must be one of"):
+        agents.MES(FunctionBandit(quadratic(np.zeros(2)), 2).action_space, phase="late").ask()
+
+
+def test_constructors_only_store_parameters():
+    space = FunctionBandit(quadratic(np.zeros(2)), 2).action_space
+    mes = agents.MES(space, a=[0.1, 0.05])
+    assert mes.a == [0.1, 0.05] and not hasattr(mes, "x_")
+    assert not hasattr(agents.GPUCB(space), "gp_")
+
+
+def test_make_registry():
+    space = FunctionBandit(quadratic(np.zeros(2)), 2).action_space
+    assert isinstance(agents.make("best", space), type(agents.make(agents.BEST, space)))
+    assert isinstance(agents.make("MES", space), agents.MES)
+    assert isinstance(agents.make("gpucb", space), agents.GPUCB)
+    assert agents.make("td3", space).algo == "TD3"
+    with pytest.raises(ValueError, match="unknown learner 'cmaes'; registered: a2c, best"):
+        agents.make("cmaes", space)
+    with pytest.raises(TypeError, match="gymnasium.spaces.Box"):
+        agents.make("random", "not a space").ask()
