@@ -101,7 +101,11 @@ class QuadGP(Agent):
         coef, gp = self.model_
         if kappa == 0:
             return quadratic_features(U) @ coef + gp.predict(U)
-        mu, sd = gp.predict(U, return_std=True)
+        with warnings.catch_warnings():
+            # Round-off can make the posterior variance slightly negative at observed points;
+            # sklearn then clips it to 0 and warns.
+            warnings.filterwarnings("ignore", "Predicted variances smaller than 0")
+            mu, sd = gp.predict(U, return_std=True)
         return quadratic_features(U) @ coef + mu - kappa * sd
 
     def _minimise(self, kappa: float) -> np.ndarray:

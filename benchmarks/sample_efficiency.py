@@ -1,0 +1,142 @@
+"""How many closed-loop trials does each learner need? The recommended learner against BO libraries.
+
+Runs, on TwoLinkISS-v0 with its defaults and in one process, the project's ``"best"`` learner
+(QuadGP), the paper's GP-UCB and MES, random search, and two off-the-shelf Bayesian optimisers
+with their default settings (scikit-optimize's ``gp_minimize`` and ``bayes_opt``, each given the
+action box), for every seed; and prints, at 10, 15 and 20 trials, the median and the worst
+estimate error ``|D_hat - D|`` (Euclidean) over the seeds, and the learner's own overhead (the
+wall time of the whole run minus the time spent in the environment).
+
+    python benchmarks/sample_efficiency.py                 # 10 seeds, about 3 minutes
+    python benchmarks/sample_efficiency.py --seeds 0 1 2    # quicker
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+import warnings
+
+import gymnasium as gym
+import numpy as np
+
+import agents
+import iac_gym  # noqa: F401
+from common import machine_line, parse_args
+
+TRUTH = np.array([0.3, 0.6])
+
+
+@dataclasses.dataclass
+class Args:
+    seeds: list = dataclasses.field(default_factory=lambda: list(range(10)), metadata={"help": "seeds to run"})
+    budgets: list = dataclasses.field(default_factory=lambda: [10, 15, 20],
+                                      metadata={"help": "trial counts at which estimates are compared"})
+    learners: list = dataclasses.field(
+        default_factory=lambda: ["best", "gpucb", "mes", "random", "gp_minimize", "bayes_opt"],
+        metadata={"help": "learners: agents.make names, 'gp_minimize' (scikit-optimize), 'bayes_opt'"})
+    gpucb_observations: int = dataclasses.field(
+        default=100, metadata={"help": "observations before timing one GP-UCB iteration"})
+
+
+class TimedEnv(gym.Wrapper):
+    """Accumulates the wall time spent in ``step``, s."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.step_time = 0.0
+
+    def step(self, action):
+        t0 = time.perf_counter()
+        out = self.env.step(action)
+        self.step_time += time.perf_counter() - t0
+        return out
+
+
+def run_agent(name: str, seed: int, n: int) -> tuple[np.ndarray, float]:
+    """Estimates after each trial (n, 2) and the learner's overhead, s."""
+    env = TimedEnv(gym.make("TwoLinkISS-v0"))
+    t0 = time.perf_counter()
+    if name == "gp_minimize":
+        from skopt import gp_minimize
+
+        costs, xs = [], []
+
+        def objective(x):
+            cost = -env.step(np.array(x))[1]
+            costs.append(cost)
+            xs.append(np.array(x))
+            return cost
+
+        env.reset(seed=seed)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            gp_minimize(objective, [(-1.0, 1.0), (-1.0, 1.0)], n_calls=n, random_state=seed)
+        best = np.minimum.accumulate(costs)
+        estimates = np.array([xs[int(np.argmin(costs[: k + 1]))] for k in range(n)])
+        assert np.all(best == [min(costs[: k + 1]) for k in range(n)])
+    elif name == "bayes_opt":
+        from bayes_opt import BayesianOptimization
+
+        env.reset(seed=seed)
+        opt = BayesianOptimization(f=lambda d1, d2: env.step(np.array([d1, d2]))[1],
+                                   pbounds={"d1": (-1.0, 1.0), "d2": (-1.0, 1.0)}, random_state=seed, verbose=0)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            opt.maximize(init_points=5, n_iter=n - 5)
+        targets = np.array([r["target"] for r in opt.res])
+        params = np.array([[r["params"]["d1"], r["params"]["d2"]] for r in opt.res])
+        estimates = np.array([params[int(np.argmax(targets[: k + 1]))] for k in range(n)])
+    else:
+        agent = agents.make(name, env.action_space, seed=seed)
+        estimates = agents.run(agent, env, n, seed=seed).estimates
+        agent.close()
+    return estimates, time.perf_counter() - t0 - env.step_time
+
+
+def main(args: Args) -> None:
+    budgets = sorted(int(b) for b in args.budgets)
+    n = budgets[-1]
+    gym.make("TwoLinkISS-v0").unwrapped.simulate(np.zeros(2))  # compile once, outside the timings
+    print(f"machine: {machine_line()}; TwoLinkISS-v0 defaults, true D = {TRUTH.tolist()}, seeds {args.seeds}\n")
+    errors = {name: np.empty((len(args.seeds), n)) for name in args.learners}
+    overhead = {name: [] for name in args.learners}
+    for name in args.learners:
+        for i, seed in enumerate(args.seeds):
+            est, t = run_agent(name, int(seed), n)
+            errors[name][i] = np.linalg.norm(est - TRUTH, axis=1)
+            overhead[name].append(t)
+    cols = " | ".join(f"{f'{b} trials: median / worst':>26}" for b in budgets)
+    header = f"{'learner':>12} | {cols} | {'overhead per run [s]':>20}"
+    print(header)
+    print("-" * len(header))
+    for name in args.learners:
+        cells = " | ".join(f"{np.median(errors[name][:, b - 1]):12.1e} / {errors[name][:, b - 1].max():9.1e}"
+                           for b in budgets)
+        print(f"{name:>12} | {cells} | {np.median(overhead[name]):20.2f}")
+    print(f"\nerror = |D_hat - D| (Euclidean) of the learner's estimate after that many trials; "
+          f"median and worst over {len(args.seeds)} seeds; overhead: median over seeds, all {n} trials")
+    seconds, n_grid = gpucb_iteration_seconds(args)
+    print(f"GP-UCB (paper settings, {n_grid} grid points) per iteration at {args.gpucb_observations} "
+          f"observations: {seconds * 1e3:.1f} ms (median of 5)")
+
+
+def gpucb_iteration_seconds(args: Args) -> tuple[float, int]:
+    """Median time of one ask() of the paper's GP-UCB after ``gpucb_observations`` tells, and |D'|."""
+    env = gym.make("TwoLinkISS-v0")
+    agent = agents.GPUCB(env.action_space)
+    rng = np.random.default_rng(0)
+    for _ in range(args.gpucb_observations):
+        a = agent.ask()
+        agent.tell(a, -float(np.sum((a - TRUTH) ** 2)) + 0.01 * rng.normal())
+    times = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        a = agent.ask()
+        times.append(time.perf_counter() - t0)
+        agent.tell(a, -float(np.sum((a - TRUTH) ** 2)))
+    return float(np.median(times)), len(agent.candidates_)
+
+
+if __name__ == "__main__":
+    main(parse_args(Args, __doc__.splitlines()[0]))
