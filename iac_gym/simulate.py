@@ -182,7 +182,7 @@ def _compile_trial(affine_terms):
     # it, the atomic increments and decrements on the many small arrays cost about 40% of a trial.
     @numba.njit(_nrt=False)
     def integrate(y, t_final, params, dref, rdeg, offs, K, P, W, E_true, E_hat, rtol, atol, h0,
-                  max_step, max_steps, z_limit, rec_t, rec_x, rec_u, record, TA, TC, TCT, TD, gam,
+                  max_step, max_steps, z_limit, rec_t, rec_x, rec_f, rec_u, record, TA, TC, TCT, TD, gam,
                   f0, ft, fp, ys, yn, jac, Wm, wpiv, ks, xi, yd, b, A, Qv, vs, u, work, piv, tp, max_abs_z, q0, dQ, dQt):
         n = xi.shape[0]
         N = n + 1
@@ -208,6 +208,7 @@ def _compile_trial(affine_terms):
                 rec_t[nrec] = t
                 for j in range(N):
                     rec_x[nrec, j] = y[j]
+                    rec_f[nrec, j] = f0[j]
                 for j in range(u.shape[0]):
                     rec_u[nrec, j] = u[j]  # u of the last rhs call, which was at (t, y)
                 nrec += 1
@@ -274,7 +275,7 @@ def _compile_trial(affine_terms):
 
     @numba.njit
     def trial(x0, t_final, params, dref, rdeg, offs, K, P, W, E_true, E_hat, rtol, atol, h0,
-              max_step, max_steps, z_limit, rec_t, rec_x, rec_u, record, TA, TC, TCT, TD, gam):
+              max_step, max_steps, z_limit, rec_t, rec_x, rec_f, rec_u, record, TA, TC, TCT, TD, gam):
         n = x0.shape[0]
         m = rdeg.shape[0]
         N = n + 1
@@ -306,7 +307,7 @@ def _compile_trial(affine_terms):
         dQt = np.empty(m)
         status, steps, nrec = integrate(
             y, t_final, params, dref, rdeg, offs, K, P, W, E_true, E_hat, rtol, atol, h0, max_step, max_steps,
-            z_limit, rec_t, rec_x, rec_u, record, TA, TC, TCT, TD, gam,
+            z_limit, rec_t, rec_x, rec_f, rec_u, record, TA, TC, TCT, TD, gam,
             f0, ft, fp, ys, yn, jac, Wm, wpiv, ks, xi, yd, b, A, Qv, vs, u, work, piv, tp, max_abs_z, q0, dQ, dQt)
         return y[n], status, steps, max_abs_z, y[:n].copy(), nrec
 
@@ -330,7 +331,7 @@ class Trajectory:
 
     Attributes:
         t: (T,) s. xi: (T, n) state. xi_ref: (T, n) reference and its derivatives in xi's layout.
-        u: (T, m) control. cost: (T,) running cost J(t).
+        u: (T, m) control. cost: (T,) running cost J(t). z_dot: (T, n) error derivative.
     """
 
     t: np.ndarray
@@ -338,6 +339,13 @@ class Trajectory:
     xi_ref: np.ndarray
     u: np.ndarray
     cost: np.ndarray
+    z_dot: np.ndarray
+
+    def errors_at(self, t: np.ndarray) -> np.ndarray:
+        """z at times ``t`` (K,), (K, n): cubic Hermite interpolation between the steps (O(h^4))."""
+        from scipy.interpolate import CubicHermiteSpline
+
+        return CubicHermiteSpline(self.t, self.z, self.z_dot)(np.asarray(t, dtype=np.float64))
 
     @property
     def z(self) -> np.ndarray:
@@ -428,18 +436,19 @@ class TrialSimulator:
         E_hat = _matrix("E_hat", E_hat, (m, m))
         while True:
             cap = self._record_capacity if record else 0
-            rec_t, rec_x, rec_u = np.empty(cap), np.empty((cap, n + 1)), np.empty((cap, m))
+            rec_t, rec_x, rec_f = np.empty(cap), np.empty((cap, n + 1)), np.empty((cap, n + 1))
+            rec_u = np.empty((cap, m))
             J, status, steps, max_abs_z, final_z, nrec = self._trial(
                 self.xi0, self.t_final, self.system.params, self._dref, self._rdeg, self.design.offsets,
                 self.design.gains_flat, self.design.P, self.cost_weight, E_true, E_hat,
                 self.rtol, self.atol, self.first_step, self.max_step, self.max_steps,
-                self.divergence_threshold, rec_t, rec_x, rec_u, record, _A, _C, _CT, _D, _GAMMA)
+                self.divergence_threshold, rec_t, rec_x, rec_f, rec_u, record, _A, _C, _CT, _D, _GAMMA)
             if status != 3:
                 break
             self._record_capacity *= 4
         trajectory = None
         if record:
-            trajectory = self._trajectory(rec_t[:nrec], rec_x[:nrec], rec_u[:nrec])
+            trajectory = self._trajectory(rec_t[:nrec], rec_x[:nrec], rec_f[:nrec], rec_u[:nrec])
         # The integrand z^T W z is >= 0: a negative total is round-off of an exact zero (E_hat = E).
         return TrialResult(J=max(float(J), 0.0), status=STATUS_NAMES[status], n_steps=int(steps),
                            max_abs_error=max_abs_z, final_error=final_z, trajectory=trajectory)
@@ -458,10 +467,11 @@ class TrialSimulator:
                                   _matrix("E_true", E_true, (m, m)), _matrix("E_hat", E_hat, (m, m)))
         return dx[:n], u, float(q_sq)
 
-    def _trajectory(self, t: np.ndarray, x: np.ndarray, u: np.ndarray) -> Trajectory:
+    def _trajectory(self, t: np.ndarray, x: np.ndarray, f: np.ndarray, u: np.ndarray) -> Trajectory:
         n = self.system.n_states
         xi_ref = np.empty((t.size, n))
         for i, (off, r) in enumerate(zip(self.design.offsets, self.system.relative_degrees)):
             for d in range(r):
                 xi_ref[:, off + d] = self.reference.evaluate(t, d)[:, i]
-        return Trajectory(t=t.copy(), xi=xi_ref + x[:, :n], xi_ref=xi_ref, u=u.copy(), cost=x[:, n].copy())
+        return Trajectory(t=t.copy(), xi=xi_ref + x[:, :n], xi_ref=xi_ref, u=u.copy(), cost=x[:, n].copy(),
+                          z_dot=f[:, :n].copy())

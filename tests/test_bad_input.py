@@ -58,6 +58,8 @@ def test_out_of_box_action_is_clipped_and_reported(env):
     (dict(render_mode="human"), "render_mode must be None or one of"),
     (dict(divergence_penalty=0.0), "divergence_penalty must be a positive finite number"),
     (dict(rtol=0.0), "rtol must be a positive finite number"),
+    (dict(noise_std=-0.1), "noise_std must be a finite number >= 0"),
+    (dict(measurement_rate=0.0), "measurement_rate must be a positive number of Hz"),
 ])
 def test_invalid_configuration_raises(kwargs, message):
     with pytest.raises(ValueError, match=message):

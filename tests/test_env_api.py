@@ -107,3 +107,27 @@ def test_registered_once_and_importable():
     assert "TwoLinkISS-v0" in gym.registry
     assert gym.spec("TwoLinkISS-v0").entry_point == "iac_gym.envs.two_link_iss:TwoLinkISSEnv"
     assert iac_gym.__version__
+
+
+def test_measurement_noise_is_seeded():
+    env = gym.make("TwoLinkISS-v0", noise_std=0.01)
+    a = np.zeros(2, dtype=np.float32)
+    J = {}
+    for seed in (0, 0, 1, 2):
+        env.reset(seed=seed)
+        info = env.step(a)[4]
+        J.setdefault(seed, []).append(info["J"])
+        assert info["J_noiseless"] == pytest.approx(1.252035, rel=1e-5) and "trajectory" not in info
+    assert J[0][0] == J[0][1]  # same seed, same noise
+    assert len({J[0][0], J[1][0], J[2][0]}) == 3  # other seeds, other noise
+    # Noise adds about t_f * std^2 * tr(W) = 2 * 1e-4 * 400 = 0.08 to J on average.
+    assert 0.02 < np.mean([J[0][0], J[1][0], J[2][0]]) - 1.252035 < 0.15
+    # Successive steps after one reset draw fresh noise.
+    env.reset(seed=0)
+    assert env.step(a)[4]["J"] != env.step(a)[4]["J"]
+
+
+def test_sampled_cost_matches_the_integral_without_noise():
+    info = gym.make("TwoLinkISS-v0", noise_std=1e-12).unwrapped.simulate(np.zeros(2))
+    assert info["J"] == pytest.approx(info["J_noiseless"], rel=1e-5)
+    assert "J_noiseless" not in gym.make("TwoLinkISS-v0").unwrapped.simulate(np.zeros(2))

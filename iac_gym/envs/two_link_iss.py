@@ -77,10 +77,17 @@ class TwoLinkISSEnv(gym.Env):
     value. A trial whose state leaves ``|e| <= divergence_threshold`` (or becomes non-finite) stops
     and returns ``-divergence_penalty`` with ``info["diverged"] = True``; rewards are never NaN.
 
+    With ``noise_std > 0`` the cost is computed from noisy measurements: the angle and velocity
+    errors are sampled at ``measurement_rate`` Hz, each sample gets independent Gaussian noise
+    of standard deviation ``noise_std`` (rad, rad/s), and J is the trapezoid sum of the noisy
+    samples' weighted squares (``info["J_noiseless"]`` keeps the exact J). The controller's
+    feedback is unaffected: it uses the true state (the noise models the learner's measurement
+    of performance; noise inside the loop would need a stochastic integrator).
+
     ## Starting State
 
-    Every trial starts at rest, ``q = q' = 0``, on the reference. ``reset`` draws nothing:
-    the environment is deterministic.
+    Every trial starts at rest, ``q = q' = 0``, on the reference. The measurement noise is the
+    only randomness; it comes from ``self.np_random``, seeded by ``reset(seed=...)``.
 
     ## Episode End
 
@@ -119,10 +126,13 @@ class TwoLinkISSEnv(gym.Env):
     - ``divergence_penalty``: cost reported for a diverged trial, default 1e6.
     - ``rtol``, ``atol``, ``max_steps``: integrator tolerances and step budget (see
       ``iac_gym.simulate.TrialSimulator``); defaults 1e-6, 1e-8, 100000.
+    - ``noise_std``: standard deviation of the measurement noise on q (rad) and q' (rad/s)
+      used for the cost; default 0 (exact J). ``measurement_rate``: its sampling rate, Hz,
+      default 1000.
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version (``noise_std`` added, default 0, without changing noiseless results).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -133,7 +143,8 @@ class TwoLinkISSEnv(gym.Env):
                  I1: float = 11.0 / 12.0, I2: float = 5.5 / 12.0, g: float = 9.8, gravity: str = "paper",
                  render_mode: str | None = None, record_trajectory: bool = False,
                  divergence_threshold: float = 1e3, divergence_penalty: float = 1e6,
-                 rtol: float = 1e-6, atol: float = 1e-8, max_steps: int = 100_000):
+                 rtol: float = 1e-6, atol: float = 1e-8, max_steps: int = 100_000,
+                 noise_std: float = 0.0, measurement_rate: float = 1000.0):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         self._true_delta = _pair("true_delta", true_delta)  # plant side only: never handed to the controller
@@ -143,6 +154,10 @@ class TwoLinkISSEnv(gym.Env):
             raise ValueError(f"t_final must be a positive finite number of seconds, got {t_final!r}")
         if not np.isfinite(q_final):
             raise ValueError(f"q_final must be finite, got {q_final!r}")
+        if not np.isfinite(noise_std) or noise_std < 0:
+            raise ValueError(f"noise_std must be a finite number >= 0 (rad, rad/s), got {noise_std!r}")
+        if not np.isfinite(measurement_rate) or measurement_rate <= 0:
+            raise ValueError(f"measurement_rate must be a positive number of Hz, got {measurement_rate!r}")
         if not np.isfinite(divergence_penalty) or divergence_penalty <= 0:
             raise ValueError(f"divergence_penalty must be a positive finite number, got {divergence_penalty!r}")
         self.arm = TwoLinkArm(m1=m1, m2=m2, l1=l1, l2=l2, lc1=lc1, lc2=lc2, I1=I1, I2=I2, g=g, gravity=gravity)
@@ -157,6 +172,7 @@ class TwoLinkISSEnv(gym.Env):
         self.Kp, self.Kd, self.Q1, self.Q2 = Kp, Kd, Q1, Q2
         self.t_final, self.q_final = float(t_final), float(q_final)
         self.divergence_penalty = float(divergence_penalty)
+        self.noise_std, self.measurement_rate = float(noise_std), float(measurement_rate)
         self.record_trajectory = bool(record_trajectory)
         self.render_mode = render_mode
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
@@ -182,8 +198,29 @@ class TwoLinkISSEnv(gym.Env):
         delta_hat, clipped = self._check_action(delta_hat)
         E_hat = np.array([[delta_hat[0], delta_hat[1]], [0.0, 0.0]])
         E_true = np.array([[self._true_delta[0], self._true_delta[1]], [0.0, 0.0]])
-        result = self.simulator.run(E_true, E_hat, record=record)
-        return self._info(result, delta_hat, clipped)
+        noisy = self.noise_std > 0
+        result = self.simulator.run(E_true, E_hat, record=record or noisy)
+        info = self._info(result, delta_hat, clipped)
+        if noisy and not info["diverged"]:
+            info["J_noiseless"] = info["J"]
+            info["J"] = self._measured_cost(result)
+        if not record:
+            info.pop("trajectory", None)
+        return info
+
+    def _measured_cost(self, result: TrialResult) -> float:
+        """J from noisy samples: sum over k of w_k (z(t_k) + nu_k)^T W (z(t_k) + nu_k), nu_k ~ N(0, std^2 I).
+
+        t_k = k / measurement_rate over [0, t_final], trapezoid weights w_k; z between the
+        integrator's steps by cubic Hermite interpolation. Without the noise this sum is within
+        about 1e-5 (relative) of the continuous J at 1000 Hz on the default arm.
+        """
+        n_samples = int(round(self.t_final * self.measurement_rate)) + 1
+        t = np.linspace(0.0, self.t_final, n_samples)
+        z = result.trajectory.errors_at(t) + self.np_random.normal(0.0, self.noise_std, (n_samples, 4))
+        w = np.full(n_samples, t[1] - t[0])
+        w[[0, -1]] *= 0.5
+        return float(np.einsum("k,ki,ij,kj->", w, z, self.simulator.cost_weight, z))
 
     def _check_action(self, action) -> tuple[np.ndarray, bool]:
         try:
