@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -23,6 +22,7 @@ import numpy as np
 import agents
 import iac_gym  # noqa: F401
 from common import machine_line, parse_args
+from external import EXTERNAL, run_external
 
 TRUTH = np.array([0.3, 0.6])
 
@@ -57,36 +57,8 @@ def run_agent(name: str, seed: int, n: int) -> tuple[np.ndarray, float]:
     """Estimates after each trial (n, 2) and the learner's overhead, s."""
     env = TimedEnv(gym.make("TwoLinkISS-v0"))
     t0 = time.perf_counter()
-    if name == "gp_minimize":
-        from skopt import gp_minimize
-
-        costs, xs = [], []
-
-        def objective(x):
-            cost = -env.step(np.array(x))[1]
-            costs.append(cost)
-            xs.append(np.array(x))
-            return cost
-
-        env.reset(seed=seed)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            gp_minimize(objective, [(-1.0, 1.0), (-1.0, 1.0)], n_calls=n, random_state=seed)
-        best = np.minimum.accumulate(costs)
-        estimates = np.array([xs[int(np.argmin(costs[: k + 1]))] for k in range(n)])
-        assert np.all(best == [min(costs[: k + 1]) for k in range(n)])
-    elif name == "bayes_opt":
-        from bayes_opt import BayesianOptimization
-
-        env.reset(seed=seed)
-        opt = BayesianOptimization(f=lambda d1, d2: env.step(np.array([d1, d2]))[1],
-                                   pbounds={"d1": (-1.0, 1.0), "d2": (-1.0, 1.0)}, random_state=seed, verbose=0)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            opt.maximize(init_points=5, n_iter=n - 5)
-        targets = np.array([r["target"] for r in opt.res])
-        params = np.array([[r["params"]["d1"], r["params"]["d2"]] for r in opt.res])
-        estimates = np.array([params[int(np.argmax(targets[: k + 1]))] for k in range(n)])
+    if name in EXTERNAL:
+        estimates = run_external(name, env, n, seed).estimates
     else:
         agent = agents.make(name, env.action_space, seed=seed)
         estimates = agents.run(agent, env, n, seed=seed).estimates

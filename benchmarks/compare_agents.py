@@ -1,0 +1,206 @@
+"""Which learner estimates the model uncertainties best, in how many closed-loop trials?
+
+Runs every learner over several seeds with the same trial budget on the same TwoLinkISS-v0
+configuration, in parallel over (learner, seed) pairs with joblib, and reports per learner the
+median and inter-quartile range over seeds of: trials to reach J <= 1% of J(0) (J(0): the cost
+at D_hat = 0), trials to reach |D_hat - D| <= 0.05, the final estimate error, the best J, the
+cumulative regret sum_k J_k (the minimum of J is 0, at D), and the wall time.
+
+Writes into ``--out``: ``runs/<learner>__seed<k>.csv`` as each run finishes (a rerun with the
+same folder skips finished runs, so an interrupted benchmark loses nothing), ``trials.csv`` (one
+row per trial of every run), ``table.md`` (also printed), ``learning_curves.png`` (median and
+inter-quartile band over seeds, log-scale cost and estimate error) and ``config.json``.
+
+    python benchmarks/compare_agents.py --quick                  # a few minutes on 2 cores
+    python benchmarks/compare_agents.py --out results/full       # 10 seeds x 100 trials
+    python benchmarks/compare_agents.py --agents best mes --seeds 0 1 --budget 50 --noise-std 0.01
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import agents
+import iac_gym  # noqa: F401
+import plots
+from common import machine_line, parse_args
+from external import EXTERNAL, run_external
+
+ALL_AGENTS = ["mes", "gpucb", "best", "random", "ppo", "a2c", "sac", "td3", "gp_minimize"]
+FIELDS = ["agent", "seed", "trial", "action_1", "action_2", "cost", "estimate_1", "estimate_2", "estimate_error",
+          "trial_seconds"]
+
+
+@dataclasses.dataclass
+class Args:
+    out: str = dataclasses.field(default="results/compare", metadata={"help": "output folder (results/ is git-ignored)"})
+    agents: list = dataclasses.field(default_factory=lambda: list(ALL_AGENTS),
+                                     metadata={"help": f"learners: agents.make names or {', '.join(EXTERNAL)}"})
+    seeds: list = dataclasses.field(default_factory=lambda: list(range(10)), metadata={"help": "seeds"})
+    budget: int = dataclasses.field(default=100, metadata={"help": "trials per run"})
+    noise_std: float = dataclasses.field(default=0.0, metadata={"help": "measurement noise (rad, rad/s)"})
+    env_kwargs: str = dataclasses.field(default="{}", metadata={"help": "JSON dict of TwoLinkISS-v0 kwargs"})
+    n_jobs: int = dataclasses.field(default=2, metadata={"help": "parallel workers (joblib); 1 runs in-process"})
+    quick: bool = dataclasses.field(default=False, metadata={"help": "3 seeds x 50 trials: a few minutes"})
+
+
+def env_config(args: Args) -> dict:
+    kwargs = json.loads(args.env_kwargs)
+    if not isinstance(kwargs, dict):
+        raise ValueError(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}")
+    if args.noise_std:
+        kwargs["noise_std"] = args.noise_std
+    return kwargs
+
+
+def run_one(name: str, seed: int, budget: int, env_kwargs: dict, truth: list, path: str) -> str:
+    """One (learner, seed) run; writes its per-trial CSV atomically and returns the path."""
+    import torch
+
+    torch.set_num_threads(1)
+    env = gym.make("iac_gym:TwoLinkISS-v0", **env_kwargs)  # the prefix imports iac_gym in a fresh worker
+    env.unwrapped.simulate(np.zeros(2))  # numba's one-off compilation, outside the timed run
+    if name in EXTERNAL:
+        history = run_external(name, env, budget, seed)
+    else:
+        agent = agents.make(name, env.action_space, seed=seed)
+        history = agents.run(agent, env, budget, seed=seed)
+        agent.close()
+    errors = np.linalg.norm(history.estimates - np.asarray(truth), axis=1)
+    tmp = path + ".tmp"
+    with open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(FIELDS)
+        for k in range(budget):
+            w.writerow([name, seed, k + 1, *history.actions[k], history.costs[k], *history.estimates[k], errors[k],
+                        history.times[k]])
+    os.replace(tmp, path)
+    return path
+
+
+def load_run(path: Path) -> dict:
+    with open(path) as fh:
+        rows = list(csv.DictReader(fh))
+    col = lambda key: np.array([float(r[key]) for r in rows])  # noqa: E731
+    return dict(cost=col("cost"), error=col("estimate_error"), seconds=col("trial_seconds"), rows=rows)
+
+
+def first_trial(mask: np.ndarray) -> float:
+    """1-based trial at which mask first holds; inf if never."""
+    hits = np.flatnonzero(mask)
+    return float(hits[0] + 1) if hits.size else np.inf
+
+
+def summarise(runs: dict, J0: float) -> dict:
+    metrics = {}
+    for name, by_seed in runs.items():
+        per_seed = [dict(to_1pct=first_trial(r["cost"] <= 0.01 * J0), to_005=first_trial(r["error"] <= 0.05),
+                         final_error=r["error"][-1], best_J=r["cost"].min(), regret=r["cost"].sum(),
+                         seconds=r["seconds"].sum()) for r in by_seed.values()]
+        metrics[name] = {k: np.array([s[k] for s in per_seed]) for k in per_seed[0]}
+    return metrics
+
+
+def fmt(values: np.ndarray, style: str) -> str:
+    """median [q25, q75] over seeds; for trial counts also how many seeds got there."""
+    finite = np.isfinite(values)
+    if style == "trials":
+        if not finite.any():
+            return f"never (0/{values.size})"
+        q = np.percentile(values, [50, 25, 75], method="inverted_cdf")  # observed values; never = worst
+        txt = lambda v: "never" if not np.isfinite(v) else f"{v:.0f}"  # noqa: E731
+        return f"{txt(q[0])} [{txt(q[1])}, {txt(q[2])}] ({finite.sum()}/{values.size})"
+    q = np.percentile(values, [50, 25, 75])
+    return f"{q[0]:{style}} [{q[1]:{style}}, {q[2]:{style}}]"
+
+
+def table(metrics: dict, args: Args, n_seeds: int, budget: int, J0: float) -> str:
+    lines = [f"TwoLinkISS-v0 {env_config(args) or '(defaults)'}; {n_seeds} seeds x {budget} trials; "
+             f"J(0) = {J0:.4g}; median [25%, 75%] over seeds; machine: {machine_line()}", "",
+             "| learner | trials to J <= 1% J(0) | trials to error <= 0.05 | final error | best J | "
+             "cumulative regret | wall time [s] |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for name, m in metrics.items():
+        lines.append(f"| {name} | {fmt(m['to_1pct'], 'trials')} | {fmt(m['to_005'], 'trials')} | "
+                     f"{fmt(m['final_error'], '.2e')} | {fmt(m['best_J'], '.2e')} | {fmt(m['regret'], '.3g')} | "
+                     f"{fmt(m['seconds'], '.2f')} |")
+    return "\n".join(lines) + "\n"
+
+
+def learning_curves(runs: dict, path: Path, title: str) -> Path:
+    fig, axes = plots.new_figure(11.0, 4.2, rows=1, cols=2)
+    for name, by_seed in runs.items():
+        for ax, key in zip(axes[0], ("cost", "error")):
+            values = np.maximum(np.stack([r[key] for r in by_seed.values()]), 1e-12)
+            if key == "cost":
+                values = np.minimum.accumulate(values, axis=1)
+            k = np.arange(1, values.shape[1] + 1)
+            q25, q50, q75 = np.percentile(values, [25, 50, 75], axis=0)
+            line, = ax.semilogy(k, q50, lw=1.5, label=name)
+            ax.fill_between(k, q25, q75, color=line.get_color(), alpha=0.2)
+    axes[0, 0].set_ylabel("best J so far [rad^2 s, weighted]")
+    axes[0, 1].set_ylabel("estimate error |D_hat - D| [-]")
+    for ax in axes[0]:
+        ax.set_xlabel("trial")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0, 1].legend(fontsize=8, ncol=2)
+    fig.suptitle(title, fontsize=10)
+    return plots.save(fig, path)
+
+
+def main(args: Args) -> None:
+    from joblib import Parallel, delayed
+    from tqdm.auto import tqdm
+
+    if args.quick:
+        args.seeds, args.budget = list(range(3)), 50
+    seeds, budget = [int(s) for s in args.seeds], int(args.budget)
+    unknown = [a for a in args.agents if a not in EXTERNAL and a.lower() not in agents.names()]
+    if unknown:
+        raise SystemExit(f"unknown learners {unknown}; known: {agents.names() + list(EXTERNAL)}")
+    out = Path(args.out)
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    env_kwargs = env_config(args)
+    config = dict(budget=budget, env_kwargs=env_kwargs)
+    config_path = out / "config.json"
+    if config_path.exists() and json.loads(config_path.read_text()) != config:
+        raise SystemExit(f"{out} holds runs of another configuration ({config_path.read_text()}); "
+                         "use another --out folder")
+    config_path.write_text(json.dumps(config, indent=2))
+    base = gym.make("TwoLinkISS-v0", **env_kwargs).unwrapped
+    truth = base._true_delta.tolist()  # reporting only: the learners never see it
+    J0 = base.simulate(np.zeros(2)).get("J_noiseless", None) or gym.make(
+        "TwoLinkISS-v0", **{**env_kwargs, "noise_std": 0.0}).unwrapped.simulate(np.zeros(2))["J"]
+    pairs = [(a, s) for a in args.agents for s in seeds]
+    todo = [(a, s) for a, s in pairs if not (out / "runs" / f"{a}__seed{s}.csv").exists()]
+    print(f"{len(pairs) - len(todo)} of {len(pairs)} runs already in {out}/runs; running {len(todo)}")
+    t0 = time.perf_counter()
+    jobs = (delayed(run_one)(a, s, budget, env_kwargs, truth, str(out / "runs" / f"{a}__seed{s}.csv"))
+            for a, s in todo)
+    results = Parallel(n_jobs=args.n_jobs, return_as="generator_unordered")(jobs) if todo else []
+    for _ in tqdm(results, total=len(todo), desc="runs"):
+        pass
+    runs = {a: {s: load_run(out / "runs" / f"{a}__seed{s}.csv") for s in seeds} for a in args.agents}
+    with open(out / "trials.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, FIELDS)
+        w.writeheader()
+        for by_seed in runs.values():
+            for r in by_seed.values():
+                w.writerows(r["rows"])
+    text = table(summarise(runs, J0), args, len(seeds), budget, J0)
+    (out / "table.md").write_text(text)
+    learning_curves(runs, out / "learning_curves.png",
+                    f"TwoLinkISS-v0, {len(seeds)} seeds, median and inter-quartile band")
+    print(text)
+    print(f"{len(todo)} runs in {time.perf_counter() - t0:.0f} s; results in {out}/")
+
+
+if __name__ == "__main__":
+    main(parse_args(Args, __doc__.splitlines()[0]))

@@ -1,0 +1,146 @@
+"""Reproduce the paper's two experiments on TwoLinkISS-v0: MES and GP-UCB with the paper's settings.
+
+For each learner it writes, into ``--out``, the paper's figures as PNG files (cost over learning
+iterations; D_hat1 and D_hat2 over iterations with the true values marked; q1 against q1_ref and
+q1_dot against q1_dot_ref before learning, D_hat = 0, and with the learned estimate), and a
+summary (``summary.md``, ``summary.json``): final estimates and errors, J before and after,
+iterations to reach 5% and 1% of the initial cost, and, claim by claim, whether the paper's
+qualitative findings hold.
+
+    python benchmarks/reproduce_paper.py --out results/paper        # about 15 s
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import agents
+import iac_gym  # noqa: F401
+import plots
+from common import machine_line, parse_args
+
+
+@dataclasses.dataclass
+class Args:
+    out: str = dataclasses.field(default="results/paper", metadata={"help": "output folder"})
+    mes_iterations: int = dataclasses.field(default=300, metadata={"help": "MES learning iterations"})
+    gpucb_iterations: int = dataclasses.field(default=60, metadata={"help": "GP-UCB learning iterations"})
+    noise_std: float = dataclasses.field(default=0.0, metadata={"help": "measurement noise on q, q_dot (rad, rad/s)"})
+    seed: int = dataclasses.field(default=0, metadata={"help": "seed of env.reset (the measurement noise)"})
+
+
+def first_at_or_below(values: np.ndarray, level: float) -> int | None:
+    """First index with value <= level, or None."""
+    hits = np.flatnonzero(values <= level)
+    return int(hits[0]) if hits.size else None
+
+
+def settling_iteration(series: np.ndarray, target: float, tol: float) -> int | None:
+    """First iteration after which |series - target| <= tol for good, or None."""
+    outside = np.flatnonzero(np.abs(series - target) > tol)
+    if outside.size == 0:
+        return 0
+    k = int(outside[-1]) + 1
+    return k if k < len(series) else None
+
+
+def run_learner(name: str, agent, env, n: int, seed: int, truth: np.ndarray, out: Path) -> dict:
+    history = agents.run(agent, env, n, seed=seed, progress=True)
+    base = env.unwrapped
+    before = base.simulate(np.zeros(2), record=True)
+    after = base.simulate(history.estimates[-1], record=True)
+    J0 = before.get("J_noiseless", before["J"])
+    J1 = after.get("J_noiseless", after["J"])
+    label = {"mes": "MES", "gpucb": "GP-UCB"}[name]
+    files = [
+        plots.cost_curve(history.costs, f"{label}: cost over learning iterations", out / f"{name}_cost.png"),
+        plots.estimate_curves(history.estimates, truth, f"{label}: estimates over learning iterations",
+                              out / f"{name}_estimates.png", actions=history.actions if name == "mes" else None),
+        plots.tracking(before["trajectory"], after["trajectory"],
+                       ("before learning (D_hat = 0)", f"after learning (D_hat = {np.round(history.estimates[-1], 3)})"),
+                       f"{label}: obtained vs desired first-joint trajectory", out / f"{name}_tracking.png"),
+    ]
+    return {
+        "iterations": n,
+        "final_estimate": history.estimates[-1].tolist(),
+        "estimate_error": float(np.linalg.norm(history.estimates[-1] - truth)),
+        "estimate_error_per_parameter": np.abs(history.estimates[-1] - truth).tolist(),
+        "J_before": J0,
+        "J_after": J1,
+        "iterations_to_5pct": first_at_or_below(history.costs, 0.05 * history.costs[0]),
+        "iterations_to_1pct": first_at_or_below(history.costs, 0.01 * history.costs[0]),
+        "max_abs_e1_before": float(before["max_abs_e"][0]),
+        "max_abs_e1_after": float(after["max_abs_e"][0]),
+        "settling_iteration_within_0.05": [settling_iteration(history.estimates[:, i], truth[i], 0.05)
+                                           for i in range(2)],
+        "late_dither_peak_to_peak": np.ptp(history.actions[-50:], axis=0).tolist(),
+        "figures": [f.name for f in files],
+        "_history": history,
+    }
+
+
+def claims(results: dict, mes_a: np.ndarray) -> list[dict]:
+    mes, gp = results["mes"], results["gpucb"]
+    s1, s2 = mes["settling_iteration_within_0.05"]
+    out = [
+        dict(claim="MES: D_hat1 converges faster than D_hat2",
+             holds=s1 is not None and (s2 is None or s1 < s2),
+             evidence=f"settles within 0.05 of the truth at iteration {s1} (D_hat1) and {s2} (D_hat2)"),
+        dict(claim="MES keeps a permanent dither oscillation",
+             holds=bool(np.all(np.array(mes["late_dither_peak_to_peak"]) >= mes_a)),
+             evidence=f"peak-to-peak of the applied estimates over the last 50 iterations "
+                      f"{np.round(mes['late_dither_peak_to_peak'], 3).tolist()} (dither amplitudes a = {mes_a.tolist()})"),
+        dict(claim="GP-UCB estimates the uncertainties well (no permanent dither)",
+             holds=gp["estimate_error"] <= 0.05,
+             evidence=f"final error {gp['estimate_error']:.3g} vs MES {mes['estimate_error']:.3g}; "
+                      f"GP-UCB's estimate is its posterior-mean minimiser, without dither"),
+    ]
+    for name, r in results.items():
+        out.append(dict(claim=f"{name.upper()}: tracking is recovered after learning",
+                        holds=r["J_after"] <= 0.01 * r["J_before"] and r["max_abs_e1_after"] <= 0.1 * r["max_abs_e1_before"],
+                        evidence=f"J {r['J_before']:.3g} -> {r['J_after']:.3g}; max |e1| "
+                                 f"{r['max_abs_e1_before']:.3g} -> {r['max_abs_e1_after']:.3g} rad"))
+    return out
+
+
+def markdown(results: dict, claim_list: list[dict], args: Args) -> str:
+    lines = [f"# Paper reproduction (TwoLinkISS-v0, noise_std = {args.noise_std})", "",
+             f"machine: {machine_line()}", "",
+             "| learner | iterations | final estimate | error | J before | J after | to 5% of J(0) | to 1% of J(0) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for name, r in results.items():
+        est = ", ".join(f"{v:.4f}" for v in r["final_estimate"])
+        lines.append(f"| {name} | {r['iterations']} | ({est}) | {r['estimate_error']:.2e} | {r['J_before']:.3g} | "
+                     f"{r['J_after']:.3g} | {r['iterations_to_5pct']} | {r['iterations_to_1pct']} |")
+    lines += ["", "| paper's finding | holds | evidence |", "| --- | --- | --- |"]
+    lines += [f"| {c['claim']} | {'yes' if c['holds'] else 'NO'} | {c['evidence']} |" for c in claim_list]
+    return "\n".join(lines) + "\n"
+
+
+def main(args: Args) -> None:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    env = gym.make("TwoLinkISS-v0", noise_std=args.noise_std)
+    truth = np.array(env.unwrapped._true_delta)  # reporting only
+    mes = agents.MES(env.action_space)  # the paper's a, omega, t_f, x(0) = 0
+    results = {"mes": run_learner("mes", mes, env, args.mes_iterations, args.seed, truth, out),
+               "gpucb": run_learner("gpucb", agents.GPUCB(env.action_space), env, args.gpucb_iterations,
+                                    args.seed, truth, out)}
+    claim_list = claims(results, np.asarray(mes.a, dtype=float))
+    for r in results.values():
+        r.pop("_history")
+    (out / "summary.json").write_text(json.dumps(dict(results=results, claims=claim_list,
+                                                      args=dataclasses.asdict(args)), indent=2))
+    text = markdown(results, claim_list, args)
+    (out / "summary.md").write_text(text)
+    print(text)
+    print(f"figures and summary in {out}/")
+
+
+if __name__ == "__main__":
+    main(parse_args(Args, __doc__.splitlines()[0]))
