@@ -223,6 +223,9 @@ def _compile_trial(affine_terms):
             jacobian(t, y, params, dref, rdeg, offs, K, P, W, E_true, E_hat, jac, ft, xi, yd, b, A, Qv, tp,
                      q0, dQ, dQt)
             while True:
+                if h < 1e-12 * t_final:  # rejected down to nothing: the solution is blowing up
+                    status = 1
+                    break
                 last = False
                 if h >= t_final - t:
                     h = t_final - t
@@ -269,6 +272,8 @@ def _compile_trial(affine_terms):
                     h = min(max_step, h * min(6.0, max(0.2, fac)))
                     break
                 h = h * max(0.2, fac)
+            if status != 0:
+                break
             steps += 1
             rhs(t, y, params, dref, rdeg, offs, K, P, W, E_true, E_hat, f0, xi, yd, b, A, Qv, vs, u, work, piv, tp)
         return status, steps, nrec

@@ -90,3 +90,23 @@ def test_iss_inequality_holds_for_second_system():
     for t, z in zip(res.trajectory.t, res.trajectory.z):
         dz, _, _ = sim.error_derivative(t, z, E_TRUE, E_hat)
         assert 2 * z @ P @ dz <= -z @ z + 0.5 * e_sq + 1e-12
+
+
+@numba.njit
+def cliff_affine_terms(xi, t, p, b, A, Q):
+    b[0] = 0.0
+    A[0, 0] = 1.0
+    Q[0] = math.sqrt(1.0 - xi[0] * xi[0])  # NaN beyond |y| = 1: the model has no solution there
+
+
+class Cliff(ControlAffineSystem):
+    relative_degrees = (1,)
+    affine_terms = cliff_affine_terms
+    params = np.zeros(1)
+
+
+def test_a_model_without_solution_ends_as_diverged_instead_of_hanging():
+    """The reference leaves the model's domain at t = 0.5 s: steps are rejected down to nothing."""
+    sim = TrialSimulator(Cliff(), ISSDesign((1,), [(2.0,)]), PolynomialReference([[0.0, 2.0]]), np.eye(1), 1.0)
+    res = sim.run(np.array([[0.5]]), np.zeros((1, 1)))
+    assert res.status == "diverged" and res.n_steps < 1000
