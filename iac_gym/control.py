@@ -131,6 +131,13 @@ def iss_control(z, v_s, b, A, Qv, E_hat, P, offsets, rdeg, u, work, piv):
         for j in range(m):
             eq += E_hat[i, j] * Qv[j]
         u[i] = v_s[i] - b[i] - bpz * q_sq - eq
+    if m == 2:  # closed form: the common case (two outputs), a third of the cost of the LU below
+        r0, r1 = u[0], u[1]
+        inv_det = 1.0 / (A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0])
+        u[0] = (A[1, 1] * r0 - A[0, 1] * r1) * inv_det
+        u[1] = (A[0, 0] * r1 - A[1, 0] * r0) * inv_det
+        return q_sq
+    for i in range(m):
         for j in range(m):
             work[i, j] = A[i, j]
     lu_factor(work, piv)

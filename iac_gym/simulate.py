@@ -181,9 +181,20 @@ def _compile_trial(affine_terms):
     # The integrator allocates nothing and runs without reference counting (_nrt=False): with
     # it, the atomic increments and decrements on the many small arrays cost about 40% of a trial.
     @numba.njit(_nrt=False)
-    def integrate(y, t_final, params, dref, rdeg, offs, K, P, W, E_true, E_hat, rtol, atol, h0,
-                  max_step, max_steps, z_limit, rec_t, rec_x, rec_f, rec_u, record, TA, TC, TCT, TD, gam,
-                  f0, ft, fp, ys, yn, jac, Wm, wpiv, ks, xi, yd, b, A, Qv, vs, u, work, piv, tp, max_abs_z, q0, dQ, dQt):
+    def integrate(y, opts, iopts, params, dref, rdeg, offs, K, P, W, E_true, E_hat, rec_t, rec_x, rec_f, rec_u,
+                  TA, TC, TCT, TD, f0, ft, fp, ys, yn, yo, fo, jac, Wm, wpiv, ks, xi, yd, b, A, Qv, vs, u, work, piv,
+                  tp, max_abs_z, q0, dQ, dQt):
+        """Integrate [z, J] from y; returns (status, steps, records, measured J).
+
+        opts = [t_final, rtol, atol, first_step, max_step, z_limit, gamma, noise_std, sample_dt];
+        iopts = [max_steps, record, n_samples, noise_seed]. With noise_std > 0 the errors are
+        sampled every sample_dt (cubic Hermite between steps), each sample gets N(0, noise_std^2)
+        noise from numba's generator seeded with noise_seed, and the trapezoid sum of the noisy
+        samples' z^T W z is returned as the measured J (else 0).
+        """
+        t_final, rtol, atol, h0, max_step, z_limit, gam, noise_std, sample_dt = (
+            opts[0], opts[1], opts[2], opts[3], opts[4], opts[5], opts[6], opts[7], opts[8])
+        max_steps, record, n_samples = iopts[0], iopts[1] != 0, iopts[2]
         n = xi.shape[0]
         N = n + 1
         S = TCT.shape[0]
@@ -192,8 +203,40 @@ def _compile_trial(affine_terms):
         steps = 0
         status = 0
         nrec = 0
+        J_meas = 0.0
+        k_sample = 0
+        if noise_std > 0:
+            np.random.seed(iopts[3])
         rhs(t, y, params, dref, rdeg, offs, K, P, W, E_true, E_hat, f0, xi, yd, b, A, Qv, vs, u, work, piv, tp)
+        for i in range(N):
+            yo[i] = y[i]
+            fo[i] = f0[i]
+        t_old = 0.0
         while True:
+            if noise_std > 0:
+                # Samples in (t_old, t] (and t = 0 itself), interpolated on the last step.
+                while k_sample < n_samples:
+                    tk = t_final if k_sample == n_samples - 1 else k_sample * sample_dt
+                    if tk > t:
+                        break
+                    hs = t - t_old
+                    sk = (tk - t_old) / hs if hs > 0 else 0.0
+                    h00 = (1.0 + 2.0 * sk) * (1.0 - sk) ** 2
+                    h10 = sk * (1.0 - sk) ** 2
+                    h01 = sk * sk * (3.0 - 2.0 * sk)
+                    h11 = sk * sk * (sk - 1.0)
+                    for i in range(n):
+                        ys[i] = (h00 * yo[i] + h10 * hs * fo[i] + h01 * y[i] + h11 * hs * f0[i]
+                                 + noise_std * np.random.standard_normal())
+                    c = 0.0
+                    for i in range(n):
+                        acc = 0.0
+                        for j in range(n):
+                            acc += W[i, j] * ys[j]
+                        c += ys[i] * acc
+                    wk = 0.5 * sample_dt if k_sample == 0 or k_sample == n_samples - 1 else sample_dt
+                    J_meas += wk * c
+                    k_sample += 1
             bad = not np.isfinite(y[n])
             for j in range(n):
                 a = abs(y[j])
@@ -266,8 +309,11 @@ def _compile_trial(affine_terms):
                     err = 1e10
                 fac = 0.9 / np.sqrt(np.sqrt(max(err, 1e-10)))  # err ** (-1/4): order-3 estimate
                 if err <= 1.0:
+                    t_old = t
                     t = t_final if last else t + h
                     for i in range(N):
+                        yo[i] = y[i]
+                        fo[i] = f0[i]
                         y[i] = yn[i]
                     h = min(max_step, h * min(6.0, max(0.2, fac)))
                     break
@@ -276,45 +322,44 @@ def _compile_trial(affine_terms):
                 break
             steps += 1
             rhs(t, y, params, dref, rdeg, offs, K, P, W, E_true, E_hat, f0, xi, yd, b, A, Qv, vs, u, work, piv, tp)
-        return status, steps, nrec
+        return status, steps, nrec, J_meas
 
     @numba.njit
-    def trial(x0, t_final, params, dref, rdeg, offs, K, P, W, E_true, E_hat, rtol, atol, h0,
-              max_step, max_steps, z_limit, rec_t, rec_x, rec_f, rec_u, record, TA, TC, TCT, TD, gam):
+    def trial(x0, opts, iopts, params, dref, rdeg, offs, K, P, W, E_true, E_hat, rec_t, rec_x, rec_f, rec_u,
+              TA, TC, TCT, TD, max_abs_z):
+        """Allocate the scratch and integrate one trial; returns (J, status, steps, final z, records, J_meas)."""
         n = x0.shape[0]
         m = rdeg.shape[0]
         N = n + 1
         S = TCT.shape[0]
         y = np.zeros(N)
         y[:n] = x0
-        f0 = np.empty(N)
-        ft = np.empty(N)
-        fp = np.empty(N)
-        ys = np.empty(N)
-        yn = np.empty(N)
-        jac = np.empty((N, N))
-        Wm = np.empty((N, N))
-        wpiv = np.empty(N, dtype=np.int64)
-        ks = np.empty((S, N))
-        xi = np.empty(n)
-        yd = np.empty((m, dref.shape[1]))
-        b = np.empty(m)
-        A = np.empty((m, m))
-        Qv = np.empty(m)
-        vs = np.empty(m)
-        u = np.empty(m)
-        work = np.empty((m, m))
-        piv = np.empty(m, dtype=np.int64)
-        tp = np.empty(dref.shape[2])
-        max_abs_z = np.zeros(n)
-        q0 = np.empty(m)
-        dQ = np.empty((m, n))
-        dQt = np.empty(m)
-        status, steps, nrec = integrate(
-            y, t_final, params, dref, rdeg, offs, K, P, W, E_true, E_hat, rtol, atol, h0, max_step, max_steps,
-            z_limit, rec_t, rec_x, rec_f, rec_u, record, TA, TC, TCT, TD, gam,
-            f0, ft, fp, ys, yn, jac, Wm, wpiv, ks, xi, yd, b, A, Qv, vs, u, work, piv, tp, max_abs_z, q0, dQ, dQt)
-        return y[n], status, steps, max_abs_z, y[:n].copy(), nrec
+        status, steps, nrec, J_meas = integrate(
+            y, opts, iopts, params, dref, rdeg, offs, K, P, W, E_true, E_hat, rec_t, rec_x, rec_f, rec_u,
+            TA, TC, TCT, TD, np.empty(N), np.empty(N), np.empty(N), np.empty(N), np.empty(N), np.empty(N),
+            np.empty(N), np.empty((N, N)), np.empty((N, N)), np.empty(N, dtype=np.int64), np.empty((S, N)),
+            np.empty(n), np.empty((m, dref.shape[1])), np.empty(m), np.empty((m, m)), np.empty(m), np.empty(m),
+            np.empty(m), np.empty((m, m)), np.empty(m, dtype=np.int64), np.empty(dref.shape[2]), max_abs_z,
+            np.empty(m), np.empty((m, n)), np.empty(m))
+        return y[n], status, steps, y[:n].copy(), nrec, J_meas
+
+    @numba.njit(parallel=True)
+    def trial_batch(x0, opts, iopts, seeds, params, dref, rdeg, offs, K, P, W, E_true, E_hats, TA, TC, TCT, TD,
+                    J, J_meas, status, steps, max_abs_z, final_z):
+        """``trial`` for every E_hats[k] (and noise seed seeds[k]), in parallel over k; no records."""
+        n = x0.shape[0]
+        m = rdeg.shape[0]
+        for k in numba.prange(E_hats.shape[0]):
+            io = iopts.copy()
+            io[3] = seeds[k]
+            Jk, sk, nk, zk, _, Jm = trial(x0, opts, io, params, dref, rdeg, offs, K, P, W, E_true, E_hats[k],
+                                          np.empty(0), np.empty((0, n + 1)), np.empty((0, n + 1)),
+                                          np.empty((0, m)), TA, TC, TCT, TD, max_abs_z[k])
+            J[k] = Jk
+            J_meas[k] = Jm
+            status[k] = sk
+            steps[k] = nk
+            final_z[k, :] = zk
 
     @numba.njit
     def field(t, x, params, dref, rdeg, offs, K, P, W, E_true, E_hat):
@@ -327,7 +372,7 @@ def _compile_trial(affine_terms):
                    np.empty((m, m)), np.empty(m, dtype=np.int64), np.empty(dref.shape[2]))
         return dx, u, q_sq
 
-    return trial, field
+    return trial, trial_batch, field
 
 
 @dataclass
@@ -346,12 +391,6 @@ class Trajectory:
     cost: np.ndarray
     z_dot: np.ndarray
 
-    def errors_at(self, t: np.ndarray) -> np.ndarray:
-        """z at times ``t`` (K,), (K, n): cubic Hermite interpolation between the steps (O(h^4))."""
-        from scipy.interpolate import CubicHermiteSpline
-
-        return CubicHermiteSpline(self.t, self.z, self.z_dot)(np.asarray(t, dtype=np.float64))
-
     @property
     def z(self) -> np.ndarray:
         """Tracking errors xi - xi_ref, (T, n)."""
@@ -366,6 +405,7 @@ class TrialResult:
         J: the cost (eq. cost). status: "ok", "diverged" or "max_steps".
         n_steps: integrator steps taken. max_abs_error, final_error: (n,) over z.
         trajectory: the time series when requested, else None.
+        J_measured: the cost from noisy samples when noise was requested, else None.
     """
 
     J: float
@@ -374,6 +414,26 @@ class TrialResult:
     max_abs_error: np.ndarray
     final_error: np.ndarray
     trajectory: Trajectory | None = None
+    J_measured: float | None = None
+
+
+@dataclass
+class BatchResult:
+    """Outcome of B trials: the fields of ``TrialResult`` stacked along a first axis of size B."""
+
+    J: np.ndarray
+    status: np.ndarray
+    n_steps: np.ndarray
+    max_abs_error: np.ndarray
+    final_error: np.ndarray
+    J_measured: np.ndarray | None = None
+
+
+def _seed(value) -> int:
+    seed = int(value)
+    if not 0 <= seed < 2**32:
+        raise ValueError(f"noise seeds must be integers in [0, 2^32), got {value!r}")
+    return seed
 
 
 def _matrix(name: str, value, shape: tuple[int, int]) -> np.ndarray:
@@ -431,23 +491,45 @@ class TrialSimulator:
         self.max_steps, self.divergence_threshold = int(max_steps), float(divergence_threshold)
         self._rdeg = np.asarray(system.relative_degrees, dtype=np.int64)
         self._dref = reference.derivative_table(int(self._rdeg.max()))
-        self._trial, self._field = _compile_trial(type(system).affine_terms)
+        self._trial, self._trial_batch, self._field = _compile_trial(type(system).affine_terms)
         self._record_capacity = 1024
 
-    def run(self, E_true: np.ndarray, E_hat: np.ndarray, record: bool = False) -> TrialResult:
-        """One trial with the plant's true ``E_true`` and the controller's ``E_hat`` (both m x m)."""
+    def _options(self, noise_std: float, sample_rate: float) -> tuple[np.ndarray, np.ndarray]:
+        if not np.isfinite(noise_std) or noise_std < 0:
+            raise ValueError(f"noise_std must be a finite number >= 0, got {noise_std!r}")
+        if not np.isfinite(sample_rate) or sample_rate <= 0:
+            raise ValueError(f"sample_rate must be a positive number of Hz, got {sample_rate!r}")
+        n_samples = int(round(self.t_final * sample_rate)) + 1
+        opts = np.array([self.t_final, self.rtol, self.atol, self.first_step, self.max_step,
+                         self.divergence_threshold, _GAMMA, noise_std, self.t_final / (n_samples - 1)])
+        iopts = np.array([self.max_steps, 0, n_samples, 0], dtype=np.int64)
+        return opts, iopts
+
+    def _constants(self):
+        d = self.design
+        return (self.system.params, self._dref, self._rdeg, d.offsets, d.gains_flat, d.P, self.cost_weight)
+
+    def run(self, E_true: np.ndarray, E_hat: np.ndarray, record: bool = False, noise_std: float = 0.0,
+            sample_rate: float = 1000.0, noise_seed: int = 0) -> TrialResult:
+        """One trial with the plant's true ``E_true`` and the controller's ``E_hat`` (both m x m).
+
+        With ``noise_std > 0`` the result's ``J_measured`` is the cost computed from the errors
+        sampled at ``sample_rate`` Hz with independent N(0, noise_std^2) noise on every sample
+        (seeded by ``noise_seed``, 0 <= seed < 2^32); ``J`` stays the exact cost.
+        """
         m, n = self.system.n_outputs, self.system.n_states
         E_true = _matrix("E_true", E_true, (m, m))
         E_hat = _matrix("E_hat", E_hat, (m, m))
+        opts, iopts = self._options(noise_std, sample_rate)
+        iopts[1], iopts[3] = int(record), _seed(noise_seed)
         while True:
             cap = self._record_capacity if record else 0
             rec_t, rec_x, rec_f = np.empty(cap), np.empty((cap, n + 1)), np.empty((cap, n + 1))
             rec_u = np.empty((cap, m))
-            J, status, steps, max_abs_z, final_z, nrec = self._trial(
-                self.xi0, self.t_final, self.system.params, self._dref, self._rdeg, self.design.offsets,
-                self.design.gains_flat, self.design.P, self.cost_weight, E_true, E_hat,
-                self.rtol, self.atol, self.first_step, self.max_step, self.max_steps,
-                self.divergence_threshold, rec_t, rec_x, rec_f, rec_u, record, _A, _C, _CT, _D, _GAMMA)
+            max_abs_z = np.zeros(n)
+            J, status, steps, final_z, nrec, J_meas = self._trial(
+                self.xi0, opts, iopts, *self._constants(), E_true, E_hat, rec_t, rec_x, rec_f, rec_u,
+                _A, _C, _CT, _D, max_abs_z)
             if status != 3:
                 break
             self._record_capacity *= 4
@@ -456,7 +538,36 @@ class TrialSimulator:
             trajectory = self._trajectory(rec_t[:nrec], rec_x[:nrec], rec_f[:nrec], rec_u[:nrec])
         # The integrand z^T W z is >= 0: a negative total is round-off of an exact zero (E_hat = E).
         return TrialResult(J=max(float(J), 0.0), status=STATUS_NAMES[status], n_steps=int(steps),
-                           max_abs_error=max_abs_z, final_error=final_z, trajectory=trajectory)
+                           max_abs_error=max_abs_z, final_error=final_z, trajectory=trajectory,
+                           J_measured=float(J_meas) if noise_std > 0 else None)
+
+    def run_batch(self, E_true: np.ndarray, E_hats: np.ndarray, noise_std: float = 0.0,
+                  sample_rate: float = 1000.0, noise_seeds=None) -> BatchResult:
+        """``run`` for a batch of estimates ``E_hats`` (B, m, m) in one compiled pass over all cores.
+
+        Each trial is exactly the one ``run`` computes for the same estimate and noise seed
+        (``noise_seeds``, shape (B,)); memory is O(B) (no time series).
+        """
+        m, n = self.system.n_outputs, self.system.n_states
+        E_true = _matrix("E_true", E_true, (m, m))
+        E_hats = np.ascontiguousarray(E_hats, dtype=np.float64)
+        if E_hats.ndim != 3 or E_hats.shape[1:] != (m, m):
+            raise ValueError(f"E_hats must have shape (B, {m}, {m}), got {E_hats.shape}")
+        if not np.all(np.isfinite(E_hats)):
+            bad = np.flatnonzero(~np.all(np.isfinite(E_hats.reshape(len(E_hats), -1)), axis=1))
+            raise ValueError(f"E_hats must be finite; trials {bad.tolist()} are not")
+        B = E_hats.shape[0]
+        seeds = np.zeros(B, dtype=np.int64) if noise_seeds is None else np.array(
+            [_seed(s) for s in np.asarray(noise_seeds).reshape(B)], dtype=np.int64)
+        opts, iopts = self._options(noise_std, sample_rate)
+        J, J_meas = np.empty(B), np.empty(B)
+        status, steps = np.empty(B, dtype=np.int64), np.empty(B, dtype=np.int64)
+        max_abs_z, final_z = np.zeros((B, n)), np.empty((B, n))
+        self._trial_batch(self.xi0, opts, iopts, seeds, *self._constants(), E_true, E_hats, _A, _C, _CT, _D,
+                          J, J_meas, status, steps, max_abs_z, final_z)
+        return BatchResult(J=np.maximum(J, 0.0), status=np.array(STATUS_NAMES)[status], n_steps=steps,
+                           max_abs_error=max_abs_z, final_error=final_z,
+                           J_measured=J_meas if noise_std > 0 else None)
 
     def error_derivative(self, t: float, z: np.ndarray, E_true: np.ndarray, E_hat: np.ndarray):
         """The closed loop's vector field at one point, for inspection and tests (not the hot path).

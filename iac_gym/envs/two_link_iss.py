@@ -78,9 +78,11 @@ class TwoLinkISSEnv(gym.Env):
     and returns ``-divergence_penalty`` with ``info["diverged"] = True``; rewards are never NaN.
 
     With ``noise_std > 0`` the cost is computed from noisy measurements: the angle and velocity
-    errors are sampled at ``measurement_rate`` Hz, each sample gets independent Gaussian noise
-    of standard deviation ``noise_std`` (rad, rad/s), and J is the trapezoid sum of the noisy
-    samples' weighted squares (``info["J_noiseless"]`` keeps the exact J). The controller's
+    errors are sampled at ``measurement_rate`` Hz (cubic Hermite interpolation between the
+    integrator's steps), each sample gets independent Gaussian noise of standard deviation
+    ``noise_std`` (rad, rad/s), and J is the trapezoid sum of the noisy samples' weighted
+    squares (``info["J_noiseless"]`` keeps the exact J). Each step draws the trial's noise seed
+    from ``self.np_random``. The controller's
     feedback is unaffected: it uses the true state (the noise models the learner's measurement
     of performance; noise inside the loop would need a stochastic integrator).
 
@@ -198,29 +200,10 @@ class TwoLinkISSEnv(gym.Env):
         delta_hat, clipped = self._check_action(delta_hat)
         E_hat = np.array([[delta_hat[0], delta_hat[1]], [0.0, 0.0]])
         E_true = np.array([[self._true_delta[0], self._true_delta[1]], [0.0, 0.0]])
-        noisy = self.noise_std > 0
-        result = self.simulator.run(E_true, E_hat, record=record or noisy)
-        info = self._info(result, delta_hat, clipped)
-        if noisy and not info["diverged"]:
-            info["J_noiseless"] = info["J"]
-            info["J"] = self._measured_cost(result)
-        if not record:
-            info.pop("trajectory", None)
-        return info
-
-    def _measured_cost(self, result: TrialResult) -> float:
-        """J from noisy samples: sum over k of w_k (z(t_k) + nu_k)^T W (z(t_k) + nu_k), nu_k ~ N(0, std^2 I).
-
-        t_k = k / measurement_rate over [0, t_final], trapezoid weights w_k; z between the
-        integrator's steps by cubic Hermite interpolation. Without the noise this sum is within
-        about 1e-5 (relative) of the continuous J at 1000 Hz on the default arm.
-        """
-        n_samples = int(round(self.t_final * self.measurement_rate)) + 1
-        t = np.linspace(0.0, self.t_final, n_samples)
-        z = result.trajectory.errors_at(t) + self.np_random.normal(0.0, self.noise_std, (n_samples, 4))
-        w = np.full(n_samples, t[1] - t[0])
-        w[[0, -1]] *= 0.5
-        return float(np.einsum("k,ki,ij,kj->", w, z, self.simulator.cost_weight, z))
+        noise_seed = int(self.np_random.integers(2**32)) if self.noise_std > 0 else 0
+        result = self.simulator.run(E_true, E_hat, record=record, noise_std=self.noise_std,
+                                    sample_rate=self.measurement_rate, noise_seed=noise_seed)
+        return self._info(result, delta_hat, clipped)
 
     def _check_action(self, action) -> tuple[np.ndarray, bool]:
         try:
@@ -236,8 +219,9 @@ class TwoLinkISSEnv(gym.Env):
 
     def _info(self, result: TrialResult, delta_hat: np.ndarray, clipped: bool) -> dict[str, Any]:
         diverged = result.status != "ok"
+        J = result.J if result.J_measured is None else result.J_measured
         info: dict[str, Any] = {
-            "J": self.divergence_penalty if diverged else result.J,
+            "J": self.divergence_penalty if diverged else J,
             "delta_hat": delta_hat,
             "clipped": clipped,
             "diverged": diverged,
@@ -248,6 +232,8 @@ class TwoLinkISSEnv(gym.Env):
             "final_e_dot": result.final_error[1::2].copy(),
             "n_steps": result.n_steps,
         }
+        if result.J_measured is not None and not diverged:
+            info["J_noiseless"] = result.J
         if result.trajectory is not None:
             tr = result.trajectory
             info["trajectory"] = {
