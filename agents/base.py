@@ -25,7 +25,8 @@ class Agent:
     ``estimate`` is the current best estimate of the unknown parameters (float64).
 
     Subclasses implement ``_ask() -> np.ndarray`` (float64, any value: it is clipped to the box)
-    and ``_tell(action, reward)`` with the validated float64 action and float reward; they set
+    and ``_tell(action, reward)`` with the validated float64 action and float reward, and, for a
+    batch rule, ``_ask_batch(n)`` (and ``_tell_batch`` if telling row by row is not right); they set
     up their learned state (names ending in ``_``) in ``_setup()``, called on the first ``ask``,
     so that constructors only store their arguments (scikit-learn's convention).
     """
@@ -35,34 +36,54 @@ class Agent:
         self.seed = seed
 
     # -- the public contract ------------------------------------------------------------------
-    def ask(self) -> np.ndarray:
-        """The next action (estimate) to try: an array of the action space's shape and dtype."""
+    def ask(self, n: int | None = None) -> np.ndarray:
+        """The next action(s) to try, in the action space's dtype.
+
+        ``ask()`` returns one action (d,); ``ask(n)`` a batch (n, d) of distinct actions for n
+        trials run together (learners with a batch rule only: GPUCB, RandomSearch, SB3Agent).
+        """
         self._ensure_setup()
         if self.pending_:
             raise RuntimeError("ask() called twice without tell(): report the previous action's reward first")
         box = self.action_space
-        action = np.clip(np.asarray(self._ask(), dtype=np.float64), box.low, box.high).astype(box.dtype)
-        self.pending_.append(action.copy())
-        return action
+        if n is None:
+            actions = np.asarray(self._ask(), dtype=np.float64)[None, :]
+        else:
+            if int(n) != n or n < 1:
+                raise ValueError(f"ask(n) needs a positive integer n, got {n!r}")
+            actions = np.asarray(self._ask_batch(int(n)), dtype=np.float64).reshape(int(n), -1)
+        actions = np.clip(actions, box.low, box.high).astype(box.dtype)
+        self.pending_.extend(a.copy() for a in actions)
+        return actions[0] if n is None else actions
 
     def tell(self, action, reward) -> None:
-        """Report the reward (``-J``) obtained for an action returned by ``ask()``."""
+        """Report the reward(s) (``-J``) for the action(s) returned by the last ``ask``.
+
+        A batch from ``ask(n)`` is told at once: ``tell(actions (n, d), rewards (n,))``.
+        """
         self._ensure_setup()
         action = np.asarray(action)
-        if not self.pending_:
-            raise ValueError("tell() got an action that was not asked: call ask() first")
-        asked = self.pending_[0]
-        if action.shape != asked.shape or not np.array_equal(action.astype(asked.dtype), asked):
-            raise ValueError(f"tell() got an action that was not asked: {action.tolist()} (asked {asked.tolist()})")
+        batch = action.ndim == 2
+        actions = action if batch else action[None, ...]
         try:
-            reward = float(reward)
+            rewards = np.asarray(reward, dtype=np.float64).reshape(len(actions))
         except (TypeError, ValueError) as exc:
-            raise ValueError(f"reward must be a number, got {reward!r}") from exc
-        if not np.isfinite(reward):
-            raise ValueError(f"reward must be finite, got {reward!r}")
-        self.pending_.pop(0)
-        self.n_told_ += 1
-        self._tell(asked.astype(np.float64), reward)
+            raise ValueError(f"reward must be {'one number per action' if batch else 'a number'}, got {reward!r}") from exc
+        if len(actions) != len(self.pending_):
+            raise ValueError(f"tell() got an action that was not asked: {len(actions)} action(s) for "
+                             f"{len(self.pending_)} pending (call ask() first)")
+        for a, asked in zip(actions, self.pending_):
+            if a.shape != asked.shape or not np.array_equal(a.astype(asked.dtype), asked):
+                raise ValueError(f"tell() got an action that was not asked: {a.tolist()} (asked {asked.tolist()})")
+        if not np.all(np.isfinite(rewards)):
+            raise ValueError(f"reward must be finite, got {rewards.tolist() if batch else rewards[0]!r}")
+        asked = [a.astype(np.float64) for a in self.pending_]
+        self.pending_ = []
+        self.n_told_ += len(asked)
+        if batch:
+            self._tell_batch(np.array(asked), rewards)
+        else:
+            self._tell(asked[0], float(rewards[0]))
 
     @property
     def estimate(self) -> np.ndarray:
@@ -90,6 +111,13 @@ class Agent:
 
     def _tell(self, action: np.ndarray, reward: float) -> None:
         raise NotImplementedError
+
+    def _ask_batch(self, n: int) -> np.ndarray:
+        raise NotImplementedError(f"{type(self).__name__} proposes one estimate at a time: use ask() without n")
+
+    def _tell_batch(self, actions: np.ndarray, rewards: np.ndarray) -> None:
+        for a, r in zip(actions, rewards):
+            self._tell(a, float(r))
 
     def _estimate(self) -> np.ndarray:
         raise NotImplementedError

@@ -77,6 +77,35 @@ class GPUCB(Agent):
         t = len(self.X_) + 1
         return self.candidates_[int(np.argmin(mu - np.sqrt(self.beta(t)) * sigma))]
 
+    def _ask_batch(self, n: int) -> np.ndarray:
+        """GP-BUCB (Desautels, Krause, Burdick, JMLR 2014): hallucinated observations.
+
+        The k-th point of the batch minimises mu - sqrt(beta_t) sigma where mu is the posterior
+        mean of the real data and sigma the posterior standard deviation once the batch's first
+        k - 1 points are treated as observed (sigma does not depend on the values; t counts
+        the batch's points too). Points are distinct: a chosen point's sigma drops to ~noise.
+        """
+        from sklearn.base import clone
+
+        X = [np.asarray(x) for x in self.X_]
+        if not X:  # no data: start at x0, hallucinate from there
+            batch = [self.first_]
+            mu = np.zeros(len(self.candidates_))
+        else:
+            batch = []
+            mu = self._posterior(return_std=False)
+        gp = clone(self.gp_)
+        while len(batch) < n:
+            pts = np.asarray(X + batch)
+            gp.fit(pts, np.zeros(len(pts)))
+            _, sigma = gp.predict(self.candidates_, return_std=True)
+            t = len(pts) + 1
+            score = mu - np.sqrt(self.beta(t)) * sigma
+            for b in batch:  # never repeat a point of this batch
+                score[np.all(self.candidates_ == b, axis=1)] = np.inf
+            batch.append(self.candidates_[int(np.argmin(score))])
+        return np.asarray(batch)
+
     def _tell(self, action: np.ndarray, reward: float) -> None:
         self.X_.append(action)
         self.y_.append(-reward)  # the GP models the cost J

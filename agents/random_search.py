@@ -21,6 +21,9 @@ class RandomSearch(Agent):
     def _ask(self) -> np.ndarray:
         return self.rng_.uniform(self._low, self._high)
 
+    def _ask_batch(self, n: int) -> np.ndarray:
+        return self.rng_.uniform(self._low, self._high, (n, self._low.size))
+
     def _tell(self, action: np.ndarray, reward: float) -> None:
         if reward > self.best_reward_:
             self.best_action_, self.best_reward_ = action.copy(), reward

@@ -45,6 +45,48 @@ class _ProxyBandit(gym.Env):
         return np.zeros(1, dtype=np.float32), float(reward), True, False, {}
 
 
+def _proxy_vec_env(d: int, n_envs: int, actions: queue.Queue, rewards: queue.Queue):
+    """SB3 VecEnv of n_envs one-step bandits stepped together by the agent's caller (ask(n_envs))."""
+    from stable_baselines3.common.vec_env import VecEnv
+
+    class ProxyVecEnv(VecEnv):
+        def __init__(self):
+            space = gym.spaces.Box(-1.0, 1.0, (d,), np.float32)
+            super().__init__(n_envs, gym.spaces.Box(-1.0, 1.0, (1,), np.float32), space)
+
+        def reset(self):
+            return np.zeros((n_envs, 1), dtype=np.float32)
+
+        def step_async(self, batch):
+            actions.put(np.asarray(batch, dtype=np.float64).copy())
+
+        def step_wait(self):
+            r = rewards.get()
+            if r is None:
+                raise _Closed
+            infos = [{"terminal_observation": np.zeros(1, dtype=np.float32), "TimeLimit.truncated": False}
+                     for _ in range(n_envs)]
+            return (np.zeros((n_envs, 1), dtype=np.float32), np.asarray(r, dtype=np.float32),
+                    np.ones(n_envs, dtype=bool), infos)
+
+        def close(self):
+            pass
+
+        def get_attr(self, attr_name, indices=None):
+            return [None] * len(self._get_indices(indices))
+
+        def set_attr(self, attr_name, value, indices=None):
+            pass
+
+        def env_method(self, method_name, *args, indices=None, **kwargs):
+            return [None] * len(self._get_indices(indices))
+
+        def env_is_wrapped(self, wrapper_class, indices=None):
+            return [False] * len(self._get_indices(indices))
+
+    return ProxyVecEnv()
+
+
 def default_hyperparameters(algo: str) -> dict:
     """Settings that suit one-step episodes with a constant observation (see the README)."""
     if algo == "PPO":
@@ -73,15 +115,19 @@ class SB3Agent(Agent):
             warm-up trials with a small fixed entropy coefficient (0.01) for SAC (``"auto"``
             keeps it near the box centre) and TD3.
         torch_threads: torch intra-op threads (1: the networks are tiny, more threads only cost).
+        n_envs: trials per SB3 step. With n_envs > 1 the agent is asked for batches,
+            ``ask(n_envs)``, to run on a vector environment (e.g. ``gym.make_vec``, whose trials
+            run together in one compiled pass); PPO/A2C rollouts then hold n_steps * n_envs trials.
 
     The ``estimate`` is the deterministic policy's action. Call ``close()`` (or use the agent
     as a context manager) to stop the training thread.
     """
 
     def __init__(self, action_space, seed: int | None = None, algo: str = "PPO",
-                 hyperparameters: dict | None = None, torch_threads: int = 1):
+                 hyperparameters: dict | None = None, torch_threads: int = 1, n_envs: int = 1):
         super().__init__(action_space, seed)
         self.algo, self.hyperparameters, self.torch_threads = algo, hyperparameters, torch_threads
+        self.n_envs = n_envs
 
     def _setup(self) -> None:
         import stable_baselines3
@@ -92,8 +138,13 @@ class SB3Agent(Agent):
         torch.set_num_threads(int(self.torch_threads))
         kwargs = default_hyperparameters(self.algo)
         kwargs.update(self.hyperparameters or {})
+        if int(self.n_envs) < 1:
+            raise ValueError(f"n_envs must be >= 1, got {self.n_envs!r}")
         self.actions_q_, self.rewards_q_ = queue.Queue(), queue.Queue()
-        self.proxy_ = _ProxyBandit(self._low.size, self.actions_q_, self.rewards_q_)
+        if self.n_envs == 1:
+            self.proxy_ = _ProxyBandit(self._low.size, self.actions_q_, self.rewards_q_)
+        else:
+            self.proxy_ = _proxy_vec_env(self._low.size, int(self.n_envs), self.actions_q_, self.rewards_q_)
         cls = getattr(stable_baselines3, self.algo)
         self.model_ = cls("MlpPolicy", self.proxy_, seed=self.seed, verbose=0, device="cpu", **kwargs)
         self.error_ = None
@@ -125,17 +176,31 @@ class SB3Agent(Agent):
         return self._low + (np.clip(normalised, -1, 1) + 1) * 0.5 * (self._high - self._low)
 
     def _ask(self) -> np.ndarray:
+        if self.n_envs != 1:
+            raise RuntimeError(f"this agent trains on {self.n_envs} envs at once: use ask({self.n_envs})")
         action = self._to_box(self._wait_for_trainer())
         self.next_ = None
         return action
 
+    def _ask_batch(self, n: int) -> np.ndarray:
+        if n != self.n_envs:
+            raise ValueError(f"this agent trains on {self.n_envs} envs at once: ask({self.n_envs}), not ask({n})")
+        if n == 1:
+            return self._ask()[None, :]
+        actions = self._to_box(self._wait_for_trainer())
+        self.next_ = None
+        return actions
+
     def _tell(self, action: np.ndarray, reward: float) -> None:
         self.rewards_q_.put(reward)
+
+    def _tell_batch(self, actions: np.ndarray, rewards: np.ndarray) -> None:
+        self.rewards_q_.put(rewards[0] if self.n_envs == 1 else rewards)
 
     def _estimate(self) -> np.ndarray:
         self._wait_for_trainer()
         a, _ = self.model_.predict(np.zeros(1, dtype=np.float32), deterministic=True)
-        return self._to_box(np.asarray(a, dtype=np.float64).reshape(self._low.shape))
+        return self._to_box(np.asarray(a, dtype=np.float64).reshape(-1)[: self._low.size])
 
     def close(self) -> None:
         if hasattr(self, "thread_") and self.thread_.is_alive():

@@ -14,6 +14,8 @@ inter-quartile band over seeds, log-scale cost and estimate error) and ``config.
     python benchmarks/compare_agents.py --quick                  # a few minutes on 2 cores
     python benchmarks/compare_agents.py --out results/full       # 10 seeds x 100 trials
     python benchmarks/compare_agents.py --agents best mes --seeds 0 1 --budget 50 --noise-std 0.01
+    python benchmarks/compare_agents.py --backend dask --scheduler tcp://host:8786   # on a Dask cluster
+    python benchmarks/compare_agents.py --backend ray --scheduler auto              # on a Ray cluster
 """
 
 from __future__ import annotations
@@ -21,7 +23,9 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import contextlib
 import os
+import socket
 import time
 from pathlib import Path
 
@@ -36,7 +40,8 @@ from external import EXTERNAL, run_external
 
 ALL_AGENTS = ["mes", "gpucb", "best", "random", "ppo", "a2c", "sac", "td3", "gp_minimize"]
 FIELDS = ["agent", "seed", "trial", "action_1", "action_2", "cost", "estimate_1", "estimate_2", "estimate_error",
-          "trial_seconds"]
+          "trial_seconds", "worker"]
+BACKENDS = ("loky", "threading", "dask", "ray")
 
 
 @dataclasses.dataclass
@@ -49,6 +54,10 @@ class Args:
     noise_std: float = dataclasses.field(default=0.0, metadata={"help": "measurement noise (rad, rad/s)"})
     env_kwargs: str = dataclasses.field(default="{}", metadata={"help": "JSON dict of TwoLinkISS-v0 kwargs"})
     n_jobs: int = dataclasses.field(default=2, metadata={"help": "parallel workers (joblib); 1 runs in-process"})
+    backend: str = dataclasses.field(
+        default="loky", metadata={"help": f"joblib backend: {', '.join(BACKENDS)} (dask, ray: a cluster, see --scheduler)"})
+    scheduler: str = dataclasses.field(
+        default="", metadata={"help": "dask scheduler / ray cluster address; empty: start a local one"})
     quick: bool = dataclasses.field(default=False, metadata={"help": "3 seeds x 50 trials: a few minutes"})
 
 
@@ -75,13 +84,14 @@ def run_one(name: str, seed: int, budget: int, env_kwargs: dict, truth: list, pa
         history = agents.run(agent, env, budget, seed=seed)
         agent.close()
     errors = np.linalg.norm(history.estimates - np.asarray(truth), axis=1)
+    worker = f"{socket.gethostname()}:{os.getpid()}"
     tmp = path + ".tmp"
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(FIELDS)
         for k in range(budget):
             w.writerow([name, seed, k + 1, *history.actions[k], history.costs[k], *history.estimates[k], errors[k],
-                        history.times[k]])
+                        history.times[k], worker])
     os.replace(tmp, path)
     return path
 
@@ -155,10 +165,54 @@ def learning_curves(runs: dict, path: Path, title: str) -> Path:
     return plots.save(fig, path)
 
 
-def main(args: Args) -> None:
+@contextlib.contextmanager
+def joblib_backend(backend: str, scheduler: str, n_jobs: int):
+    """The joblib backend for the runs: local processes, or a Dask / Ray cluster (same code)."""
+    import joblib
+
+    if backend not in BACKENDS:
+        raise SystemExit(f"--backend must be one of {BACKENDS}, got {backend!r}")
+    if backend in ("loky", "threading"):
+        with joblib.parallel_config(backend=backend, n_jobs=n_jobs):
+            yield
+    elif backend == "dask":
+        from dask.distributed import Client
+
+        client = Client(scheduler) if scheduler else Client(n_workers=n_jobs, threads_per_worker=1)
+        client.upload_file(str(Path(__file__).with_name("external.py")))  # the workers import it
+        try:
+            with joblib.parallel_config(backend="dask", n_jobs=n_jobs):
+                yield
+        finally:
+            client.close()
+    else:
+        import ray
+        from ray.util.joblib import register_ray
+
+        register_ray()
+        ray.init(address=scheduler or None, runtime_env={"working_dir": str(Path(__file__).parent)})
+        try:
+            with joblib.parallel_config(backend="ray", n_jobs=n_jobs):
+                yield
+        finally:
+            ray.shutdown()
+
+
+def run_all(todo: list, budget: int, env_kwargs: dict, truth: list, out: Path, args: Args) -> None:
+    """Run the (learner, seed) pairs in parallel, each written to its file as it finishes."""
     from joblib import Parallel, delayed
     from tqdm.auto import tqdm
 
+    if not todo:
+        return
+    jobs = (delayed(run_one)(a, s, budget, env_kwargs, truth, str(out / "runs" / f"{a}__seed{s}.csv"))
+            for a, s in todo)
+    with joblib_backend(args.backend, args.scheduler, args.n_jobs):
+        for _ in tqdm(Parallel(return_as="generator_unordered")(jobs), total=len(todo), desc="runs"):
+            pass
+
+
+def main(args: Args) -> None:
     if args.quick:
         args.seeds, args.budget = list(range(3)), 50
     seeds, budget = [int(s) for s in args.seeds], int(args.budget)
@@ -182,11 +236,7 @@ def main(args: Args) -> None:
     todo = [(a, s) for a, s in pairs if not (out / "runs" / f"{a}__seed{s}.csv").exists()]
     print(f"{len(pairs) - len(todo)} of {len(pairs)} runs already in {out}/runs; running {len(todo)}")
     t0 = time.perf_counter()
-    jobs = (delayed(run_one)(a, s, budget, env_kwargs, truth, str(out / "runs" / f"{a}__seed{s}.csv"))
-            for a, s in todo)
-    results = Parallel(n_jobs=args.n_jobs, return_as="generator_unordered")(jobs) if todo else []
-    for _ in tqdm(results, total=len(todo), desc="runs"):
-        pass
+    run_all(todo, budget, env_kwargs, truth, out, args)
     runs = {a: {s: load_run(out / "runs" / f"{a}__seed{s}.csv") for s in seeds} for a in args.agents}
     with open(out / "trials.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, FIELDS)

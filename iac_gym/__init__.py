@@ -11,4 +11,5 @@ __version__ = "0.1.0"
 __all__ = ["TwoLinkISSEnv", "__version__"]
 
 if "TwoLinkISS-v0" not in registry:
-    register(id="TwoLinkISS-v0", entry_point="iac_gym.envs.two_link_iss:TwoLinkISSEnv")
+    register(id="TwoLinkISS-v0", entry_point="iac_gym.envs.two_link_iss:TwoLinkISSEnv",
+             vector_entry_point="iac_gym.envs.vector:TwoLinkISSVectorEnv")

@@ -1,5 +1,6 @@
 """Gymnasium environments of iac-gym."""
 
 from .two_link_iss import TwoLinkISSEnv
+from .vector import TwoLinkISSVectorEnv
 
-__all__ = ["TwoLinkISSEnv"]
+__all__ = ["TwoLinkISSEnv", "TwoLinkISSVectorEnv"]

@@ -199,11 +199,14 @@ class TwoLinkISSEnv(gym.Env):
         """
         delta_hat, clipped = self._check_action(delta_hat)
         E_hat = np.array([[delta_hat[0], delta_hat[1]], [0.0, 0.0]])
-        E_true = np.array([[self._true_delta[0], self._true_delta[1]], [0.0, 0.0]])
         noise_seed = int(self.np_random.integers(2**32)) if self.noise_std > 0 else 0
-        result = self.simulator.run(E_true, E_hat, record=record, noise_std=self.noise_std,
+        result = self.simulator.run(self._E_true(), E_hat, record=record, noise_std=self.noise_std,
                                     sample_rate=self.measurement_rate, noise_seed=noise_seed)
         return self._info(result, delta_hat, clipped)
+
+    def _E_true(self) -> np.ndarray:
+        """The plant's E (for the simulator only; the controller never receives it)."""
+        return np.array([[self._true_delta[0], self._true_delta[1]], [0.0, 0.0]])
 
     def _check_action(self, action) -> tuple[np.ndarray, bool]:
         try:

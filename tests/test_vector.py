@@ -1,0 +1,187 @@
+"""The batched simulator, the native vector env, the SB3 VecEnv, batch learners, cluster backends."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode, SyncVectorEnv
+
+import agents
+import iac_gym  # noqa: F401
+from iac_gym.envs import TwoLinkISSVectorEnv
+
+N = 6
+ACTIONS = np.random.default_rng(5).uniform(-1.2, 1.2, (3, N, 2)).astype(np.float32)  # some outside the box
+
+
+def sync_reference(**kwargs):
+    return SyncVectorEnv([lambda: gym.make("TwoLinkISS-v0", **kwargs) for _ in range(N)],
+                         autoreset_mode=AutoresetMode.SAME_STEP)
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"noise_std": 0.01}, {"Kp": (15.0, 8.0), "true_delta": (-0.2, 0.45)}])
+def test_vector_env_matches_sync_vector_env_trial_for_trial(kwargs):
+    vec, ref = gym.make_vec("TwoLinkISS-v0", num_envs=N, **kwargs), sync_reference(**kwargs)
+    assert isinstance(vec, TwoLinkISSVectorEnv)
+    for seed in (11, 12):
+        obs_v, _ = vec.reset(seed=seed)
+        obs_r, _ = ref.reset(seed=seed)
+        np.testing.assert_array_equal(obs_v, obs_r)
+        for actions in ACTIONS:
+            ov, rv, tv, uv, iv = vec.step(actions)
+            orr, rr, tr, ur, ir = ref.step(actions)
+            np.testing.assert_allclose(rv, rr, rtol=1e-12, atol=1e-12)
+            np.testing.assert_array_equal(ov, orr)
+            np.testing.assert_array_equal(tv, tr)
+            np.testing.assert_array_equal(uv, ur)
+            assert sorted(iv) == sorted(ir) == ["_final_info", "_final_obs", "final_info", "final_obs"]
+            fv, fr = iv["final_info"], ir["final_info"]
+            assert sorted(fv) == sorted(fr)
+            for key in fv:
+                if np.asarray(fv[key]).dtype.kind in "fc":
+                    np.testing.assert_allclose(fv[key], fr[key], rtol=1e-12, atol=1e-12)
+                else:
+                    np.testing.assert_array_equal(fv[key], fr[key])
+
+
+def test_vector_env_api():
+    vec = gym.make_vec("TwoLinkISS-v0", num_envs=N)
+    assert vec.num_envs == N and vec.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+    assert vec.single_action_space == gym.spaces.Box(-1, 1, (2,), np.float32)
+    assert vec.action_space.shape == (N, 2) and vec.observation_space.shape == (N, 1)
+    obs, info = vec.reset(seed=0)
+    assert obs.dtype == np.float32 and obs.shape == (N, 1) and vec.observation_space.contains(obs) and info == {}
+    obs, rew, term, trunc, info = vec.step(vec.action_space.sample())
+    assert rew.shape == (N,) and rew.dtype == np.float64 and np.all(rew < 0)
+    assert term.dtype == bool and term.all() and not trunc.any()  # every step ends (and resets) every episode
+    assert np.all(info["_final_info"]) and info["final_info"]["J"].shape == (N,)
+    np.testing.assert_allclose(-rew, info["final_info"]["J"])
+    with pytest.raises(ValueError, match=r"actions must have shape \(6, 2\)"):
+        vec.step(np.zeros((N - 1, 2)))
+    bad = np.zeros((N, 2))
+    bad[3, 1] = np.nan
+    with pytest.raises(ValueError, match="env 3: action must be finite"):
+        vec.step(bad)
+    with pytest.raises(ValueError, match="does not render"):
+        TwoLinkISSVectorEnv(2, render_mode="rgb_array")
+
+
+def test_batched_simulator_equals_single_trials():
+    env = gym.make("TwoLinkISS-v0").unwrapped
+    sim = env.simulator
+    E_hats = np.zeros((5, 2, 2))
+    E_hats[:, 0, :] = np.random.default_rng(1).uniform(-1, 1, (5, 2))
+    for noise in (0.0, 0.02):
+        batch = sim.run_batch(env._E_true(), E_hats, noise_std=noise, noise_seeds=np.arange(5) + 7)
+        for k in range(5):
+            one = sim.run(env._E_true(), E_hats[k], noise_std=noise, noise_seed=k + 7)
+            assert batch.J[k] == one.J and batch.n_steps[k] == one.n_steps
+            np.testing.assert_array_equal(batch.max_abs_error[k], one.max_abs_error)
+            if noise:
+                assert batch.J_measured[k] == one.J_measured
+    with pytest.raises(ValueError, match=r"E_hats must be finite; trials \[2\]"):
+        bad = E_hats.copy()
+        bad[2, 0, 0] = np.inf
+        sim.run_batch(env._E_true(), bad)
+
+
+def test_sb3_trains_on_the_batched_vec_env():
+    sb3 = pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.vec_env import VecEnv
+
+    from iac_gym.envs.sb3_vec import TwoLinkISSSB3VecEnv
+
+    venv = TwoLinkISSSB3VecEnv(num_envs=4, seed=0)
+    assert isinstance(venv, VecEnv)
+    obs = venv.reset()
+    assert obs.shape == (4, 1)
+    venv.step_async(np.zeros((4, 2), dtype=np.float32))
+    obs, rewards, dones, infos = venv.step_wait()
+    assert rewards.shape == (4,) and dones.all() and "terminal_observation" in infos[0]
+    assert -rewards[0] == pytest.approx(1.252035, rel=1e-6)
+    model = sb3.A2C("MlpPolicy", venv, n_steps=4, seed=0, device="cpu")
+    model.learn(64)
+    assert model.num_timesteps == 64
+
+
+def test_sb3_agent_on_the_vector_env_respects_the_budget_and_seed():
+    vec = gym.make_vec("TwoLinkISS-v0", num_envs=4)
+    histories = []
+    for _ in range(2):
+        vec.reset(seed=0)
+        with agents.SB3Agent(vec.single_action_space, seed=3, algo="PPO", n_envs=4,
+                             hyperparameters=dict(n_steps=4, batch_size=16)) as agent:
+            rows = []
+            for _ in range(10):
+                batch = agent.ask(4)
+                rewards = vec.step(batch)[1]
+                agent.tell(batch, rewards)
+                rows.append(batch)
+            with pytest.raises(ValueError, match=r"ask\(4\), not ask\(3\)"):
+                agent.ask(3)
+            histories.append((np.array(rows), agent.estimate))
+    np.testing.assert_array_equal(histories[0][0], histories[1][0])
+    np.testing.assert_array_equal(histories[0][1], histories[1][1])
+
+
+@pytest.mark.parametrize("name", ["gpucb", "random"])
+def test_ask_n_gives_distinct_points_in_the_box_deterministically(name):
+    space = gym.spaces.Box(-2.0, 0.5, (2,), np.float32)
+    batches = []
+    for _ in range(2):
+        agent = agents.make(name, space, seed=4)
+        out = []
+        for _ in range(3):
+            batch = agent.ask(8)
+            assert batch.shape == (8, 2) and batch.dtype == np.float32
+            assert np.all((batch >= -2.0) & (batch <= 0.5))
+            assert len({tuple(r) for r in batch}) == 8
+            with pytest.raises(ValueError, match="not asked"):
+                agent.tell(batch[:7], np.zeros(7))
+            agent.tell(batch, -np.sum((batch - [0.2, -0.4]) ** 2, axis=1))
+            out.append(batch)
+        batches.append(np.array(out))
+    np.testing.assert_array_equal(batches[0], batches[1])
+
+
+@pytest.mark.parametrize("name, message", [("mes", "MES proposes one estimate at a time"),
+                                           ("best", "QuadGP proposes one estimate at a time")])
+def test_sequential_learners_refuse_batches(name, message):
+    agent = agents.make(name, gym.spaces.Box(-1.0, 1.0, (2,), np.float32))
+    with pytest.raises(NotImplementedError, match=message):
+        agent.ask(4)
+
+
+def test_batch_gpucb_finds_the_truth_in_six_batches_of_eight():
+    vec = gym.make_vec("TwoLinkISS-v0", num_envs=8)
+    vec.reset(seed=0)
+    agent = agents.GPUCB(vec.single_action_space)
+    errors = []
+    for _ in range(6):
+        batch = agent.ask(8)
+        agent.tell(batch, vec.step(batch)[1])
+        errors.append(np.abs(agent.estimate - [0.3, 0.6]).max())
+    assert min(errors) <= 0.05 and errors[-1] <= 0.05, errors
+
+
+def test_compare_agents_runs_on_a_dask_cluster(tmp_path):
+    distributed = pytest.importorskip("dask.distributed")
+    bench = Path(__file__).resolve().parent.parent / "benchmarks"
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        worker_pids = set(client.run(os.getpid).values())
+        out = subprocess.run([sys.executable, str(bench / "compare_agents.py"), "--backend", "dask", "--scheduler",
+                              cluster.scheduler_address, "--agents", "random", "gp_minimize", "--seeds", "0", "1",
+                              "--budget", "3", "--out", str(tmp_path)], capture_output=True, text=True, cwd=bench)
+        assert out.returncode == 0, out.stderr[-3000:]
+    import csv
+
+    with open(tmp_path / "trials.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 2 * 2 * 3
+    pids = {int(r["worker"].rsplit(":", 1)[1]) for r in rows}
+    assert pids <= worker_pids and os.getpid() not in pids  # the cluster's workers ran the trials
