@@ -32,6 +32,9 @@ class Args:
     estimates: list = dataclasses.field(
         default_factory=lambda: ["0,0", "1,-1", "0.25,0.65", "0.3,0.6"],
         metadata={"help": "estimates (D_hat1,D_hat2) to time, each as 'a,b'"})
+    batch_sizes: list = dataclasses.field(default_factory=lambda: [1, 16, 256, 4096],
+                                          metadata={"help": "vector-env sizes N for the batched section"})
+    batch_repeats: int = dataclasses.field(default=5, metadata={"help": "timed vector steps per N"})
 
 
 def lsoda_cost(delta_hat, rtol: float, atol: float = 1e-6) -> float:
@@ -73,6 +76,36 @@ def main(args: Args) -> None:
     print(f"\nmedian over estimates: env {t_env * 1e3:.3f} ms per trial; LSODA rtol={args.lsoda_rtol:g}: "
           f"{t_ls * 1e3:.1f} ms ({t_ls / t_env:.0f}x); LSODA rtol={args.lsoda_tight_rtol:g}: "
           f"{t_lt * 1e3:.1f} ms ({t_lt / t_env:.0f}x)")
+    batched(args)
+
+
+def batched(args: Args) -> None:
+    """Trials per second of gym.make_vec steps against N sequential single-env steps, same actions."""
+    import tracemalloc
+
+    print("\nbatched: one gym.make_vec('TwoLinkISS-v0', num_envs=N) step vs N env.step calls "
+          "(uniform random estimates in the box, the same for both)")
+    header = f"{'N':>6} | {'vector [trials/s]':>17} | {'sequential [trials/s]':>21} | {'speed-up':>8} | {'peak memory of a step':>22}"
+    print(header)
+    print("-" * len(header))
+    env = gym.make("TwoLinkISS-v0")
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for N in (int(n) for n in args.batch_sizes):
+        vec = gym.make_vec("TwoLinkISS-v0", num_envs=N)
+        vec.reset(seed=0)
+        actions = rng.uniform(-1, 1, (N, 2)).astype(np.float32)
+        vec.step(actions)  # compile
+        t_vec = median_seconds(lambda: vec.step(actions), args.batch_repeats)
+        n_seq = min(N, 256)  # sequential time per trial from up to 256 trials
+        t_seq = median_seconds(lambda: [env.step(a) for a in actions[:n_seq]], max(1, args.batch_repeats // 2)) / n_seq
+        tracemalloc.start()
+        vec.step(actions)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        print(f"{N:6d} | {N / t_vec:17.0f} | {1 / t_seq:21.0f} | {t_seq * N / t_vec:7.2f}x | "
+              f"{peak / 1024:15.0f} KiB ({peak / N:.0f} B/trial)")
+
 
 if __name__ == "__main__":
     main(parse_args(Args, __doc__.splitlines()[0]))

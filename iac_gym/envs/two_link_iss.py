@@ -10,7 +10,7 @@ from gymnasium import spaces
 
 from ..control import ISSDesign
 from ..reference import PolynomialReference, quintic_coefficients
-from ..simulate import TrialResult, TrialSimulator
+from ..simulate import BatchResult, TrialResult, TrialSimulator
 from ..systems.two_link import TwoLinkArm
 
 
@@ -220,23 +220,40 @@ class TwoLinkISSEnv(gym.Env):
         clipped_a = np.clip(a, self.action_space.low, self.action_space.high)
         return clipped_a, bool(np.any(clipped_a != a))
 
-    def _info(self, result: TrialResult, delta_hat: np.ndarray, clipped: bool) -> dict[str, Any]:
-        diverged = result.status != "ok"
+    def _batch_info(self, result, deltas: np.ndarray, clipped: np.ndarray) -> tuple[dict, dict]:
+        """Step infos of B trials as arrays with a leading axis B, and which envs have each key.
+
+        ``result`` has the fields of ``BatchResult`` (arrays over B).
+        """
+        diverged = np.asarray(result.status) != "ok"
         J = result.J if result.J_measured is None else result.J_measured
-        info: dict[str, Any] = {
-            "J": self.divergence_penalty if diverged else J,
-            "delta_hat": delta_hat,
-            "clipped": clipped,
+        err, fin = np.asarray(result.max_abs_error), np.asarray(result.final_error)
+        info = {
+            "J": np.where(diverged, self.divergence_penalty, J).astype(np.float64),
+            "delta_hat": np.asarray(deltas, dtype=np.float64),
+            "clipped": np.asarray(clipped, dtype=bool),
             "diverged": diverged,
-            "status": result.status,
-            "max_abs_e": result.max_abs_error[0::2].copy(),
-            "max_abs_e_dot": result.max_abs_error[1::2].copy(),
-            "final_e": result.final_error[0::2].copy(),
-            "final_e_dot": result.final_error[1::2].copy(),
-            "n_steps": result.n_steps,
+            "status": np.asarray(result.status, dtype=object),
+            "max_abs_e": err[:, 0::2].copy(),
+            "max_abs_e_dot": err[:, 1::2].copy(),
+            "final_e": fin[:, 0::2].copy(),
+            "final_e_dot": fin[:, 1::2].copy(),
+            "n_steps": np.asarray(result.n_steps, dtype=np.int64),
         }
-        if result.J_measured is not None and not diverged:
-            info["J_noiseless"] = result.J
+        present = {key: np.ones(len(diverged), dtype=bool) for key in info}
+        if result.J_measured is not None:
+            info["J_noiseless"] = np.where(diverged, 0.0, result.J).astype(np.float64)
+            present["J_noiseless"] = ~diverged
+        return info, present
+
+    def _info(self, result: TrialResult, delta_hat: np.ndarray, clipped: bool) -> dict[str, Any]:
+        batch = BatchResult(J=np.array([result.J]), status=np.array([result.status]),
+                            n_steps=np.array([result.n_steps]), max_abs_error=result.max_abs_error[None, :],
+                            final_error=result.final_error[None, :],
+                            J_measured=None if result.J_measured is None else np.array([result.J_measured]))
+        arrays, present = self._batch_info(batch, delta_hat[None, :], np.array([clipped]))
+        info: dict[str, Any] = {key: (v[0].copy() if v.ndim > 1 else v[0] if v.dtype == object else v[0].item())
+                                for key, v in arrays.items() if present[key][0]}
         if result.trajectory is not None:
             tr = result.trajectory
             info["trajectory"] = {

@@ -9,7 +9,6 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ..simulate import TrialResult
 from .two_link_iss import TwoLinkISSEnv
 
 
@@ -70,14 +69,17 @@ class TwoLinkISSVectorEnv(VectorEnv):
         seeds = ([int(r.integers(2**32)) for r in self._rngs] if env.noise_std > 0 else None)
         batch = env.simulator.run_batch(env._E_true(), E_hats, noise_std=env.noise_std,
                                         sample_rate=env.measurement_rate, noise_seeds=seeds)
-        infos: dict[str, Any] = {}
-        rewards = np.empty(self.num_envs)
+        arrays, present = env._batch_info(batch, deltas, np.array([c for _, c in checked]))
+        # The layout SyncVectorEnv(SAME_STEP) builds with _add_info, built at once.
+        final_info: dict[str, Any] = {}
+        for key, value in arrays.items():
+            final_info[key] = value
+            final_info["_" + key] = present[key]
+        final_obs = np.empty(self.num_envs, dtype=object)
         for i in range(self.num_envs):
-            result = TrialResult(J=float(batch.J[i]), status=str(batch.status[i]), n_steps=int(batch.n_steps[i]),
-                                 max_abs_error=batch.max_abs_error[i], final_error=batch.final_error[i],
-                                 J_measured=None if batch.J_measured is None else float(batch.J_measured[i]))
-            info = env._info(result, deltas[i], checked[i][1])
-            rewards[i] = -info["J"]
-            infos = self._add_info(infos, {"final_obs": np.zeros(1, dtype=np.float32), "final_info": info}, i)
+            final_obs[i] = np.zeros(1, dtype=np.float32)
+        everyone = np.ones(self.num_envs, dtype=bool)
+        infos = {"final_obs": final_obs, "_final_obs": everyone, "final_info": final_info, "_final_info": everyone}
+        rewards = -arrays["J"]
         return (np.zeros((self.num_envs, 1), dtype=np.float32), rewards, np.ones(self.num_envs, dtype=bool),
                 np.zeros(self.num_envs, dtype=bool), infos)
