@@ -88,9 +88,24 @@ def main(args: Args) -> None:
         print(f"{name:>12} | {cells} | {np.median(overhead[name]):20.2f}")
     print(f"\nerror = |D_hat - D| (Euclidean) of the learner's estimate after that many trials; "
           f"median and worst over {len(args.seeds)} seeds; overhead: median over seeds, all {n} trials")
+    print("batch GP-UCB (GP-BUCB, paper settings) on gym.make_vec(num_envs=8), error after each batch of 8: "
+          + ", ".join(f"{e:.3f}" for e in batch_gpucb_errors(6, 8)))
     seconds, n_grid = gpucb_iteration_seconds(args)
     print(f"GP-UCB (paper settings, {n_grid} grid points) per iteration at {args.gpucb_observations} "
           f"observations: {seconds * 1e3:.1f} ms (median of 5)")
+
+
+def batch_gpucb_errors(n_batches: int, size: int) -> list[float]:
+    """|D_hat - D| (Euclidean) of batch GP-UCB after each batch of ``size`` trials run together."""
+    vec = gym.make_vec("TwoLinkISS-v0", num_envs=size)
+    vec.reset(seed=0)
+    agent = agents.GPUCB(vec.single_action_space)
+    errors = []
+    for _ in range(n_batches):
+        batch = agent.ask(size)
+        agent.tell(batch, vec.step(batch)[1])
+        errors.append(float(np.linalg.norm(agent.estimate - TRUTH)))
+    return errors
 
 
 def gpucb_iteration_seconds(args: Args) -> tuple[float, int]:
