@@ -46,3 +46,16 @@ def lu_solve(LU, piv, x):
         for j in range(i + 1, n):
             s -= LU[i, j] * x[j]
         x[i] = s / LU[i, i]
+
+
+@numba.njit(cache=True, inline="always")
+def quadratic_form(M, x):
+    """x^T M x with M (n, n); x may be longer than n (only its first n entries are read)."""
+    n = M.shape[0]
+    c = 0.0
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += M[i, j] * x[j]
+        c += x[i] * acc
+    return c

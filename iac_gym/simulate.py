@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from ._linalg import lu_factor, lu_solve
+from ._linalg import lu_factor, lu_solve, quadratic_form
 from .control import ISSDesign, iss_control
 from .reference import PolynomialReference
 from .systems.base import ControlAffineSystem
@@ -98,13 +98,7 @@ def _compile_trial(affine_terms):
             for j in range(m):
                 acc += A[i, j] * u[j] + E_true[i, j] * Qv[j]
             dx[off + r - 1] = acc
-        c = 0.0
-        for i in range(n):
-            s = 0.0
-            for j in range(n):
-                s += W[i, j] * x[j]
-            c += x[i] * s
-        dx[n] = c
+        dx[n] = quadratic_form(W, x)
         return q_sq
 
     @numba.njit(_nrt=False)
@@ -228,14 +222,8 @@ def _compile_trial(affine_terms):
                     for i in range(n):
                         ys[i] = (h00 * yo[i] + h10 * hs * fo[i] + h01 * y[i] + h11 * hs * f0[i]
                                  + noise_std * np.random.standard_normal())
-                    c = 0.0
-                    for i in range(n):
-                        acc = 0.0
-                        for j in range(n):
-                            acc += W[i, j] * ys[j]
-                        c += ys[i] * acc
                     wk = 0.5 * sample_dt if k_sample == 0 or k_sample == n_samples - 1 else sample_dt
-                    J_meas += wk * c
+                    J_meas += wk * quadratic_form(W, ys)
                     k_sample += 1
             bad = not np.isfinite(y[n])
             for j in range(n):
