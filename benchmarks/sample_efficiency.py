@@ -73,11 +73,13 @@ def main(args: Args) -> None:
     print(f"machine: {machine_line()}; TwoLinkISS-v0 defaults, true D = {TRUTH.tolist()}, seeds {args.seeds}\n")
     errors = {name: np.empty((len(args.seeds), n)) for name in args.learners}
     overhead = {name: [] for name in args.learners}
-    for name in args.learners:
-        for i, seed in enumerate(args.seeds):
-            est, t = run_agent(name, int(seed), n)
-            errors[name][i] = np.linalg.norm(est - TRUTH, axis=1)
-            overhead[name].append(t)
+    from tqdm.auto import tqdm
+
+    runs = [(name, i, int(seed)) for name in args.learners for i, seed in enumerate(args.seeds)]
+    for name, i, seed in tqdm(runs, desc="runs"):
+        est, t = run_agent(name, seed, n)
+        errors[name][i] = np.linalg.norm(est - TRUTH, axis=1)
+        overhead[name].append(t)
     cols = " | ".join(f"{f'{b} trials: median / worst':>26}" for b in budgets)
     header = f"{'learner':>12} | {cols} | {'overhead per run [s]':>20}"
     print(header)
