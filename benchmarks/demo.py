@@ -29,7 +29,7 @@ class Args:
 def main(args: Args) -> None:
     env = gym.make("TwoLinkISS-v0")
     env.reset(seed=args.seed)
-    print("TwoLinkISS-v0, true (D1, D2) = (0.3, 0.6); the first trial includes numba's one-off compilation\n")
+    print("TwoLinkISS-v0, true (D1, D2) = (0.3, 0.6); the first trial compiles the kernel (or loads it from the cache)\n")
     print(f"{'D_hat':>14} | {'J':>10} | {'final e1 [rad]':>14} | {'max |e1_dot| [rad/s]':>20} | {'trial [ms]':>10}")
     print("-" * 80)
     for text in args.estimates:

@@ -50,7 +50,7 @@ def main(args: Args) -> None:
     t0 = time.perf_counter()
     env.step(np.zeros(2, dtype=np.float32))
     print(f"machine: {machine_line()}")
-    print(f"first step (includes the one-off numba compilation): {time.perf_counter() - t0:.2f} s\n")
+    print(f"first step (compiles the kernel, or loads it from the on-disk cache): {time.perf_counter() - t0:.2f} s\n")
     header = (f"{'estimate':>10} | {'J (Radau)':>9} | {'env [ms]':>8} | {'env err':>8} | {'LSODA [ms]':>10} | "
               f"{'speed-up':>8} | {'LSODA err':>9} | {'tight [ms]':>10} | {'speed-up':>8} | {'tight err':>9}")
     print("err: |J - J_Radau| / J_Radau (absolute where J_Radau < 1e-9); tight: LSODA at "
