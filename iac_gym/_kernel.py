@@ -220,11 +220,13 @@ def integrate(y, opts, iopts, params, dref, rdeg, offs, K, P, W, E_true, E_hat, 
                 last = True
             inv_h = 1.0 / h
             inv_hg = inv_h / gam
-            for i in range(N):
-                for j in range(N):
+            # The cost J feeds nothing back (its Jacobian column is zero), so W = I/(h gamma) - jac
+            # is block lower triangular: factor its z block only; k_J follows from k_z.
+            for i in range(n):
+                for j in range(n):
                     Wm[i, j] = -jac[i, j]
                 Wm[i, i] += inv_hg
-            lu_factor(Wm, wpiv)
+            lu_factor(Wm[:n, :n], wpiv[:n])
             for st in range(S):
                 if st == 0:
                     for i in range(N):
@@ -242,7 +244,11 @@ def integrate(y, opts, iopts, params, dref, rdeg, offs, K, P, W, E_true, E_hat, 
                         for j in range(st):
                             acc += TC[st, j] * inv_h * ks[j, i]
                         ks[st, i] = acc
-                lu_solve(Wm, wpiv, ks[st])
+                lu_solve(Wm[:n, :n], wpiv[:n], ks[st, :n])
+                acc = ks[st, n]
+                for j in range(n):
+                    acc += jac[n, j] * ks[st, j]
+                ks[st, n] = acc / inv_hg
             err = 0.0
             for i in range(N):
                 yn[i] = ys[i] + ks[S - 1, i]
