@@ -28,6 +28,7 @@ def reference(t, dref, rdeg, tp, yd):
                 acc += dref[i, d, k] * tp[k]
             yd[i, d] = acc
 
+
 @numba.njit(_nrt=False, cache=True)
 def rhs(t, x, params, dref, rdeg, offs, K, P, W, E_true, E_hat, dx, xi, yd, b, A, Qv, vs, u, work, piv, tp):
     # x = [z, J]. Reference and its derivatives at t, then xi = xi_ref + z.
@@ -57,6 +58,7 @@ def rhs(t, x, params, dref, rdeg, offs, K, P, W, E_true, E_hat, dx, xi, yd, b, A
         dx[off + r - 1] = acc
     dx[n] = quadratic_form(W, x)
     return q_sq
+
 
 @numba.njit(_nrt=False, cache=True)
 def jacobian(t, y, params, dref, rdeg, offs, K, P, W, E_true, E_hat, jac, ft, xi, yd, b, A, Qv, tp, q0, dQ, dQt):
@@ -128,6 +130,7 @@ def jacobian(t, y, params, dref, rdeg, offs, K, P, W, E_true, E_hat, jac, ft, xi
             ds += 2.0 * q0[j] * dQt[j]
             de += (E_true[i, j] - E_hat[i, j]) * dQt[j]
         ft[row] = -w * ds + de
+
 
 # The integrator allocates nothing and runs without reference counting (_nrt=False): with
 # it, the atomic increments and decrements on the many small arrays cost about 40% of a trial.
@@ -226,7 +229,7 @@ def integrate(y, opts, iopts, params, dref, rdeg, offs, K, P, W, E_true, E_hat, 
                 for j in range(n):
                     Wm[i, j] = -jac[i, j]
                 Wm[i, i] += inv_hg
-            lu_factor(Wm[:n, :n], wpiv[:n])
+            lu_factor(Wm, wpiv)
             for st in range(S):
                 if st == 0:
                     for i in range(N):
@@ -244,7 +247,7 @@ def integrate(y, opts, iopts, params, dref, rdeg, offs, K, P, W, E_true, E_hat, 
                         for j in range(st):
                             acc += TC[st, j] * inv_h * ks[j, i]
                         ks[st, i] = acc
-                lu_solve(Wm[:n, :n], wpiv[:n], ks[st, :n])
+                lu_solve(Wm, wpiv, ks[st, :n])
                 acc = ks[st, n]
                 for j in range(n):
                     acc += jac[n, j] * ks[st, j]
@@ -275,6 +278,7 @@ def integrate(y, opts, iopts, params, dref, rdeg, offs, K, P, W, E_true, E_hat, 
         rhs(t, y, params, dref, rdeg, offs, K, P, W, E_true, E_hat, f0, xi, yd, b, A, Qv, vs, u, work, piv, tp)
     return status, steps, nrec, J_meas
 
+
 @numba.njit(cache=True)
 def trial(x0, opts, iopts, params, dref, rdeg, offs, K, P, W, E_true, E_hat, rec_t, rec_x, rec_f, rec_u,
           TA, TC, TCT, TD, max_abs_z):
@@ -288,11 +292,12 @@ def trial(x0, opts, iopts, params, dref, rdeg, offs, K, P, W, E_true, E_hat, rec
     status, steps, nrec, J_meas = integrate(
         y, opts, iopts, params, dref, rdeg, offs, K, P, W, E_true, E_hat, rec_t, rec_x, rec_f, rec_u,
         TA, TC, TCT, TD, np.empty(N), np.empty(N), np.empty(N), np.empty(N), np.empty(N), np.empty(N),
-        np.empty(N), np.empty((N, N)), np.empty((N, N)), np.empty(N, dtype=np.int64), np.empty((S, N)),
+        np.empty(N), np.empty((N, N)), np.empty((n, n)), np.empty(n, dtype=np.int64), np.empty((S, N)),
         np.empty(n), np.empty((m, dref.shape[1])), np.empty(m), np.empty((m, m)), np.empty(m), np.empty(m),
         np.empty(m), np.empty((m, m)), np.empty(m, dtype=np.int64), np.empty(dref.shape[2]), max_abs_z,
         np.empty(m), np.empty((m, n)), np.empty(m))
     return y[n], status, steps, y[:n].copy(), nrec, J_meas
+
 
 @numba.njit(parallel=True, cache=True)
 def trial_batch(x0, opts, iopts, seeds, params, dref, rdeg, offs, K, P, W, E_true, E_hats, TA, TC, TCT, TD,
@@ -311,6 +316,7 @@ def trial_batch(x0, opts, iopts, seeds, params, dref, rdeg, offs, K, P, W, E_tru
         status[k] = sk
         steps[k] = nk
         final_z[k, :] = zk
+
 
 @numba.njit(cache=True)
 def field(t, x, params, dref, rdeg, offs, K, P, W, E_true, E_hat):
