@@ -60,13 +60,14 @@ _D = np.array([0.25, -0.1043, 0.1035, -0.0362, 0.0, 0.0])
 
 
 def _kernel_sources(affine_terms) -> list[Path] | None:
-    """Source files a system's kernel depends on, or None if its function has no importable module."""
+    """Files compiled into a system's kernel besides the template (the system's module, the
+    control law, the linear algebra), or None if its function has no importable module."""
     module = sys.modules.get(affine_terms.py_func.__module__)
     path = getattr(module, "__file__", None)
     if module is None or path is None or module.__name__ == "__main__":
         return None
     here = Path(__file__).parent
-    return [here / "_kernel.py", Path(path), here / "control.py", here / "_linalg.py"]
+    return [Path(path), here / "control.py", here / "_linalg.py"]
 
 
 def _kernel_name(source: str, dependencies: list[Path]) -> str:
@@ -100,7 +101,7 @@ def _compile_trial(affine_terms):
     sources = _kernel_sources(affine_terms)
     if sources is None:
         return _exec_kernel(source, line, affine_terms)
-    name = _kernel_name(source, sources[1:])
+    name = _kernel_name(source, sources)
     folder = Path(os.environ.get("IAC_GYM_KERNEL_DIR", Path(tempfile.gettempdir()) / "iac_gym_kernels"))
     path = folder / f"{name}.py"
     try:
@@ -172,6 +173,14 @@ class BatchResult:
     J_measured: np.ndarray | None = None
 
 
+def check_measurement(noise_std: float, measurement_rate: float) -> None:
+    """Validate the measurement-noise settings: noise_std >= 0 (units of z), rate > 0 (Hz)."""
+    if not np.isfinite(noise_std) or noise_std < 0:
+        raise ValueError(f"noise_std must be a finite number >= 0 (units of the errors), got {noise_std!r}")
+    if not np.isfinite(measurement_rate) or measurement_rate <= 0:
+        raise ValueError(f"measurement_rate must be a positive number of Hz, got {measurement_rate!r}")
+
+
 def _seed(value) -> int:
     seed = int(value)
     if not 0 <= seed < 2**32:
@@ -237,12 +246,9 @@ class TrialSimulator:
         self._trial, self._trial_batch, self._field = _compile_trial(type(system).affine_terms)
         self._record_capacity = 1024
 
-    def _options(self, noise_std: float, sample_rate: float) -> tuple[np.ndarray, np.ndarray]:
-        if not np.isfinite(noise_std) or noise_std < 0:
-            raise ValueError(f"noise_std must be a finite number >= 0, got {noise_std!r}")
-        if not np.isfinite(sample_rate) or sample_rate <= 0:
-            raise ValueError(f"sample_rate must be a positive number of Hz, got {sample_rate!r}")
-        n_samples = int(round(self.t_final * sample_rate)) + 1
+    def _options(self, noise_std: float, measurement_rate: float) -> tuple[np.ndarray, np.ndarray]:
+        check_measurement(noise_std, measurement_rate)
+        n_samples = int(round(self.t_final * measurement_rate)) + 1
         opts = np.array([self.t_final, self.rtol, self.atol, self.first_step, self.max_step,
                          self.divergence_threshold, _GAMMA, noise_std, self.t_final / (n_samples - 1)])
         iopts = np.array([self.max_steps, 0, n_samples, 0], dtype=np.int64)
@@ -253,17 +259,17 @@ class TrialSimulator:
         return (self.system.params, self._dref, self._rdeg, d.offsets, d.gains_flat, d.P, self.cost_weight)
 
     def run(self, E_true: np.ndarray, E_hat: np.ndarray, record: bool = False, noise_std: float = 0.0,
-            sample_rate: float = 1000.0, noise_seed: int = 0) -> TrialResult:
+            measurement_rate: float = 1000.0, noise_seed: int = 0) -> TrialResult:
         """One trial with the plant's true ``E_true`` and the controller's ``E_hat`` (both m x m).
 
         With ``noise_std > 0`` the result's ``J_measured`` is the cost computed from the errors
-        sampled at ``sample_rate`` Hz with independent N(0, noise_std^2) noise on every sample
+        sampled at ``measurement_rate`` Hz with independent N(0, noise_std^2) noise on every sample
         (seeded by ``noise_seed``, 0 <= seed < 2^32); ``J`` stays the exact cost.
         """
         m, n = self.system.n_outputs, self.system.n_states
         E_true = _matrix("E_true", E_true, (m, m))
         E_hat = _matrix("E_hat", E_hat, (m, m))
-        opts, iopts = self._options(noise_std, sample_rate)
+        opts, iopts = self._options(noise_std, measurement_rate)
         iopts[1], iopts[3] = int(record), _seed(noise_seed)
         while True:
             cap = self._record_capacity if record else 0
@@ -285,7 +291,7 @@ class TrialSimulator:
                            J_measured=float(J_meas) if noise_std > 0 else None)
 
     def run_batch(self, E_true: np.ndarray, E_hats: np.ndarray, noise_std: float = 0.0,
-                  sample_rate: float = 1000.0, noise_seeds=None) -> BatchResult:
+                  measurement_rate: float = 1000.0, noise_seeds=None) -> BatchResult:
         """``run`` for a batch of estimates ``E_hats`` (B, m, m) in one compiled pass over all cores.
 
         Each trial is exactly the one ``run`` computes for the same estimate and noise seed
@@ -302,7 +308,7 @@ class TrialSimulator:
         B = E_hats.shape[0]
         seeds = np.zeros(B, dtype=np.int64) if noise_seeds is None else np.array(
             [_seed(s) for s in np.asarray(noise_seeds).reshape(B)], dtype=np.int64)
-        opts, iopts = self._options(noise_std, sample_rate)
+        opts, iopts = self._options(noise_std, measurement_rate)
         J, J_meas = np.empty(B), np.empty(B)
         status, steps = np.empty(B, dtype=np.int64), np.empty(B, dtype=np.int64)
         max_abs_z, final_z = np.zeros((B, n)), np.empty((B, n))

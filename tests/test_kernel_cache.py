@@ -65,7 +65,7 @@ def test_kernel_file_name_follows_the_sources(tmp_path):
     from iac_gym.systems.two_link import two_link_affine_terms
 
     sources = simulate._kernel_sources(two_link_affine_terms)
-    assert [p.name for p in sources] == ["_kernel.py", "two_link.py", "control.py", "_linalg.py"]
+    assert [p.name for p in sources] == ["two_link.py", "control.py", "_linalg.py"]
     assert all(Path(p).exists() for p in sources)
     dep = tmp_path / "system.py"
     dep.write_text("def f(): return 1\n")

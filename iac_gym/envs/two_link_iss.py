@@ -10,7 +10,7 @@ from gymnasium import spaces
 
 from ..control import ISSDesign
 from ..reference import PolynomialReference, quintic_coefficients
-from ..simulate import BatchResult, TrialResult, TrialSimulator
+from ..simulate import BatchResult, TrialResult, TrialSimulator, check_measurement
 from ..systems.two_link import TwoLinkArm
 
 
@@ -156,10 +156,7 @@ class TwoLinkISSEnv(gym.Env):
             raise ValueError(f"t_final must be a positive finite number of seconds, got {t_final!r}")
         if not np.isfinite(q_final):
             raise ValueError(f"q_final must be finite, got {q_final!r}")
-        if not np.isfinite(noise_std) or noise_std < 0:
-            raise ValueError(f"noise_std must be a finite number >= 0 (rad, rad/s), got {noise_std!r}")
-        if not np.isfinite(measurement_rate) or measurement_rate <= 0:
-            raise ValueError(f"measurement_rate must be a positive number of Hz, got {measurement_rate!r}")
+        check_measurement(noise_std, measurement_rate)
         if not np.isfinite(divergence_penalty) or divergence_penalty <= 0:
             raise ValueError(f"divergence_penalty must be a positive finite number, got {divergence_penalty!r}")
         self.arm = TwoLinkArm(m1=m1, m2=m2, l1=l1, l2=l2, lc1=lc1, lc2=lc2, I1=I1, I2=I2, g=g, gravity=gravity)
@@ -201,7 +198,7 @@ class TwoLinkISSEnv(gym.Env):
         E_hat = np.array([[delta_hat[0], delta_hat[1]], [0.0, 0.0]])
         noise_seed = int(self.np_random.integers(2**32)) if self.noise_std > 0 else 0
         result = self.simulator.run(self._E_true(), E_hat, record=record, noise_std=self.noise_std,
-                                    sample_rate=self.measurement_rate, noise_seed=noise_seed)
+                                    measurement_rate=self.measurement_rate, noise_seed=noise_seed)
         return self._info(result, delta_hat, clipped)
 
     def _E_true(self) -> np.ndarray:

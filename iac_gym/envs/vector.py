@@ -68,7 +68,7 @@ class TwoLinkISSVectorEnv(VectorEnv):
         env = self.env
         seeds = ([int(r.integers(2**32)) for r in self._rngs] if env.noise_std > 0 else None)
         batch = env.simulator.run_batch(env._E_true(), E_hats, noise_std=env.noise_std,
-                                        sample_rate=env.measurement_rate, noise_seeds=seeds)
+                                        measurement_rate=env.measurement_rate, noise_seeds=seeds)
         arrays, present = env._batch_info(batch, deltas, np.array([c for _, c in checked]))
         # The layout SyncVectorEnv(SAME_STEP) builds with _add_info, built at once.
         final_info: dict[str, Any] = {}
