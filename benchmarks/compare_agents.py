@@ -230,8 +230,8 @@ def main(args: Args) -> None:
     config_path.write_text(json.dumps(config, indent=2))
     base = gym.make("TwoLinkISS-v0", **env_kwargs).unwrapped
     truth = base._true_delta.tolist()  # reporting only: the learners never see it
-    J0 = base.simulate(np.zeros(2)).get("J_noiseless", None) or gym.make(
-        "TwoLinkISS-v0", **{**env_kwargs, "noise_std": 0.0}).unwrapped.simulate(np.zeros(2))["J"]
+    at_zero = base.simulate(np.zeros(2))
+    J0 = at_zero.get("J_noiseless", at_zero["J"])  # the exact cost, with or without noise
     pairs = [(a, s) for a in args.agents for s in seeds]
     todo = [(a, s) for a, s in pairs if not (out / "runs" / f"{a}__seed{s}.csv").exists()]
     print(f"{len(pairs) - len(todo)} of {len(pairs)} runs already in {out}/runs; running {len(todo)}")
