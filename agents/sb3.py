@@ -23,30 +23,9 @@ class _Closed(Exception):
     """Raised inside the training thread to end ``learn`` when the agent is closed."""
 
 
-class _ProxyBandit(gym.Env):
-    """One-step bandit in SB3's normalised action box [-1, 1]^d, stepped by the agent's caller."""
-
-    metadata = {"render_modes": []}
-
-    def __init__(self, d: int, actions: queue.Queue, rewards: queue.Queue):
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (d,), np.float32)
-        self.observation_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
-        self._actions, self._rewards = actions, rewards
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        return np.zeros(1, dtype=np.float32), {}
-
-    def step(self, action):
-        self._actions.put(np.asarray(action, dtype=np.float64).copy())
-        reward = self._rewards.get()
-        if reward is None:
-            raise _Closed
-        return np.zeros(1, dtype=np.float32), float(reward), True, False, {}
-
-
 def _proxy_vec_env(d: int, n_envs: int, actions: queue.Queue, rewards: queue.Queue):
-    """SB3 VecEnv of n_envs one-step bandits stepped together by the agent's caller (ask(n_envs))."""
+    """SB3 VecEnv of n_envs one-step bandits in SB3's normalised box [-1, 1]^d, stepped by the
+    agent's caller: ``step_async`` hands the actions to ``ask``, ``step_wait`` waits for ``tell``."""
     from stable_baselines3.common.vec_env import VecEnv
 
     class ProxyVecEnv(VecEnv):
@@ -141,10 +120,7 @@ class SB3Agent(Agent):
         if int(self.n_envs) < 1:
             raise ValueError(f"n_envs must be >= 1, got {self.n_envs!r}")
         self.actions_q_, self.rewards_q_ = queue.Queue(), queue.Queue()
-        if self.n_envs == 1:
-            self.proxy_ = _ProxyBandit(self._low.size, self.actions_q_, self.rewards_q_)
-        else:
-            self.proxy_ = _proxy_vec_env(self._low.size, int(self.n_envs), self.actions_q_, self.rewards_q_)
+        self.proxy_ = _proxy_vec_env(self._low.size, int(self.n_envs), self.actions_q_, self.rewards_q_)
         cls = getattr(stable_baselines3, self.algo)
         self.model_ = cls("MlpPolicy", self.proxy_, seed=self.seed, verbose=0, device="cpu", **kwargs)
         self.error_ = None
@@ -178,24 +154,22 @@ class SB3Agent(Agent):
     def _ask(self) -> np.ndarray:
         if self.n_envs != 1:
             raise RuntimeError(f"this agent trains on {self.n_envs} envs at once: use ask({self.n_envs})")
-        action = self._to_box(self._wait_for_trainer())
+        action = self._to_box(self._wait_for_trainer()[0])
         self.next_ = None
         return action
 
     def _ask_batch(self, n: int) -> np.ndarray:
         if n != self.n_envs:
             raise ValueError(f"this agent trains on {self.n_envs} envs at once: ask({self.n_envs}), not ask({n})")
-        if n == 1:
-            return self._ask()[None, :]
         actions = self._to_box(self._wait_for_trainer())
         self.next_ = None
         return actions
 
     def _tell(self, action: np.ndarray, reward: float) -> None:
-        self.rewards_q_.put(reward)
+        self.rewards_q_.put(np.array([reward]))
 
     def _tell_batch(self, actions: np.ndarray, rewards: np.ndarray) -> None:
-        self.rewards_q_.put(rewards[0] if self.n_envs == 1 else rewards)
+        self.rewards_q_.put(rewards)
 
     def _estimate(self) -> np.ndarray:
         self._wait_for_trainer()
