@@ -1,9 +1,9 @@
 """Small dense linear algebra for the compiled hot path (no allocation, no LAPACK call overhead)."""
 
-import numba
+from .engine.cache import jit
 
 
-@numba.njit(cache=True, inline="always")
+@jit(inline="always")
 def lu_factor(M, piv):
     """In-place LU factorisation with partial pivoting of the square matrix M; pivots into piv."""
     n = M.shape[0]
@@ -26,7 +26,7 @@ def lu_factor(M, piv):
                 M[i, j] -= f * M[c, j]
 
 
-@numba.njit(cache=True, inline="always")
+@jit(inline="always")
 def lu_solve(LU, piv, x):
     """Solve in place with a factorisation from ``lu_factor``: x <- M^-1 x."""
     n = LU.shape[0]
@@ -48,7 +48,7 @@ def lu_solve(LU, piv, x):
         x[i] = s / LU[i, i]
 
 
-@numba.njit(cache=True, inline="always")
+@jit(inline="always")
 def quadratic_form(M, x):
     """x^T M x with M (n, n); x may be longer than n (only its first n entries are read)."""
     n = M.shape[0]

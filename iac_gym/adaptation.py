@@ -33,7 +33,7 @@ KKK's nonlinear-damping term ``-lambda F^T F P`` in the filters' matrix is not u
 
 The controller is the paper's ISS law with ``E_hat(t) = E(theta_hat(t))``; the filters, the
 estimate and Gamma are extra states of the compiled trial, integrated by the same Rodas4 with
-error control on every state (``_kernel.trial_adaptive``). The filters restart at each trial;
+error control on every state (``iac_gym.engine.kernel.trial_adaptive``). The filters restart at each trial;
 theta_hat and Gamma are the identifier's memory and carry over from one trial to the next
 (``ISSBanditEnv`` does that), so that the online identifier is comparable trial for trial with
 the iteration-domain learners.

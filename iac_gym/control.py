@@ -16,12 +16,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import numba
 import numpy as np
 import scipy.linalg
 
 from ._linalg import lu_factor, lu_solve
 from .systems.base import check_relative_degrees
+from .engine.cache import jit
 
 
 def block_offsets(relative_degrees: Sequence[int]) -> np.ndarray:
@@ -102,7 +102,7 @@ class ISSDesign:
         self.stiffness_coeffs = (float(np.linalg.norm(self.At, 2)), float(np.linalg.norm(BBP, 2)))
 
 
-@numba.njit(cache=True, inline="always")
+@jit(inline="always")
 def iss_control(z, v_s, b, A, Qv, E_hat, P, offsets, rdeg, u, work, piv):
     """The ISS control u = u_n + u_r (eqs. norm and case3), written into ``u``.
 

@@ -23,9 +23,9 @@ from enum import IntEnum
 
 import numpy as np
 
-from . import _kernel as layout  # the kernel template's named option indices and status codes
+from .engine import layout
+from .engine.kernel import entry, system_terms
 from .control import ISSDesign
-from .kernel_cache import load_kernel
 from .reference import PolynomialReference
 from .systems.base import ControlAffineSystem
 from .validate import (check_array, check_finite, check_integer, check_nonnegative_finite, check_positive_finite,
@@ -215,13 +215,6 @@ def _seed(value, name: str = "noise_seed") -> int:
     return check_integer(name, value, 0, 2**32 - 1)
 
 
-def _kernel_types(kernel) -> dict:
-    """The record types (``Model``, ``Tableau``, ``Records``, ``BatchOutput``) and ``field_jacobian``
-    of a loaded kernel: records passed to its functions must be of its own classes (any other class
-    makes numba compile every function a second time)."""
-    return {k: getattr(kernel, k) for k in ("Model", "Tableau", "Records", "BatchOutput", "field_jacobian")}
-
-
 class TrialSimulator:
     """Simulates closed-loop trials of one system under the ISS controller.
 
@@ -281,10 +274,9 @@ class TrialSimulator:
         self.max_steps, self.divergence_threshold = opts["max_steps"], opts["divergence_threshold"]
         self._rdeg = np.asarray(system.relative_degrees, dtype=np.int64)
         self._dref = reference.derivative_table(int(self._rdeg.max()))
-        kernel = load_kernel(type(system).affine_terms)
-        self._trial, self._trial_batch, self._field = kernel.trial, kernel.trial_batch, kernel.field
-        self._types = _kernel_types(kernel)
-        self._tableau = self._types["Tableau"](a=_A, C=_C, c=_CT, d=_D, gamma=_GAMMA)
+        self._terms = system_terms(type(system).affine_terms)
+        self._constants = None
+        self._tableau = layout.Tableau(a=_A, C=_C, c=_CT, d=_D, gamma=_GAMMA)
         self._record_capacity = 1024
         self.control_rate, self.noise_in_loop, self.input_limit = control_rate, noise_in_loop, input_limit
         control_dt, in_loop, limit = check_realism(control_rate, noise_in_loop, input_limit, m, self.t_final)
@@ -292,8 +284,6 @@ class TrialSimulator:
         self._sopts = np.zeros(layout.N_SOPTS)
         self._sopts[layout.CONTROL_DT], self._sopts[layout.NOISE_IN_LOOP] = control_dt, float(in_loop)
         self._u_max = np.full(m, np.inf) if limit is None else limit
-        self._limited_trial, self._limited_batch = kernel.limited_trial, kernel.limited_trial_batch
-        self._types["LimitedOutput"] = kernel.LimitedOutput
 
     def _options(self, noise_std, measurement_rate) -> tuple[np.ndarray, np.ndarray]:
         """The kernel's ``opts`` and ``iopts`` arrays (record off, noise seed 0)."""
@@ -311,9 +301,13 @@ class TrialSimulator:
 
     def _model(self, E_true: np.ndarray):
         """The kernel's ``Model``: every constant of the closed loop but the estimate."""
-        d = self.design
-        return self._types["Model"](params=self.system.params, dref=self._dref, rdeg=self._rdeg, offs=d.offsets,
-                                    K=d.gains_flat, P=d.P, W=self.cost_weight, E_true=E_true)
+        if self._constants is None:  # writable C arrays: the one layout the kernel is compiled for
+            d = self.design
+            fields = dict(params=self.system.params, dref=self._dref, rdeg=self._rdeg, offs=d.offsets,
+                          K=d.gains_flat, P=d.P, W=self.cost_weight)
+            self._constants = {k: np.require(v, v.dtype if v.dtype == np.int64 else np.float64, ["C", "W"])
+                               for k, v in fields.items()}
+        return layout.Model(**self._constants, E_true=np.require(E_true, np.float64, ["C", "W"]))
 
     def _E(self, name: str, value) -> np.ndarray:
         return check_array(name, value, (self.system.n_outputs, self.system.n_regressors))
@@ -332,18 +326,18 @@ class TrialSimulator:
         E_hat = self._E("E_hat", E_hat)
         opts, iopts = self._options(noise_std, measurement_rate)
         iopts[layout.RECORD], iopts[layout.NOISE_SEED] = int(bool(record)), _seed(noise_seed)
-        Records = self._types["Records"]
+        Records = layout.Records
         while True:
             cap = self._record_capacity if record else 0
             rec = Records(t=np.empty(cap), x=np.empty((cap, n + 1)), f=np.empty((cap, n + 1)), u=np.empty((cap, m)))
             max_abs_z = np.zeros(n)
             saturated = None
             if self._limited:
-                J, status, steps, final_z, nrec, J_meas, saturated = self._limited_trial(
-                    self.xi0, opts, iopts, self._sopts, self._u_max, model, E_hat, self._tableau, rec, max_abs_z)
+                J, status, steps, final_z, nrec, J_meas, saturated = entry.limited_trial(
+                    self._terms, self.xi0, opts, iopts, self._sopts, self._u_max, model, E_hat, self._tableau, rec, max_abs_z)
             else:
-                J, status, steps, final_z, nrec, J_meas = self._trial(self.xi0, opts, iopts, model, E_hat,
-                                                                      self._tableau, rec, max_abs_z)
+                J, status, steps, final_z, nrec, J_meas = entry.trial(self._terms, self.xi0, opts, iopts, model,
+                                                                      E_hat, self._tableau, rec, max_abs_z)
             if status != TrialStatus.RECORD_FULL:
                 break
             self._record_capacity *= 4
@@ -389,13 +383,13 @@ class TrialSimulator:
                       steps=np.empty(B, dtype=np.int64), max_abs_z=np.zeros((B, n)), final_z=np.empty((B, n)))
         saturated = None
         if self._limited:
-            out = self._types["LimitedOutput"](**fields, saturated=np.empty(B))
-            self._limited_batch(self.xi0, opts, iopts, self._sopts, self._u_max, seeds, model, E_hats,
+            out = layout.LimitedOutput(**fields, saturated=np.empty(B))
+            entry.limited_trial_batch(self._terms, self.xi0, opts, iopts, self._sopts, self._u_max, seeds, model, E_hats,
                                 self._tableau, out)
             saturated = out.saturated
         else:
-            out = self._types["BatchOutput"](**fields)
-            self._trial_batch(self.xi0, opts, iopts, seeds, model, E_hats, self._tableau, out)
+            out = layout.BatchOutput(**fields)
+            entry.trial_batch(self._terms, self.xi0, opts, iopts, seeds, model, E_hats, self._tableau, out)
         return BatchResult(J=np.maximum(out.J, 0.0), status=_STATUS_ARRAY[out.status], n_steps=out.steps,
                            max_abs_error=out.max_abs_z, final_error=out.final_z,
                            J_measured=out.J_measured if opts[layout.NOISE_STD] > 0 else None,
@@ -414,17 +408,17 @@ class TrialSimulator:
         time ``t`` (s) and tracking error ``z`` (n,).
         """
         t, x, model, E_hat = self._point(t, z, E_true, E_hat)
-        dx, u, q_sq = self._field(t, x, model, E_hat)
+        dx, u, q_sq = entry.field(self._terms, t, x, model, E_hat)
         return dx[:-1], u, float(q_sq)
 
     def error_jacobian(self, t: float, z: np.ndarray, E_true: np.ndarray, E_hat: np.ndarray):
         """The Jacobian the integrator uses at one point (for tests): ``(jac, f_t)``.
 
         ``jac`` (n + 1, n + 1) is d[z', J']/d[z, J] and ``f_t`` (n + 1,) is d[z', J']/dt, both
-        built from the ISS structure of the closed loop (see ``jacobian`` in ``_kernel.py``).
+        built from the ISS structure of the closed loop (see ``jacobian`` in ``iac_gym/engine/kernel.py``).
         """
         t, x, model, E_hat = self._point(t, z, E_true, E_hat)
-        return self._types["field_jacobian"](t, x, model, E_hat)
+        return entry.field_jacobian(self._terms, t, x, model, E_hat)
 
     def _trajectory(self, t: np.ndarray, x: np.ndarray, f: np.ndarray, u: np.ndarray) -> Trajectory:
         n = self.system.n_states
@@ -477,17 +471,16 @@ class TrialSimulator:
         gamma0 = check_array("gamma0", gamma0, (d, d))
         if not (np.allclose(gamma0, gamma0.T) and np.all(np.linalg.eigvalsh(0.5 * (gamma0 + gamma0.T)) > 0)):
             raise ValueError("gamma0 must be symmetric positive definite")
-        kernel = load_kernel(type(self.system).affine_terms)
-        ident = kernel.Identifier(basis=basis, low=low, high=high, gain=gain, law=law,
+        ident = layout.Identifier(basis=basis, low=low, high=high, gain=gain, law=law,
                                   filter_pole=1.0 if identifier is None else identifier.filter_pole,
                                   normalisation=0.0 if identifier is None else identifier.normalisation)
         error = ModelError() if model_error is None else model_error
         viscous, coulomb = error.friction(m)
         plant_params = error.plant_params(self.system)
-        plant = kernel.Plant(params=np.ascontiguousarray(plant_params, dtype=np.float64), viscous=viscous,
+        plant = layout.Plant(params=np.ascontiguousarray(plant_params, dtype=np.float64), viscous=viscous,
                              coulomb=coulomb, coulomb_speed=error.coulomb_speed,
                              distinct=not np.array_equal(plant_params, self.system.params))
-        i_theta, i_omega0, i_omega, i_gamma, N = (int(v) for v in kernel.adaptive_layout(n, m, d, law))
+        i_theta, i_omega0, i_omega, i_gamma, N = (int(v) for v in layout.adaptive_layout(n, m, d, law))
         y0 = np.zeros(N)
         y0[:n] = self.xi0
         y0[i_theta:i_theta + d] = theta0
@@ -499,12 +492,12 @@ class TrialSimulator:
         model = self._model(self._E("E_true", E_true))
         opts, iopts = self._options(noise_std, measurement_rate)
         iopts[layout.RECORD], iopts[layout.NOISE_SEED] = 1, _seed(noise_seed)
-        Records = self._types["Records"]
+        Records = layout.Records
         cap = self._record_capacity
         while True:
             rec = Records(t=np.empty(cap), x=np.empty((cap, N)), f=np.empty((cap, N)), u=np.empty((cap, m)))
             max_abs_z = np.zeros(n)
-            J, status, steps, y, nrec, J_meas = kernel.trial_adaptive(y0, opts, iopts, model, ident, plant,
+            J, status, steps, y, nrec, J_meas = entry.trial_adaptive(self._terms, y0, opts, iopts, model, ident, plant,
                                                                       self._tableau, rec, max_abs_z)
             if status != TrialStatus.RECORD_FULL:
                 break

@@ -9,7 +9,8 @@ temporary folder; each mutation replaces its exact original text (which must occ
 in its file: a missing or ambiguous text is reported as an error, so entries that went stale
 after a refactor are noticed) in that copy, runs ``pytest -x -q`` on its tests there, and
 restores the file. The working tree is never touched. The compiled kernels of the copy are
-cached inside it (``IAC_GYM_KERNEL_DIR``), so a mutated kernel never meets a real one's cache.
+cached inside it (``IAC_GYM_KERNEL_DIR``; the engine's cache is keyed on its sources, so a
+mutated kernel never meets the unmutated one's machine code).
 
 A mutation is *caught* when its tests fail, *survived* when they pass. Before the mutations the
 selected tests run once on the unmutated copy (they must pass, or "caught" would mean nothing;
@@ -51,11 +52,11 @@ MUTATIONS = [
              "actions = np.clip(actions, box.low, box.high).astype(box.dtype)",
              "actions = actions.astype(box.dtype)",
              ("tests/test_agents_contract.py",)),
-    Mutation("noise-on-angles-only", "iac_gym/_kernel.py",
+    Mutation("noise-on-angles-only", "iac_gym/engine/kernel.py",
              "+ sd * np.random.standard_normal())",
              "+ sd * (1 - j % 2) * np.random.standard_normal())",
              ("tests/test_noise_statistics.py",)),
-    Mutation("noise-std-times-1.3", "iac_gym/_kernel.py",
+    Mutation("noise-std-times-1.3", "iac_gym/engine/kernel.py",
              "+ sd * np.random.standard_normal())",
              "+ 1.3 * sd * np.random.standard_normal())",
              ("tests/test_noise_statistics.py",)),
@@ -96,15 +97,15 @@ MUTATIONS = [
              "seeds = [first + i for i in range(self.num_envs)]",
              "seeds = [first for i in range(self.num_envs)]",
              ("tests/test_vector.py::test_vector_env_matches_sync_vector_env_trial_for_trial",)),
-    Mutation("jacobian-wrong-term", "iac_gym/_kernel.py",
+    Mutation("jacobian-wrong-term", "iac_gym/engine/kernel.py",
              "ds += 2.0 * q0[j] * dQ[j, k]",
              "ds += q0[j] * dQ[j, k]",
              ("tests/test_accuracy.py",)),
-    Mutation("jacobian-drops-E-term", "iac_gym/_kernel.py",
+    Mutation("jacobian-drops-E-term", "iac_gym/engine/kernel.py",
              "jac[row, k] = -s * P[row, k] - acc_w * ds + de",
              "jac[row, k] = -s * P[row, k] - acc_w * ds",
              ("tests/test_accuracy.py",)),
-    Mutation("linear-not-hermite-samples", "iac_gym/_kernel.py",
+    Mutation("linear-not-hermite-samples", "iac_gym/engine/kernel.py",
              "zs[j] = (c0 * y_a[j] + c1 * span * f_a[j] + c2 * y_b[j] + c3 * span * f_b[j]",
              "zs[j] = ((1.0 - r) * y_a[j] + r * y_b[j]",
              ("tests/test_env_api.py::test_sampled_cost_matches_the_integral_without_noise",
@@ -113,7 +114,7 @@ MUTATIONS = [
              "return self.candidates_[int(np.argmin(mu - np.sqrt(self.beta(t)) * sigma))]",
              "return self.candidates_[int(np.argmin(mu - self.beta(t) * sigma))]",
              ("tests/test_gpucb_paper.py",)),
-    Mutation("kernel-loop-out-of-bounds", "iac_gym/_kernel.py",
+    Mutation("kernel-loop-out-of-bounds", "iac_gym/engine/kernel.py",
              "for i in range(n + 1):\n        ft[i] = 0.0",
              "for i in range(n + 2):\n        ft[i] = 0.0",
              ("tests/test_bounds_check.py",)),
@@ -122,7 +123,7 @@ MUTATIONS = [
              "rtol: float = 1e-6, atol: float = 1e-8, max_steps: int = 100_000,",
              "rtol: float = 1e-5, atol: float = 1e-8, max_steps: int = 100_000,",
              ("tests/test_accuracy.py::test_cost_matches_radau",)),
-    Mutation("noise-std-times-1.1", "iac_gym/_kernel.py",
+    Mutation("noise-std-times-1.1", "iac_gym/engine/kernel.py",
              "+ sd * np.random.standard_normal())",
              "+ 1.1 * sd * np.random.standard_normal())",
              ("tests/test_env_api.py::test_measurement_noise_is_seeded",)),
@@ -147,15 +148,15 @@ MUTATIONS = [
              'mes = agents.MES(env.action_space, phase="literal")',
              ("tests/test_benchmarks.py::test_reproduce_paper",)),
     # Closer to a real robot (issue 12).
-    Mutation("hold-not-held", "iac_gym/_kernel.py",
-             "        held_rhs(t, y, model, hw.uh, w, dx)",
-             "        limited_rhs(t, y, model, E_hat, u_max, w, dx)",
+    Mutation("hold-not-held", "iac_gym/engine/kernel.py",
+             "        held_rhs(terms, t, y, model, hw.uh, w, dx)",
+             "        limited_rhs(terms, t, y, model, E_hat, u_max, w, dx)",
              ("tests/test_realism.py::test_each_hold_interval_agrees_with_radau_of_the_held_torque_ode",)),
-    Mutation("noise-not-in-the-loop", "iac_gym/_kernel.py",
+    Mutation("noise-not-in-the-loop", "iac_gym/engine/kernel.py",
              "        if noisy:",
              "        if False:",
              ("tests/test_realism.py::test_noise_in_the_loop_changes_the_trial_and_is_seeded",)),
-    Mutation("limit-twice-too-loose", "iac_gym/_kernel.py",
+    Mutation("limit-twice-too-loose", "iac_gym/engine/kernel.py",
              "        if u[i] > u_max[i]:",
              "        if u[i] > 2.0 * u_max[i]:",
              ("tests/test_realism.py::test_torques_never_exceed_tau_max",)),
@@ -185,7 +186,7 @@ MUTATIONS = [
              "            spread = np.full(d, 1e-9)",
              ("tests/test_quadgp.py::test_credible_regions_cover_the_truth_at_their_nominal_rate",)),
     # Issue 10: the identifier's projection, the model-based learner's information.
-    Mutation("xswapping-not-projected", "iac_gym/_kernel.py",
+    Mutation("xswapping-not-projected", "iac_gym/engine/kernel.py",
              "                    y[n + 1 + k] = min(max(y[n + 1 + k], ident.low[k]), ident.high[k])",
              "                    pass",
              ("tests/test_adaptation.py::test_projection_keeps_the_estimate_in_the_box",)),

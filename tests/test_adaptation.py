@@ -249,9 +249,7 @@ def test_payload_needs_the_two_link_arm():
 
 
 def test_law_codes_are_the_kernels():
-    from iac_gym.kernel_cache import load_kernel
-    from iac_gym.systems.two_link import two_link_affine_terms
+    from iac_gym.engine import layout as kernel
 
-    kernel = load_kernel(two_link_affine_terms)
     codes = {"filters": kernel.LAW_FILTERS, "gradient": kernel.LAW_GRADIENT, "least_squares": kernel.LAW_LEAST_SQUARES}
     assert {law: XSwapping(law=law).law_code for law in codes} == codes

@@ -14,7 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from iac_gym import _kernel as layout
+from iac_gym.engine import layout
 from iac_gym.control import ISSDesign
 from iac_gym.reference import PolynomialReference, quintic_coefficients
 from iac_gym.simulate import (MAX_SAMPLES, MAX_STEPS_LIMIT, STATUS_NAMES, TrialSimulator, TrialStatus,

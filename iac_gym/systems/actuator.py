@@ -57,18 +57,18 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
 from ..reference import quintic_coefficients
 from ..validate import check_positive_finite
 from .base import ControlAffineSystem
+from ..engine.cache import jit
 
 # Index of each constant (mm, ms units) in the params array handed to the compiled code.
 _K_M, _ETA_M, _X0, _A_2M, _B = range(5)
 
 
-@numba.njit(cache=True, inline="always")
+@jit(error_model="numpy")
 def actuator_affine_terms(xi, t, p, b, A, Q):
     """b, A, Q of the actuator at xi = [x (mm), x' (mm/ms)] (see module docstring)."""
     x, xd = xi[0], xi[1]

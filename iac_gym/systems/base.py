@@ -26,12 +26,13 @@ class ControlAffineSystem:
     Subclasses set:
 
     - ``relative_degrees``: tuple of ints ``(r_1, ..., r_m)``, each >= 1.
-    - ``affine_terms``: a ``numba.njit`` function
-      ``affine_terms(xi, t, params, b_out, A_out, Q_out) -> None`` that writes ``b(xi)``
-      (shape ``(m,)``), ``A(xi)`` (``(m, m)``, non-singular) and ``Q(xi, t)`` (``(p,)``)
-      into the output arrays without allocating. ``xi`` may be longer than ``n``: read only
-      its first ``n`` entries. It is compiled into the closed loop, so it must be a
-      module-level njit function (one compilation per function per process).
+    - ``affine_terms``: a function ``affine_terms(xi, t, params, b_out, A_out, Q_out) -> None``
+      that writes ``b(xi)`` (shape ``(m,)``), ``A(xi)`` (``(m, m)``, non-singular) and
+      ``Q(xi, t)`` (``(p,)``) into the output arrays without allocating, in the subset of
+      Python that numba compiles (a plain function or a ``numba.njit`` one). ``xi`` may be
+      longer than ``n``: read only its first ``n`` entries. The compiled trial calls it
+      through a function pointer, so a new system compiles only this function (in memory,
+      once per process; see ``iac_gym.engine.kernel.system_terms``).
     - ``params``: 1-D float64 array handed to ``affine_terms`` (physical constants).
     - ``regressor_dim`` (optional): the length p of ``Q(xi, t)``; the default None means p = m.
 
@@ -66,7 +67,9 @@ class ControlAffineSystem:
         if xi.shape != (self.n_states,):
             raise ValueError(f"xi must have shape ({self.n_states},), got {xi.shape}")
         b, A, Q = np.zeros(m), np.zeros((m, m)), np.zeros(self.n_regressors)
-        type(self).affine_terms(xi, float(t), self.params, b, A, Q)
+        from ..engine.kernel import system_terms
+
+        system_terms(type(self).affine_terms)(xi, float(t), self.params, b, A, Q)
         return b, A, Q
 
 

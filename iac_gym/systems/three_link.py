@@ -29,18 +29,18 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
 from ..reference import quintic_coefficients
 from ..validate import check_positive_finite
 from .base import ControlAffineSystem
+from ..engine.cache import jit
 
 # Index of each constant in the params array handed to the compiled code.
 _M1, _M2, _M3, _L1, _L2, _L3, _LC1, _LC2, _LC3, _I1, _I2, _I3, _G = range(13)
 
 
-@numba.njit(cache=True, inline="always")
+@jit(inline="always")
 def _couplings(p):
     """Diagonal inertias (M11, M22, M33), kg m^2, couplings (mu12, mu13, mu23), kg m^2, and
     gravity levers (w1, w2, w3), kg m, of the absolute-angle form (module docstring)."""
@@ -59,7 +59,7 @@ def _couplings(p):
     return d1, d2, d3, mu12, mu13, mu23, w1, w2, w3
 
 
-@numba.njit(cache=True, inline="always")
+@jit(inline="always")
 def _congruence_with_ones(X):
     """X <- S^T X S in place, S the 3x3 lower-triangular matrix of ones (suffix sums)."""
     for j in range(3):
@@ -70,7 +70,7 @@ def _congruence_with_ones(X):
         X[i, 0] += X[i, 1]
 
 
-@numba.njit(cache=True, inline="always")
+@jit(inline="always")
 def inertia_into(q2, q3, p, H):
     """Inertia matrix H(q) (3x3, kg m^2) at joint angles q2, q3 (rad) written into H."""
     d1, d2, d3, mu12, mu13, mu23, _, _, _ = _couplings(p)
@@ -82,7 +82,7 @@ def inertia_into(q2, q3, p, H):
     H[1, 0], H[2, 0], H[2, 1] = H[0, 1], H[0, 2], H[1, 2]  # exactly symmetric (sums differ in rounding)
 
 
-@numba.njit(cache=True, inline="always")
+@jit(inline="always")
 def coriolis_into(q2, q3, qd1, qd2, qd3, p, C):
     """Coriolis/centrifugal matrix C(q, q') (3x3, kg m^2/s, Christoffel form) at joint angles
     q2, q3 (rad) and joint velocities qd1..qd3 (rad/s) written into C."""
@@ -103,7 +103,7 @@ def coriolis_into(q2, q3, qd1, qd2, qd3, p, C):
     _congruence_with_ones(C)
 
 
-@numba.njit(cache=True, inline="always")
+@jit(inline="always")
 def gravity_into(q1, q2, q3, p, G):
     """Gravity torques G(q) (shape (3,), N m) at joint angles q1..q3 (rad) written into G."""
     _, _, _, _, _, _, w1, w2, w3 = _couplings(p)
@@ -116,7 +116,7 @@ def gravity_into(q1, q2, q3, p, G):
     G[0] = g * w1 * math.cos(phi1) + G[1]
 
 
-@numba.njit(cache=True, inline="always")
+@jit(error_model="numpy")
 def three_link_affine_terms(xi, t, p, b, A, Q):
     """b, A, Q of the three-link arm at xi = [q1, q1', q2, q2', q3, q3'] (see module docstring).
 

@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
 from ..validate import check_positive_finite
 from .base import ControlAffineSystem
+from ..engine.cache import jit
 
 GRAVITY_FORMS = ("paper", "textbook")
 
@@ -24,7 +24,7 @@ GRAVITY_FORMS = ("paper", "textbook")
 _M1, _M2, _L1, _L2, _LC1, _LC2, _I1, _I2, _G, _LG = range(10)
 
 
-@numba.njit(cache=True, inline="always")
+@jit(inline="always")
 def _inertia(c2: float, p: np.ndarray) -> tuple[float, float, float]:
     """Entries (H11, H12, H22) of the inertia matrix (eq. robot_c) given cos(q2), kg m^2."""
     m2lc2 = p[_M2] * p[_LC2]
@@ -34,13 +34,13 @@ def _inertia(c2: float, p: np.ndarray) -> tuple[float, float, float]:
     return h11, h12, h22
 
 
-@numba.njit(cache=True, inline="always")
+@jit(inline="always")
 def _coriolis_h(s2: float, p: np.ndarray) -> float:
     """The scalar h = m2 l1 lc2 sin(q2) of the Coriolis matrix given sin(q2), kg m^2."""
     return p[_M2] * p[_L1] * p[_LC2] * s2
 
 
-@numba.njit(cache=True, inline="always")
+@jit(inline="always")
 def _gravity(c1: float, c12: float, p: np.ndarray) -> tuple[float, float]:
     """Gravity torques (G1, G2) of eq. (robot_g) given cos(q1), cos(q1 + q2), N m.
 
@@ -52,7 +52,7 @@ def _gravity(c1: float, c12: float, p: np.ndarray) -> tuple[float, float]:
     return g1, g2
 
 
-@numba.njit(cache=True, inline="always")
+@jit(error_model="numpy")
 def two_link_affine_terms(xi, t, p, b, A, Q):
     """b, A, Q of the two-link arm at xi = [q1, q1', q2, q2'] (see module docstring)."""
     q1, qd1, q2, qd2 = xi[0], xi[1], xi[2], xi[3]

@@ -1,10 +1,9 @@
-"""The compiled kernel's on-disk cache: keyed on every source it compiles, per user, trusted only
-when only this user can write it, repaired when damaged, usable when read-only.
+"""The compiled engine's on-disk cache: compiled once and shared by every system, per user,
+trusted only when only this user can write it, repaired when damaged, usable when read-only.
 
 End-to-end checks run in fresh processes (numba's caches are per process); "loaded from the
-cache" is read from the dispatcher's cache-hit statistics, not inferred from an equal result.
-Tests that would only show a refusal stop before the first trial: the refusal happens when the
-kernel is loaded, and skipping the in-memory compilation keeps them fast.
+cache" and "compiled" are read from the dispatchers' cache-hit and cache-miss statistics, not
+inferred from timing or an equal result.
 """
 
 import json
@@ -18,8 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from iac_gym import kernel_cache
-from iac_gym.kernel_cache import UntrustedCache, check_own_file, check_private_dir
+from iac_gym.engine import cache as engine_cache
+from iac_gym.engine.cache import UntrustedCache, check_own_file, check_private_dir
 
 ROOT = Path(__file__).resolve().parents[1]
 J_ZERO = 1.2520349949  # J of the paper's arm at the estimate (0, 0)
@@ -30,9 +29,9 @@ import json, sys, warnings
 import numpy as np
 with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter("always")
+    from iac_gym.engine.cache import KernelCacheWarning, active_folder
+    from iac_gym.engine.kernel import entry
     from iac_gym.envs import TwoLinkISSEnv
-    from iac_gym.kernel_cache import KernelCacheWarning, load_kernel
-    from iac_gym.systems.two_link import two_link_affine_terms
     env = TwoLinkISSEnv()
     out = {}
     if "trial" in sys.argv:
@@ -40,45 +39,24 @@ with warnings.catch_warnings(record=True) as caught:
     if "field" in sys.argv:
         z_dot = env.simulator.error_derivative(0.3, np.full(4, 0.1), np.eye(2), np.zeros((2, 2)))[0]
         out["field"] = z_dot.tolist()
-kernel = load_kernel(two_link_affine_terms)
+    if "second" in sys.argv:  # another system through the same kernel
+        import test_second_system as t2
+        out["second"] = t2.make_sim().run(t2.E_TRUE, np.zeros((2, 2))).J
 for name in ("trial", "field"):
-    stats = getattr(kernel, name).stats
+    stats = getattr(entry, name).dispatcher.stats
     out[name + "_hits"] = sum(stats.cache_hits.values())
     out[name + "_misses"] = sum(stats.cache_misses.values())
     out[name + "_cache"] = str(stats.cache_path)
-out["file"] = getattr(kernel, "__file__", None)
+folder = active_folder()
+out["folder"] = None if folder is None else str(folder)
 out["warnings"] = [str(w.message) for w in caught if issubclass(w.category, KernelCacheWarning)]
 print(json.dumps(out))
-"""
-
-MAIN_SYSTEM = """
-import math, numba, numpy as np
-from iac_gym.control import ISSDesign
-from iac_gym.reference import PolynomialReference
-from iac_gym.simulate import TrialSimulator
-from iac_gym.systems import ControlAffineSystem
-
-@numba.njit
-def terms(xi, t, p, b, A, Q):
-    b[0] = -xi[0]
-    A[0, 0] = 2.0
-    Q[0] = math.cos(xi[0])
-
-class Scalar(ControlAffineSystem):
-    relative_degrees = (1,)
-    affine_terms = terms
-    params = np.zeros(1)
-
-sim = TrialSimulator(Scalar(), ISSDesign((1,), [(3.0,)]), PolynomialReference([[0.0, 1.0]]), np.eye(1), 1.0)
-exact = sim.run(np.array([[0.4]]), np.array([[0.4]]))
-off = sim.run(np.array([[0.4]]), np.zeros((1, 1)))
-print(exact.status, exact.J < 1e-12, off.J > 1e-6)
 """
 
 
 def run(code: str, *args: str, prefix: tuple = (), cwd=None, **env) -> str:
     """stdout of ``code`` in a fresh interpreter with ``env`` added (a None value unsets a variable)."""
-    environ = dict(os.environ, PYTHONPATH=str(ROOT))
+    environ = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests")]))
     for key, value in env.items():
         environ.pop(key, None) if value is None else environ.__setitem__(key, value)
     out = subprocess.run([*prefix, sys.executable, "-c", code, *args], capture_output=True, text=True,
@@ -95,10 +73,10 @@ def probe(folder: Path, *calls: str, **env) -> dict:
 @pytest.fixture(scope="module")
 def warm(tmp_path_factory) -> tuple[Path, dict, dict]:
     """A cache folder filled by one process (trial and field compiled), that run's probe, and the
-    probe of a second process on it."""
-    folder = tmp_path_factory.mktemp("warm") / "kernels"  # created by the kernel cache
+    probe of a second process on it (which also runs a second system)."""
+    folder = tmp_path_factory.mktemp("warm") / "kernels"  # created by the cache
     first = probe(folder, "trial", "field")
-    second = probe(folder, "trial", "field")
+    second = probe(folder, "trial", "field", "second")
     return folder, first, second
 
 
@@ -110,16 +88,12 @@ def cache(warm, tmp_path) -> Path:
     return folder
 
 
-def kernel_file(folder: Path) -> Path:
-    (path,) = folder.glob("_iac_kernel_*.py")
-    return path
-
-
 def numba_files(folder: Path, function: str, suffix: str) -> list[Path]:
-    return sorted((folder / "__pycache__").glob(f"{kernel_file(folder).stem}.{function}-*{suffix}"))
+    """numba's files of the kernel's ``function`` in the cache ``folder``."""
+    return sorted(folder.rglob(f"kernel.{function}-*{suffix}"))
 
 
-# --- written, loaded, keyed --------------------------------------------------------------------
+# --- written, loaded, shared by every system ----------------------------------------------------
 
 
 def test_kernel_is_compiled_once_then_loaded_from_the_cache(warm):
@@ -127,116 +101,92 @@ def test_kernel_is_compiled_once_then_loaded_from_the_cache(warm):
     assert abs(first["J"] - J_ZERO) < 1e-9
     assert (first["trial_hits"], first["trial_misses"]) == (0, 1)
     assert oct(folder.stat().st_mode & 0o777) == "0o700"
-    assert first["file"] == str(kernel_file(folder))
+    assert first["folder"].startswith(str(folder)) and first["trial_cache"].startswith(str(folder))
     assert numba_files(folder, "trial", ".nbi") and numba_files(folder, "integrate", ".nbi")
     # The second process compiled nothing: both functions came from numba's cache.
     assert (second["trial_hits"], second["trial_misses"]) == (1, 0)
     assert (second["field_hits"], second["field_misses"]) == (1, 0)
     assert second["J"] == first["J"] and second["field"] == first["field"]
     assert first["warnings"] == second["warnings"] == []
-    assert len(list(folder.glob("_iac_kernel_*.py"))) == 1
+
+
+def test_a_second_system_does_not_recompile_the_kernel(warm):
+    """In the same process (after the arm) and in a fresh one (first), a second system's trial
+    goes through the kernel's one compiled signature: no miss, and no new signature."""
+    folder, _, second = warm
+    assert second["second"] > 1e-6 and (second["trial_hits"], second["trial_misses"]) == (1, 0)
+    code = textwrap.dedent("""
+        import json, numpy as np
+        from iac_gym.engine.kernel import entry
+        import test_second_system as t2
+        J = t2.make_sim().run(t2.E_TRUE, np.zeros((2, 2))).J
+        stats = entry.trial.dispatcher.stats
+        print(json.dumps([J, sum(stats.cache_hits.values()), sum(stats.cache_misses.values()),
+                          len(entry.trial.dispatcher.signatures)]))
+    """)
+    J, hits, misses, signatures = json.loads(run(code, IAC_GYM_KERNEL_DIR=str(folder)))
+    assert J == second["second"] and (hits, misses, signatures) == (1, 0, 1)
 
 
 def test_default_folder_is_per_user_and_an_empty_variable_is_unset(cache, tmp_path):
-    xdg = tmp_path / "xdg"
-    default = xdg / "iac_gym" / "kernels"
-    default.parent.mkdir(parents=True)
-    cache.rename(default)
-    cwd = tmp_path / "cwd"
-    cwd.mkdir()
-    out = json.loads(run(PROBE, "trial", IAC_GYM_KERNEL_DIR="", XDG_CACHE_HOME=str(xdg), cwd=cwd))
-    assert out["trial_hits"] == 1 and out["file"].startswith(str(default))
-    assert list(cwd.iterdir()) == []
+    home = tmp_path / "home"
+    home.mkdir()
+    out = probe(cache, IAC_GYM_KERNEL_DIR="", HOME=str(home), XDG_CACHE_HOME=None)
+    assert out["folder"].startswith(str(home / ".cache" / "iac_gym" / "kernels"))
 
 
 def test_kernel_folder_resolution(monkeypatch, tmp_path):
     monkeypatch.setenv("IAC_GYM_KERNEL_DIR", str(tmp_path / "k"))
-    assert kernel_cache.kernel_folder() == tmp_path / "k"
+    assert engine_cache.kernel_folder() == tmp_path / "k"
     monkeypatch.setenv("IAC_GYM_KERNEL_DIR", "")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
-    assert kernel_cache.kernel_folder() == tmp_path / "xdg" / "iac_gym" / "kernels"
-    monkeypatch.setenv("XDG_CACHE_HOME", "relative/path")  # ignored, as the XDG spec says
+    assert engine_cache.kernel_folder() == tmp_path / "xdg" / "iac_gym" / "kernels"
+    monkeypatch.setenv("XDG_CACHE_HOME", "relative/ignored")
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
-    assert kernel_cache.kernel_folder() == tmp_path / "home" / ".cache" / "iac_gym" / "kernels"
+    assert engine_cache.kernel_folder() == tmp_path / "home" / ".cache" / "iac_gym" / "kernels"
     monkeypatch.delenv("XDG_CACHE_HOME")
-    assert kernel_cache.kernel_folder() == tmp_path / "home" / ".cache" / "iac_gym" / "kernels"
+    assert engine_cache.kernel_folder() == tmp_path / "home" / ".cache" / "iac_gym" / "kernels"
 
 
 def test_unusable_kernel_folder_warns_and_compiles_in_memory(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
     out = probe(blocker / "sub")
-    assert out["file"] is None
+    assert out["folder"] is None
     assert len(out["warnings"]) == 1 and str(blocker / "sub") in out["warnings"][0]
 
 
-def test_system_defined_in_main_compiles_in_memory(tmp_path):
-    assert run(MAIN_SYSTEM, IAC_GYM_KERNEL_DIR=str(tmp_path)) == "ok True True"
-    assert not list(tmp_path.glob("_iac_kernel_*.py"))
+MAIN_SYSTEM = """
+import math, numba, numpy as np
+from iac_gym.control import ISSDesign
+from iac_gym.reference import PolynomialReference
+from iac_gym.simulate import TrialSimulator
+from iac_gym.systems import ControlAffineSystem
+
+def terms(xi, t, p, b, A, Q):  # a plain function: the engine compiles it
+    b[0] = -xi[0]
+    A[0, 0] = 2.0
+    Q[0] = math.cos(xi[0])
+
+class Scalar(ControlAffineSystem):
+    relative_degrees = (1,)
+    affine_terms = terms
+    params = np.zeros(1)
+
+sim = TrialSimulator(Scalar(), ISSDesign((1,), [(3.0,)]), PolynomialReference([[0.0, 1.0]]), np.eye(1), 1.0)
+exact = sim.run(np.array([[0.4]]), np.array([[0.4]]))
+off = sim.run(np.array([[0.4]]), np.zeros((1, 1)))
+print(exact.status, exact.J < 1e-12, off.J > 1e-6)
+"""
 
 
-def test_key_covers_the_arm_the_control_law_and_the_linear_algebra():
-    from iac_gym.systems.two_link import two_link_affine_terms
-
-    source = kernel_cache._TEMPLATE.read_text()
-    dispatchers, constants = kernel_cache._reachable(kernel_cache._template_roots(source))
-    files = {Path(d.py_func.__code__.co_filename).name for d in dispatchers}
-    assert files == {"two_link.py", "control.py", "_linalg.py"}
-    assert two_link_affine_terms in dispatchers
+def test_system_defined_in_main_is_a_plain_function(warm):
+    assert run(MAIN_SYSTEM, IAC_GYM_KERNEL_DIR=str(warm[0])) == "ok True True"
 
 
 def write_modules(folder: Path, **modules: str) -> None:
     for name, text in modules.items():
         (folder / f"{name}.py").write_text(textwrap.dedent(text))
-
-
-def test_key_follows_helpers_across_modules_attributes_closures_and_constants(tmp_path, monkeypatch):
-    """The walk reaches a helper through a module attribute, a closure cell, and a constant
-    imported from a module holding no numba code; editing any of them changes the key."""
-    write_modules(
-        tmp_path,
-        kc_consts="GAIN = 2.0\n",
-        kc_helpers="""
-            import numba
-            from kc_consts import GAIN
-
-            @numba.njit
-            def scaled(x):
-                return GAIN * x
-
-            def make(c):
-                @numba.njit
-                def offset(x):
-                    return x + c
-                return offset
-        """,
-        kc_system="""
-            import numba
-            import kc_helpers
-
-            offset = kc_helpers.make(0.5)
-
-            @numba.njit
-            def terms(xi, t, p, b, A, Q):
-                b[0] = kc_helpers.scaled(xi[0])
-                A[0, 0] = 1.0
-                Q[0] = offset(xi[0])
-        """)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    import kc_system
-
-    def key() -> tuple[str, set[str]]:
-        found = kernel_cache._reachable([("terms", kc_system.terms)])
-        names = {d.py_func.__qualname__ for d in found[0]}
-        return kernel_cache._digest("kernel", *found), names, found[1]
-
-    digest, names, constants = key()
-    assert names == {"terms", "scaled", "make.<locals>.offset"}
-    assert "GAIN=float:2.0" in constants and "<cell 0>=float:0.5" in constants
-    assert key()[0] == digest
-    with open(tmp_path / "kc_helpers.py", "a") as f:
-        f.write("# edited\n")
-    assert key()[0] != digest
 
 
 SYSTEM_MODULE = """
@@ -268,18 +218,38 @@ print(repr(sim.run(np.array([[0.4]]), np.zeros((1, 1))).J))
 """
 
 
-def test_edited_helper_in_another_module_gives_the_new_result(tmp_path):
+def test_edited_helper_in_another_module_gives_the_new_result(tmp_path, warm):
     """With q = 0 the controller's mismatch and robust terms vanish and J is exactly 0; after the
-    edit to q = cos, a new process must not reuse the cached kernel (J > 0)."""
+    edit to q = cos, a new process must not reuse stale machine code (J > 0)."""
     modules = tmp_path / "modules"
     modules.mkdir()
     write_modules(modules, kc_stale_system=SYSTEM_MODULE,
                   kc_stale_helper="import numba\n\n@numba.njit(cache=True)\ndef q(x):\n    return 0.0 * x\n")
-    env = dict(IAC_GYM_KERNEL_DIR=str(tmp_path / "kernels"), PYTHONPATH=f"{ROOT}{os.pathsep}{modules}")
+    env = dict(IAC_GYM_KERNEL_DIR=str(warm[0]), NUMBA_CACHE_DIR=str(tmp_path / "numba"),
+               PYTHONPATH=f"{ROOT}{os.pathsep}{modules}")
     assert float(run(STALE_RUN, **env)) == 0.0
     write_modules(modules, kc_stale_helper="import math, numba\n\n@numba.njit(cache=True)\ndef q(x):\n"
                                            "    return math.cos(x)\n")
     assert float(run(STALE_RUN, **env)) > 1e-6
+
+
+def test_an_edit_to_the_engine_sources_gives_a_new_folder(tmp_path):
+    """numba keys a cache on the function's own file: the engine's folder is keyed on all of its
+    sources (and numba's code-generation settings), so an edited control law never meets old code."""
+    copy = tmp_path / "pkg"
+    shutil.copytree(ROOT / "iac_gym", copy / "iac_gym", ignore=shutil.ignore_patterns("__pycache__"))
+    code = "import iac_gym.engine.cache as c; print(c.__file__, c._engine_version())"
+
+    def version(**env) -> str:
+        path, key = run(code, PYTHONPATH=str(copy), cwd=copy, **env).split()
+        assert path.startswith(str(copy))
+        return key
+
+    before = version()
+    with open(copy / "iac_gym" / "control.py", "a") as f:
+        f.write("# edited\n")
+    edited = version()
+    assert edited != before and version(NUMBA_BOUNDSCHECK="1") not in (before, edited)
 
 
 # --- trust ----------------------------------------------------------------------------------
@@ -302,23 +272,23 @@ def test_private_dir_checks(tmp_path):
     with pytest.raises(UntrustedCache, match="not a directory"):
         check_private_dir(tmp_path / "file")
     loose = tmp_path / "loose"
-    (loose / "k").mkdir(parents=True, mode=0o700)
-    loose.chmod(0o777)
+    (loose / "a" / "b" / "k").mkdir(parents=True, mode=0o700)
+    loose.chmod(0o777)  # three levels up: every ancestor is checked, not only the parent
     with pytest.raises(UntrustedCache, match="world-writable without the sticky bit"):
-        check_private_dir(loose / "k")
+        check_private_dir(loose / "a" / "b" / "k")
     loose.chmod(0o1777)  # like /tmp
-    check_private_dir(loose / "k")
+    check_private_dir(loose / "a" / "b" / "k")
 
 
 @needs_root
 def test_private_dir_checks_owners(tmp_path):
-    folder = tmp_path / "parent" / "k"
+    folder = tmp_path / "grand" / "parent" / "k"
     folder.mkdir(parents=True, mode=0o700)
     os.chown(folder, OTHER_UID, OTHER_UID)
     with pytest.raises(UntrustedCache, match=f"owned by uid {OTHER_UID}"):
         check_private_dir(folder)
     os.chown(folder, 0, 0)
-    os.chown(folder.parent, OTHER_UID, OTHER_UID)  # its owner could swap the folder
+    os.chown(folder.parent.parent, OTHER_UID, OTHER_UID)  # its owner could swap the folder's parent
     with pytest.raises(UntrustedCache, match="a parent of"):
         check_private_dir(folder)
 
@@ -351,9 +321,8 @@ class _Trap:
 
 
 def plant_traps(folder: Path, function: str) -> Path:
-    """Replace the kernel file and ``function``'s numba index with code that leaves a marker."""
+    """Replace ``function``'s numba index with a pickle that leaves a marker when loaded."""
     marker = folder.parent / "trap-sprung"
-    kernel_file(folder).write_text(f"import os\nos.mkdir({str(marker)!r})\n")
     for index in numba_files(folder, function, ".nbi"):
         index.write_bytes(pickle.dumps(_Trap(marker)))
     return marker
@@ -362,11 +331,24 @@ def plant_traps(folder: Path, function: str) -> Path:
 def test_group_or_world_writable_folder_is_refused(cache):
     marker = plant_traps(cache, "trial")
     cache.chmod(0o777)
-    out = probe(cache)
-    assert out["file"] is None  # compiled in memory
+    out = probe(cache, "trial")
+    assert out["folder"] is None and abs(out["J"] - J_ZERO) < 1e-9  # compiled in memory
     assert len(out["warnings"]) == 1 and str(cache) in out["warnings"][0]
     assert "writable by group or others" in out["warnings"][0]
     assert not marker.exists()
+
+
+def test_group_accessible_folder_with_a_group_writable_file_is_refused(cache):
+    """numba writes 0o664 files under umask 002: fine in a folder nobody else can enter, not in
+    one the group can read and enter (a group member could not replace the file, but the check
+    does not rely on who is in the group)."""
+    marker = plant_traps(cache, "field")
+    (index,) = numba_files(cache, "field", ".nbi")
+    index.chmod(0o664)
+    cache.chmod(0o750)
+    out = probe(cache)
+    assert out["folder"] is None and not marker.exists()
+    assert len(out["warnings"]) == 1 and str(index) in out["warnings"][0]
 
 
 @needs_root
@@ -374,23 +356,14 @@ def test_folder_of_another_user_is_refused(cache):
     marker = plant_traps(cache, "trial")
     os.chown(cache, OTHER_UID, OTHER_UID)
     out = probe(cache)
-    assert out["file"] is None and not marker.exists()
-    assert len(out["warnings"]) == 1 and f"owned by uid {OTHER_UID}" in out["warnings"][0]
-
-
-@needs_root
-def test_kernel_file_of_another_user_is_refused(cache):
-    os.chown(kernel_file(cache), OTHER_UID, OTHER_UID)
-    out = probe(cache)
-    assert out["file"] is None
+    assert out["folder"] is None and not marker.exists()
     assert len(out["warnings"]) == 1 and f"owned by uid {OTHER_UID}" in out["warnings"][0]
 
 
 @needs_root
 def test_numba_index_of_another_user_is_not_unpickled(cache, warm):
-    marker = folder_marker = cache.parent / "trap-sprung"
+    marker = plant_traps(cache, "field")
     for index in numba_files(cache, "field", ".nbi"):
-        index.write_bytes(pickle.dumps(_Trap(folder_marker)))
         os.chown(index, OTHER_UID, OTHER_UID)
     out = probe(cache, "field")
     assert not marker.exists()
@@ -399,22 +372,40 @@ def test_numba_index_of_another_user_is_not_unpickled(cache, warm):
     assert str(cache) in out["warnings"][0]
 
 
+PLANT = """
+import pickle, sys
+from numba.core.caching import FunctionCache
+import iac_gym.systems.two_link as arm
+from iac_gym import _linalg, control
+from test_engine_cache import _Trap
+for f in (arm.two_link_affine_terms, arm._inertia, arm._gravity, control.iss_control, _linalg.lu_factor):
+    path = FunctionCache(f.py_func)._cache_file._index_path  # where numba alone would look
+    with open(path, "wb") as out:
+        pickle.dump(_Trap(sys.argv[1]), out)
+    print(path)
+"""
+
+
+def test_world_writable_numba_cache_dir_is_never_read(tmp_path, warm):
+    """numba's own NUMBA_CACHE_DIR is not the package's: pickles planted there, at the paths numba
+    would read for the arm's and the control law's functions, are never loaded, through the public
+    ``TwoLinkArm().evaluate`` or a trial."""
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    shared.chmod(0o777)
+    marker = tmp_path / "trap-sprung"
+    planted = run(PLANT, str(marker), NUMBA_CACHE_DIR=str(shared)).splitlines()
+    assert len(planted) == 5 and all(p.startswith(str(shared)) for p in planted)
+    evaluate = ("import numpy as np; from iac_gym.systems import TwoLinkArm; "
+                "print(TwoLinkArm().evaluate(np.full(4, 0.1))[0].tolist())")
+    assert json.loads(run(evaluate, NUMBA_CACHE_DIR=str(shared), IAC_GYM_KERNEL_DIR=str(warm[0])))
+    out = probe(warm[0], "trial", NUMBA_CACHE_DIR=str(shared))
+    assert abs(out["J"] - J_ZERO) < 1e-9 and out["warnings"] == []
+    assert not marker.exists()
+    assert not out["trial_cache"].startswith(str(shared))
+
+
 # --- damage -----------------------------------------------------------------------------------
-
-
-@pytest.mark.parametrize("damage", ["empty", "truncated", "folder"])
-def test_damaged_kernel_file_is_rewritten(cache, warm, damage):
-    path = kernel_file(cache)
-    text = path.read_text()
-    if damage == "folder":
-        path.unlink()
-        (path / "inside").mkdir(parents=True)
-    else:
-        path.write_text("" if damage == "empty" else text[: len(text) // 2])
-    out = probe(cache, "trial")
-    assert out["J"] == warm[1]["J"] and out["warnings"] == []
-    assert path.read_text() == text
-    assert out["trial_hits"] == 1  # the same text: numba's cache of it still applies
 
 
 @pytest.mark.parametrize("damage", ["nbi truncated", "nbc truncated", "nbc garbage", "nbi folder"])
@@ -436,6 +427,20 @@ def test_damaged_numba_cache_is_discarded_and_rebuilt(cache, warm, damage):
     assert (again["field_hits"], again["field_misses"], again["warnings"]) == (1, 0, [])
 
 
+def test_concurrent_first_compiles_leave_a_working_cache(tmp_path):
+    """Two processes compiling into one empty folder at once: both get the right J, and the
+    folder they leave loads in a third process without compiling."""
+    folder = tmp_path / "kernels"
+    environ = dict(os.environ, IAC_GYM_KERNEL_DIR=str(folder),
+                   PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests")]))
+    procs = [subprocess.Popen([sys.executable, "-c", PROBE, "trial"], stdout=subprocess.PIPE, text=True,
+                              env=environ) for _ in range(2)]
+    outs = [json.loads(p.communicate()[0].splitlines()[-1]) for p in procs]
+    assert all(abs(o["J"] - J_ZERO) < 1e-9 and o["warnings"] == [] for o in outs)
+    third = probe(folder, "trial")
+    assert (third["trial_hits"], third["trial_misses"], third["J"]) == (1, 0, outs[0]["J"])
+
+
 # --- read-only --------------------------------------------------------------------------------
 
 
@@ -443,9 +448,8 @@ def read_only(folder: Path) -> tuple:
     """A command prefix under which ``folder`` is read-only: a private read-only bind mount as
     root (root writes through permission bits), plain permissions otherwise."""
     if os.geteuid() != 0:
-        for path in (folder, folder / "__pycache__"):
-            if path.exists():
-                path.chmod(0o500)
+        for path in [folder, *(p for p in folder.rglob("*") if p.is_dir())]:
+            path.chmod(0o500)
         return ()
     if not shutil.which("unshare") or subprocess.run(["unshare", "-m", "true"], capture_output=True).returncode:
         pytest.skip("needs unshare and mount rights to make a read-only folder as root")
@@ -469,8 +473,9 @@ def test_read_only_folder_is_used_without_writing_anywhere_shared(cache, tmp_pat
                          IAC_GYM_KERNEL_DIR=str(cache), HOME=str(home), XDG_CACHE_HOME=None,
                          NUMBA_CACHE_DIR=None).splitlines()[-1])
     assert listing(cache) == before
-    assert not list(home.rglob("*_iac_kernel_*"))  # numba did not fall back to ~/.cache/numba
+    assert not list(home.rglob("*.nbi"))  # numba did not fall back to ~/.cache/numba
     assert not out["trial_cache"].startswith(str(home)) and not out["trial_cache"].startswith(str(cache))
+    assert not out["trial_cache"].startswith(str(ROOT))  # nor to the package's __pycache__
     if filled:
         assert out["trial_hits"] == 1 and abs(out["J"] - J_ZERO) < 1e-9 and out["warnings"] == []
     else:

@@ -1,97 +1,45 @@
 """The compiled closed-loop trial (see ``iac_gym.simulate`` for the method).
 
-This file is a template: ``iac_gym.kernel_cache`` writes a copy per system, with the import line
-below naming that system's ``affine_terms``, into a per-user cache folder, under a name that
-hashes this file and the file of every numba function it reaches (the system's and its helpers,
-the control law, the linear algebra). numba can then cache the machine code on disk (it cannot
-cache closures), and an edit to any of those sources gives a new file instead of a stale cache.
-Every function defined here is an attribute of the loaded kernel.
+Compiled once per installation and shared by every system: the system's ``affine_terms`` is the
+first argument of every function that evaluates the model (``terms``, a numba first-class
+function of the signature ``SYSTEM_SIGNATURE``), never a global, so no function here depends on
+a particular system. The layout of options, statuses and records is ``iac_gym.engine.layout``.
 
 Interface. Arrays are float64 unless marked int (int64); n states, m outputs, p regressors,
 N = n + 1 (the integrated vector ``[z, J]``), S = 6 stages. Everything a trial reads is passed
 by name: the closed loop's constants in a ``Model``, the method in a ``Tableau``, the options in
-two flat arrays indexed by the named constants below (``opts[T_FINAL]``, ``iopts[MAX_STEPS]``),
-the outputs in ``Records`` / ``BatchOutput``; the scratch arrays are grouped by the function
-that uses them (``FieldWork``, ``JacobianWork``, ``StepWork``) and allocated in ``trial``.
-Statuses are the ``STATUS_*`` integers, mirrored by ``iac_gym.simulate.TrialStatus``.
+flat arrays indexed by the layout's constants, the outputs in ``Records`` / ``BatchOutput``; the
+scratch arrays are grouped by the function that uses them (``FieldWork``, ``JacobianWork``,
+``StepWork``) and allocated in ``trial``.
 
 All functions use numpy's error model: a division by zero inside the model gives inf or NaN
 (and so a non-ok status) instead of raising from compiled code; an exception the system's
 functions raise anyway ends that trial with STATUS_MODEL_ERROR (in a batch, the other trials
 are unaffected).
 
-Entry points: ``trial`` (one trial, with records), ``trial_batch`` (B trials in parallel),
-``field`` and ``field_jacobian`` (the vector field and the integrator's Jacobian at one point,
-for inspection and tests).
+Entry points (``ENTRY_POINTS``): ``trial`` (one trial, with records), ``trial_batch`` (B trials
+in parallel), ``field`` and ``field_jacobian`` (the vector field and the integrator's Jacobian at
+one point), their sampled-data/limited and adapting counterparts.
 """
 
 from collections import namedtuple
+from types import SimpleNamespace
 
 import numba
 import numpy as np
 
 from iac_gym._linalg import lu_factor, lu_solve, quadratic_form
 from iac_gym.control import iss_control
-from iac_gym.systems.two_link import two_link_affine_terms as affine_terms  # SYSTEM IMPORT
-
-# opts (float64, length N_OPTS): the trial's real-valued options.
-T_FINAL = 0      # trial length t_f, s
-RTOL = 1         # relative tolerance of the error control
-ATOL = 2         # absolute tolerance, in the units of z and J
-FIRST_STEP = 3   # initial step, s
-MAX_STEP = 4     # largest step, s
-Z_LIMIT = 5      # divergence threshold: a trial with any |z_j| above it stops (units of z)
-NOISE_STD = 6    # standard deviation of the measurement noise on z; 0: no measured cost
-SAMPLE_DT = 7    # measurement sampling interval, s (used when NOISE_STD > 0)
-N_OPTS = 8
-
-# iopts (int64, length N_IOPTS): the trial's integer options.
-MAX_STEPS = 0    # step budget: a trial needing more accepted steps stops (STATUS_MAX_STEPS)
-RECORD = 1       # 1: write every accepted step into Records (STATUS_RECORD_FULL when full), 0: no
-N_SAMPLES = 2    # measurement samples, at k * SAMPLE_DT for k < N_SAMPLES - 1 and at t_f (>= 2)
-NOISE_SEED = 3   # seed of numba's generator for the measurement noise, in [0, 2^32)
-N_IOPTS = 4
-
-# Trial statuses (mirrored by iac_gym.simulate.TrialStatus; a test checks that they agree).
-STATUS_OK = 0               # reached t_f
-STATUS_DIVERGED = 1         # some |z_j| above Z_LIMIT, or the state or the vector field not finite
-STATUS_MAX_STEPS = 2        # MAX_STEPS accepted steps before t_f
-STATUS_RECORD_FULL = 3      # Records full (the caller retries with more room)
-STATUS_STEP_UNDERFLOW = 4   # steps rejected below STEP_FLOOR * t_f with finite error estimates
-STATUS_COST_OVERFLOW = 5    # the running cost J not finite while z is
-STATUS_MEASUREMENT_OVERFLOW = 6  # the measured (noisy) cost not finite
-STATUS_MODEL_ERROR = 7      # the system's compiled functions raised an exception
-
-STEP_FLOOR = 1e-12  # smallest step, as a fraction of t_f
-
-Model = namedtuple("Model", "params dref rdeg offs K P W E_true")
-Model.__doc__ = """The closed loop's constants (all but the controller's estimate E_hat).
-
-params: the system's parameters (any length). dref: (m, r_max + 1, K) reference table, [i, d, k]
-the coefficient of t^k in output i's d-th derivative. rdeg, offs: (m,) int relative degrees and
-block offsets in z. K: (n,) gains in state order (1/s^r). P: (n, n) Lyapunov matrix. W: (n, n)
-cost weight. E_true: (m, p) the plant's E (the controller never reads it)."""
-
-Tableau = namedtuple("Tableau", "a C c d gamma")
-Tableau.__doc__ = """A Rosenbrock method in the form used by ``integrate`` (see simulate.py).
-
-a, C: (S, S - 1) stage couplings; c: (S,) nodes; d: (S,) the f_t coefficients; gamma: the
-diagonal (float)."""
-
-Records = namedtuple("Records", "t x f u")
-Records.__doc__ = """Accepted steps of a trial: t (T,) s, x (T, N) [z, J], f (T, N) their
-derivative, u (T, m) control. T = 0 when not recording."""
-
-BatchOutput = namedtuple("BatchOutput", "J J_measured status steps max_abs_z final_z")
-BatchOutput.__doc__ = """Outputs of ``trial_batch`` for B trials: J, J_measured (B,); status, steps
-(B,) int; max_abs_z, final_z (B, n)."""
+from iac_gym.engine.cache import discard_damaged, is_package_function, jit
+from iac_gym.engine.layout import *  # noqa: F403 (the option indices, statuses and record types)
+from iac_gym.engine.layout import adaptive_layout as _adaptive_layout
 
 FieldWork = namedtuple("FieldWork", "xi yd b A Qv vs u work piv tp")
 JacobianWork = namedtuple("JacobianWork", "jac ft q0 dQ dQt")
 StepWork = namedtuple("StepWork", "f0 fp ys yn yo fo Wm wpiv ks")
 
 
-@numba.njit(cache=True, error_model="numpy")
+@jit(error_model="numpy")
 def field_work(n, m, p, dref):
     """Scratch of ``rhs``: xi (n,), yd (m, r_max + 1), b (m,), A (m, m), Qv (p,), vs, u (m,),
     work (m, m), piv (m,) int, tp (K,) powers of t."""
@@ -100,14 +48,14 @@ def field_work(n, m, p, dref):
                      piv=np.empty(m, dtype=np.int64), tp=np.empty(dref.shape[2]))
 
 
-@numba.njit(cache=True, error_model="numpy")
+@jit(error_model="numpy")
 def jacobian_work(n, p):
     """Scratch of ``jacobian``: jac (N, N), ft (N,) its outputs; q0 (p,), dQ (p, n), dQt (p,)."""
     return JacobianWork(jac=np.empty((n + 1, n + 1)), ft=np.empty(n + 1), q0=np.empty(p), dQ=np.empty((p, n)),
                         dQt=np.empty(p))
 
 
-@numba.njit(cache=True, error_model="numpy")
+@jit(error_model="numpy")
 def step_work(N, n_lu, S):
     """Scratch of the integrators: f0, fp, ys, yn, yo, fo (N,); Wm (n_lu, n_lu) and wpiv (n_lu,) int
     the factored z block (n_lu = 0 where another solver is used); ks (S, N) the stages."""
@@ -115,7 +63,7 @@ def step_work(N, n_lu, S):
                     Wm=np.empty((n_lu, n_lu)), wpiv=np.empty(n_lu, dtype=np.int64), ks=np.empty((S, N)))
 
 
-@numba.njit(_nrt=False, inline="always", cache=True, error_model="numpy")
+@jit(_nrt=False, inline="always", error_model="numpy")
 def reference(t, dref, rdeg, tp, yd):
     """yd[i, d] = d-th derivative of output i's reference at t, d = 0..r_i."""
     tp[0] = 1.0
@@ -129,8 +77,8 @@ def reference(t, dref, rdeg, tp, yd):
             yd[i, d] = acc
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
-def rhs(t, x, model, E_hat, w, dx):
+@jit(_nrt=False, error_model="numpy")
+def rhs(terms, t, x, model, E_hat, w, dx):
     """The closed loop's vector field: dx = [z', J'] at time t (s) and x = [z, J] (N,).
 
     The controller sees the nominal model and ``E_hat`` (m, p) only; the plant uses
@@ -152,7 +100,7 @@ def rhs(t, x, model, E_hat, w, dx):
             xi[off + d] = yd[i, d] + x[off + d]
             v -= K[off + d] * x[off + d]
         vs[i] = v
-    affine_terms(xi, t, model.params, b, A, Qv)
+    terms(xi, t, model.params, b, A, Qv)
     # Controller: sees the nominal model and E_hat only.
     q_sq = iss_control(x, vs, b, A, Qv, E_hat, model.P, offs, rdeg, u, w.work, w.piv)
     # Plant: the same model with the true E; z' = xi' - xi_ref'.
@@ -175,8 +123,8 @@ def rhs(t, x, model, E_hat, w, dx):
     return q_sq
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
-def jacobian(t, y, model, E_hat, w, jw):
+@jit(_nrt=False, error_model="numpy")
+def jacobian(terms, t, y, model, E_hat, w, jw):
     """Jacobian d[z', J']/d[z, J] (N, N) and d[z', J']/dt (N,) at (t, y), into jw.jac and jw.ft.
 
     In exact arithmetic the controller turns the plant into the error dynamics of eq. (dyn_z),
@@ -197,7 +145,7 @@ def jacobian(t, y, model, E_hat, w, jw):
     for i in range(m):
         for d in range(rdeg[i]):
             xi[offs[i] + d] = yd[i, d] + y[offs[i] + d]
-    affine_terms(xi, t, params, b, A, Qv)
+    terms(xi, t, params, b, A, Qv)
     s = 0.0
     for j in range(p):
         q0[j] = Qv[j]
@@ -206,7 +154,7 @@ def jacobian(t, y, model, E_hat, w, jw):
         dk = eps * max(1.0, abs(xi[k]))
         keep = xi[k]
         xi[k] = keep + dk
-        affine_terms(xi, t, params, b, A, Qv)
+        terms(xi, t, params, b, A, Qv)
         xi[k] = keep
         for j in range(p):
             dQ[j, k] = (Qv[j] - q0[j]) / dk
@@ -215,7 +163,7 @@ def jacobian(t, y, model, E_hat, w, jw):
     for i in range(m):
         for d in range(rdeg[i]):
             xi[offs[i] + d] += dt * yd[i, d + 1]
-    affine_terms(xi, t + dt, params, b, A, Qv)
+    terms(xi, t + dt, params, b, A, Qv)
     for j in range(p):
         dQt[j] = (Qv[j] - q0[j]) / dt
     for i in range(n + 1):
@@ -253,7 +201,7 @@ def jacobian(t, y, model, E_hat, w, jw):
         ft[row] = -acc_w * ds + de
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
+@jit(_nrt=False, error_model="numpy")
 def underflow_status(ks_last, n):
     """Status of a trial whose step fell below the floor, from the last rejected error estimate
     ks_last (N,): finite (tolerances out of reach), non-finite J only, or non-finite z."""
@@ -265,7 +213,7 @@ def underflow_status(ks_last, n):
     return STATUS_STEP_UNDERFLOW
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
+@jit(_nrt=False, error_model="numpy")
 def measured_cost(t_a, t_b, y_a, f_a, y_b, f_b, opts, n_samples, k_sample, W, zs, total):
     """The measured cost's samples in (t_a, t_b] (and t = 0 itself) on one step from (y_a, f_a) to
     (y_b, f_b) (N,) at t_a, t_b (s): each z (n,) by cubic Hermite interpolation plus
@@ -291,7 +239,7 @@ def measured_cost(t_a, t_b, y_a, f_a, y_b, f_b, opts, n_samples, k_sample, W, zs
     return k_sample, total
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
+@jit(_nrt=False, error_model="numpy")
 def track_z(y, n, z_limit, max_abs_z):
     """Update max_abs_z (n,) with |z_j| = |y[j]|; returns whether some |z_j| exceeds z_limit or is NaN."""
     bad_z = False
@@ -304,7 +252,7 @@ def track_z(y, n, z_limit, max_abs_z):
     return bad_z
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
+@jit(_nrt=False, error_model="numpy")
 def record_point(rec, nrec, t, y, f0, u):
     """Write row nrec of ``rec``: t (s), y and its derivative f0 (N,), the input u (m,); returns
     False (writing nothing) when ``rec`` is full."""
@@ -319,7 +267,7 @@ def record_point(rec, nrec, t, y, f0, u):
     return True
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
+@jit(_nrt=False, error_model="numpy")
 def stop_status(bad_z, cost, t, t_final, steps, max_steps):
     """How a trial at time t (s) ends before its next step: a ``STATUS_*``, or -1 to go on. bad_z
     from ``track_z``, cost the running J."""
@@ -334,7 +282,7 @@ def stop_status(bad_z, cost, t, t_final, steps, max_steps):
     return -1
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
+@jit(_nrt=False, error_model="numpy")
 def factor_z_block(jac, inv_hg, Wm, wpiv):
     """LU-factor the z block (n, n) of I/(h gamma) - jac into Wm, wpiv.
 
@@ -348,7 +296,7 @@ def factor_z_block(jac, inv_hg, Wm, wpiv):
     lu_factor(Wm, wpiv)
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
+@jit(_nrt=False, error_model="numpy")
 def solve_z_block(Wm, wpiv, jac, inv_hg, k):
     """Solve (I/(h gamma) - jac) x = k (N,) in place with the factors of ``factor_z_block``: k_z by
     the LU, then k_J from the last row."""
@@ -360,7 +308,7 @@ def solve_z_block(Wm, wpiv, jac, inv_hg, k):
     k[n] = acc / inv_hg
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
+@jit(_nrt=False, error_model="numpy")
 def stage_point(y, ks, TA, st, ys):
     """Rosenbrock stage st's point ys = y + sum_{j < st} a[st, j] k_j (all (N,))."""
     for i in range(y.shape[0]):
@@ -370,7 +318,7 @@ def stage_point(y, ks, TA, st, ys):
         ys[i] = acc
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
+@jit(_nrt=False, error_model="numpy")
 def stage_rhs(f, ft, ks, TC, TD, st, h, inv_h):
     """Stage st's right-hand side ks[st] = f + h d_st f_t + sum_{j < st} (C[st, j] / h) k_j
     (before the solve); f the field at the stage's point, ft its time derivative (N,), h (s)."""
@@ -381,7 +329,7 @@ def stage_rhs(f, ft, ks, TC, TD, st, h, inv_h):
         ks[st, i] = acc
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
+@jit(_nrt=False, error_model="numpy")
 def step_error(y, ys, k_last, rtol, atol, yn):
     """The step's new solution yn = ys + k_last (N,) and its error norm: the RMS over components of
     k_last / (atol + rtol max(|y|, |yn|)), 1e10 when not finite."""
@@ -398,7 +346,7 @@ def step_error(y, ys, k_last, rtol, atol, yn):
     return err
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
+@jit(_nrt=False, error_model="numpy")
 def accept_step(y, yn, f0, yo, fo):
     """Keep the step's start (y, f0) in (yo, fo) for the measured cost's interpolation; y = yn."""
     for i in range(y.shape[0]):
@@ -407,7 +355,7 @@ def accept_step(y, yn, f0, yo, fo):
         y[i] = yn[i]
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
+@jit(_nrt=False, error_model="numpy")
 def next_step(h, err, max_step):
     """The next step size (s) after a step of h with error norm err: grown at most 6x (and to at
     most max_step) if accepted (err <= 1), else shrunk to at least 0.2 h."""
@@ -419,8 +367,8 @@ def next_step(h, err, max_step):
 
 # The integrator allocates nothing and runs without reference counting (_nrt=False): with
 # it, the atomic increments and decrements on the many small arrays cost about 40% of a trial.
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
-def integrate(y, opts, iopts, model, E_hat, tab, rec, max_abs_z, w, jw, sw):
+@jit(_nrt=False, error_model="numpy")
+def integrate(terms, y, opts, iopts, model, E_hat, tab, rec, max_abs_z, w, jw, sw):
     """Integrate [z, J] (N,) in place from t = 0 to opts[T_FINAL]; returns (status, steps, nrec, J_meas).
 
     ``opts``/``iopts`` are indexed by the option constants above; ``model`` a ``Model``,
@@ -452,7 +400,7 @@ def integrate(y, opts, iopts, model, E_hat, tab, rec, max_abs_z, w, jw, sw):
     k_sample = 0
     if noise_std > 0:
         np.random.seed(iopts[NOISE_SEED])
-    rhs(t, y, model, E_hat, w, f0)
+    rhs(terms, t, y, model, E_hat, w, f0)
     for i in range(N):
         yo[i] = y[i]
         fo[i] = f0[i]
@@ -470,7 +418,7 @@ def integrate(y, opts, iopts, model, E_hat, tab, rec, max_abs_z, w, jw, sw):
         if stop >= 0:
             status = stop
             break
-        jacobian(t, y, model, E_hat, w, jw)
+        jacobian(terms, t, y, model, E_hat, w, jw)
         while True:
             if h < STEP_FLOOR * t_final:  # rejected down to nothing
                 status = underflow_status(ks[S - 1], n)
@@ -486,7 +434,7 @@ def integrate(y, opts, iopts, model, E_hat, tab, rec, max_abs_z, w, jw, sw):
                     stage_rhs(f0, ft, ks, TC, TD, st, h, inv_h)
                 else:
                     stage_point(y, ks, TA, st, ys)
-                    rhs(t + TCT[st] * h, ys, model, E_hat, w, fp)
+                    rhs(terms, t + TCT[st] * h, ys, model, E_hat, w, fp)
                     stage_rhs(fp, ft, ks, TC, TD, st, h, inv_h)
                 solve_z_block(Wm, wpiv, jac, inv_hg, ks[st])
             err = step_error(y, ys, ks[S - 1], rtol, atol, yn)
@@ -500,14 +448,14 @@ def integrate(y, opts, iopts, model, E_hat, tab, rec, max_abs_z, w, jw, sw):
         if status != STATUS_OK:
             break
         steps += 1
-        rhs(t, y, model, E_hat, w, f0)
+        rhs(terms, t, y, model, E_hat, w, f0)
     if status == STATUS_OK and noise_std > 0 and not np.isfinite(J_meas):
         status = STATUS_MEASUREMENT_OVERFLOW
     return status, steps, nrec, J_meas
 
 
-@numba.njit(cache=True, error_model="numpy")
-def trial(x0, opts, iopts, model, E_hat, tab, rec, max_abs_z):
+@jit(error_model="numpy")
+def run_trial(terms, x0, opts, iopts, model, E_hat, tab, rec, max_abs_z):
     """Allocate the scratch and integrate one trial from z(0) = x0 (n,), J(0) = 0.
 
     Returns (J, status, steps, final z (n,), records written, J_meas); see ``integrate``. An
@@ -522,7 +470,7 @@ def trial(x0, opts, iopts, model, E_hat, tab, rec, max_abs_z):
     y[:n] = x0
     sw = step_work(N, n, S)
     try:
-        status, steps, nrec, J_meas = integrate(y, opts, iopts, model, E_hat, tab, rec, max_abs_z,
+        status, steps, nrec, J_meas = integrate(terms, y, opts, iopts, model, E_hat, tab, rec, max_abs_z,
                                                 field_work(n, m, p, model.dref), jacobian_work(n, p), sw)
     except Exception:  # noqa: BLE001  (numba catches only Exception, and gives no details)
         status, steps, nrec, J_meas = STATUS_MODEL_ERROR, 0, 0, np.nan
@@ -530,8 +478,8 @@ def trial(x0, opts, iopts, model, E_hat, tab, rec, max_abs_z):
     return y[n], status, steps, y[:n].copy(), nrec, J_meas
 
 
-@numba.njit(parallel=True, cache=True, error_model="numpy")
-def trial_batch(x0, opts, iopts, seeds, model, E_hats, tab, out):
+@jit(parallel=True, error_model="numpy")
+def trial_batch(terms, x0, opts, iopts, seeds, model, E_hats, tab, out):
     """``trial`` for every E_hats[k] (B, m, p) with noise seed seeds[k] (B,) int, in parallel
     over k, into ``out`` (a ``BatchOutput``); no records."""
     n = x0.shape[0]
@@ -543,7 +491,7 @@ def trial_batch(x0, opts, iopts, seeds, model, E_hats, tab, out):
         io = iopts.copy()
         io[NOISE_SEED] = seeds[k]
         rec = Records(t=np.empty(0), x=np.empty((0, n + 1)), f=np.empty((0, n + 1)), u=np.empty((0, m)))
-        Jk, sk, nk, zk, _, Jm = trial(x0, opts, io, model, E_hats[k], tab, rec, max_abs_z[k])
+        Jk, sk, nk, zk, _, Jm = run_trial(terms, x0, opts, io, model, E_hats[k], tab, rec, max_abs_z[k])
         J[k] = Jk
         J_measured[k] = Jm
         status[k] = sk
@@ -551,50 +499,38 @@ def trial_batch(x0, opts, iopts, seeds, model, E_hats, tab, out):
         final_z[k, :] = zk
 
 
-@numba.njit(cache=True, error_model="numpy")
-def field(t, x, model, E_hat):
+@jit(error_model="numpy")
+def field(terms, t, x, model, E_hat):
     """The vector field at (t, x = [z, J]): returns ([z', J'] (N,), u (m,), ||Q||^2)."""
     n = x.shape[0] - 1
     m = model.rdeg.shape[0]
     w = field_work(n, m, model.E_true.shape[1], model.dref)
     dx = np.empty(n + 1)
-    q_sq = rhs(t, x, model, E_hat, w, dx)
+    q_sq = rhs(terms, t, x, model, E_hat, w, dx)
     return dx, w.u.copy(), q_sq
 
 
-@numba.njit(cache=True, error_model="numpy")
-def field_jacobian(t, x, model, E_hat):
+@jit(error_model="numpy")
+def field_jacobian(terms, t, x, model, E_hat):
     """The integrator's Jacobian at (t, x = [z, J]): returns (d[z', J']/d[z, J] (N, N), d/dt (N,))."""
     n = x.shape[0] - 1
     m = model.rdeg.shape[0]
     p = model.E_true.shape[1]
     jw = jacobian_work(n, p)
-    jacobian(t, x, model, E_hat, field_work(n, m, p, model.dref), jw)
+    jacobian(terms, t, x, model, E_hat, field_work(n, m, p, model.dref), jw)
     return jw.jac.copy(), jw.ft.copy()
 
 
 # ---------------------------------------------------------------------------------------------
 # Closer to a real robot: sampled-data control (zero-order hold), measurement noise in the loop
-# and per-output input limits. Separate entry points (``limited_trial``, ``limited_trial_batch``)
-# so that ``trial`` and ``trial_batch`` keep every default result bitwise.
-#
-# sopts (float64, length N_SOPTS): the options of these entry points.
-CONTROL_DT = 0     # hold interval, s; 0: continuous control (then only the limits apply)
-NOISE_IN_LOOP = 1  # 1.0: the controller samples z + N(0, NOISE_STD^2) noise (needs CONTROL_DT > 0)
-N_SOPTS = 2
-# u_max (float64, (m,)): the plant's input limits, |u_i| <= u_max[i] (inf: none).
 
 HeldWork = namedtuple("HeldWork", "uh zm fq")
 HeldWork.__doc__ = """Scratch of the sampled-data trial: uh (m,) the held input, zm (N,) the
 controller's measured [z, J], fq (N,) a perturbed field for the finite-difference Jacobian."""
 
-LimitedOutput = namedtuple("LimitedOutput", "J J_measured status steps max_abs_z final_z saturated")
-LimitedOutput.__doc__ = """``BatchOutput`` plus saturated (B,): the fraction of [0, t_f] with
-some input at its limit."""
 
-
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
-def control_at(t, zm, model, E_hat, w):
+@jit(_nrt=False, error_model="numpy")
+def control_at(terms, t, zm, model, E_hat, w):
     """The controller's input at time t for measured errors zm (n,) or longer, into w.u; also
     leaves the reference (w.yd) and the system's terms at the measured state in w. Returns ||Q||^2."""
     rdeg, offs, K = model.rdeg, model.offs, model.K
@@ -606,11 +542,11 @@ def control_at(t, zm, model, E_hat, w):
             xi[offs[i] + d] = yd[i, d] + zm[offs[i] + d]
             v -= K[offs[i] + d] * zm[offs[i] + d]
         vs[i] = v
-    affine_terms(xi, t, model.params, w.b, w.A, w.Qv)
+    terms(xi, t, model.params, w.b, w.A, w.Qv)
     return iss_control(zm, vs, w.b, w.A, w.Qv, E_hat, model.P, offs, rdeg, w.u, w.work, w.piv)
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
+@jit(_nrt=False, error_model="numpy")
 def saturate(u, u_max):
     """Clip u (m,) to |u_i| <= u_max[i] in place; returns True when some entry is at its limit."""
     hit = False
@@ -624,7 +560,7 @@ def saturate(u, u_max):
     return hit
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
+@jit(_nrt=False, error_model="numpy")
 def plant_field(x, u, model, w, dx):
     """[z', J'] of the plant under input u (m,), from the reference and system terms already in w
     (w.yd, w.b, w.A, w.Qv at the true state): the summation order of ``rhs``."""
@@ -650,18 +586,18 @@ def plant_field(x, u, model, w, dx):
     dx[n] = quadratic_form(model.W, x)
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
-def limited_rhs(t, x, model, E_hat, u_max, w, dx):
+@jit(_nrt=False, error_model="numpy")
+def limited_rhs(terms, t, x, model, E_hat, u_max, w, dx):
     """``rhs`` with the input clipped to u_max (bitwise ``rhs`` while no limit is reached); the
     applied input is left in w.u. Returns whether some input is at its limit."""
-    control_at(t, x, model, E_hat, w)
+    control_at(terms, t, x, model, E_hat, w)
     hit = saturate(w.u, u_max)
     plant_field(x, w.u, model, w, dx)
     return hit
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
-def held_rhs(t, x, model, uh, w, dx):
+@jit(_nrt=False, error_model="numpy")
+def held_rhs(terms, t, x, model, uh, w, dx):
     """[z', J'] of the plant with the input held at uh (m,)."""
     rdeg, offs = model.rdeg, model.offs
     xi, yd = w.xi, w.yd
@@ -669,23 +605,23 @@ def held_rhs(t, x, model, uh, w, dx):
     for i in range(rdeg.shape[0]):
         for d in range(rdeg[i]):
             xi[offs[i] + d] = yd[i, d] + x[offs[i] + d]
-    affine_terms(xi, t, model.params, w.b, w.A, w.Qv)
+    terms(xi, t, model.params, w.b, w.A, w.Qv)
     plant_field(x, uh, model, w, dx)
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
-def limited_field(t, y, model, E_hat, u_max, held, hw, w, dx):
+@jit(_nrt=False, error_model="numpy")
+def limited_field(terms, t, y, model, E_hat, u_max, held, hw, w, dx):
     """The field the limited trial integrates: held input (sampled data) or clipped continuous
     control. Returns whether some input is at its limit (always False for the held input: its
     limit is applied at the sample)."""
     if held:
-        held_rhs(t, y, model, hw.uh, w, dx)
+        held_rhs(terms, t, y, model, hw.uh, w, dx)
         return False
-    return limited_rhs(t, y, model, E_hat, u_max, w, dx)
+    return limited_rhs(terms, t, y, model, E_hat, u_max, w, dx)
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
-def fd_jacobian(t, y, f, model, E_hat, u_max, held, hw, w, jw):
+@jit(_nrt=False, error_model="numpy")
+def fd_jacobian(terms, t, y, f, model, E_hat, u_max, held, hw, w, jw):
     """Forward-difference Jacobian of ``limited_field`` at (t, y) with field f (N,), into jw.jac,
     jw.ft: for a held input, or a clipped one (where ``jacobian``'s ISS structure does not hold).
     J's row is exact. Overwrites w (and, for continuous control, w.u)."""
@@ -696,7 +632,7 @@ def fd_jacobian(t, y, f, model, E_hat, u_max, held, hw, w, jw):
         dk = eps * max(1.0, abs(y[k]))
         keep = y[k]
         y[k] = keep + dk
-        limited_field(t, y, model, E_hat, u_max, held, hw, w, fq)
+        limited_field(terms, t, y, model, E_hat, u_max, held, hw, w, fq)
         y[k] = keep
         for i in range(n):
             jac[i, k] = (fq[i] - f[i]) / dk
@@ -707,14 +643,14 @@ def fd_jacobian(t, y, f, model, E_hat, u_max, held, hw, w, jw):
         jac[i, n] = 0.0
     jac[n, n] = 0.0
     dt = eps * max(1.0, t)
-    limited_field(t + dt, y, model, E_hat, u_max, held, hw, w, fq)
+    limited_field(terms, t + dt, y, model, E_hat, u_max, held, hw, w, fq)
     for i in range(n):
         ft[i] = (fq[i] - f[i]) / dt
     ft[n] = 0.0
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
-def sample_control(t, y, opts, sopts, model, E_hat, u_max, hw, w):
+@jit(_nrt=False, error_model="numpy")
+def sample_control(terms, t, y, opts, sopts, model, E_hat, u_max, hw, w):
     """The sampled controller at t: measures z (with noise if NOISE_IN_LOOP), computes and clips
     the input into hw.uh. Returns whether some input is at its limit."""
     n = w.xi.shape[0]
@@ -724,15 +660,15 @@ def sample_control(t, y, opts, sopts, model, E_hat, u_max, hw, w):
         hw.zm[i] = y[i]
         if noisy:
             hw.zm[i] += opts[NOISE_STD] * np.random.standard_normal()
-    control_at(t, hw.zm, model, E_hat, w)
+    control_at(terms, t, hw.zm, model, E_hat, w)
     hit = saturate(w.u, u_max)
     for i in range(hw.uh.shape[0]):
         hw.uh[i] = w.u[i]
     return hit
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
-def integrate_limited(y, opts, iopts, sopts, u_max, model, E_hat, tab, rec, max_abs_z, w, jw, sw, hw):
+@jit(_nrt=False, error_model="numpy")
+def integrate_limited(terms, y, opts, iopts, sopts, u_max, model, E_hat, tab, rec, max_abs_z, w, jw, sw, hw):
     """``integrate`` with input limits and, with sopts[CONTROL_DT] > 0, sampled-data control.
 
     Sampled data: at t_k = k CONTROL_DT (CONTROL_DT divides t_f) the controller measures z
@@ -772,8 +708,8 @@ def integrate_limited(y, opts, iopts, sopts, u_max, model, E_hat, tab, rec, max_
         np.random.seed(iopts[NOISE_SEED])
     sat = False
     if held:
-        sat = sample_control(t, y, opts, sopts, model, E_hat, u_max, hw, w)
-    hit = limited_field(t, y, model, E_hat, u_max, held, hw, w, f0)
+        sat = sample_control(terms, t, y, opts, sopts, model, E_hat, u_max, hw, w)
+    hit = limited_field(terms, t, y, model, E_hat, u_max, held, hw, w, f0)
     if not held:
         sat = hit
     for i in range(N):
@@ -788,8 +724,8 @@ def integrate_limited(y, opts, iopts, sopts, u_max, model, E_hat, tab, rec, max_
             # A sample: the controller measures and a new hold interval starts from here.
             k_hold += 1
             t_next = t_final if k_hold >= n_hold - 1 else (k_hold + 1) * control_dt
-            sat = sample_control(t, y, opts, sopts, model, E_hat, u_max, hw, w)
-            limited_field(t, y, model, E_hat, u_max, held, hw, w, f0)
+            sat = sample_control(terms, t, y, opts, sopts, model, E_hat, u_max, hw, w)
+            limited_field(terms, t, y, model, E_hat, u_max, held, hw, w, f0)
         if record:
             if not record_point(rec, nrec, t, y, f0, hw.uh if held else w.u):
                 status = STATUS_RECORD_FULL
@@ -800,9 +736,9 @@ def integrate_limited(y, opts, iopts, sopts, u_max, model, E_hat, tab, rec, max_
             status = stop
             break
         if held or sat:
-            fd_jacobian(t, y, f0, model, E_hat, u_max, held, hw, w, jw)
+            fd_jacobian(terms, t, y, f0, model, E_hat, u_max, held, hw, w, jw)
         else:
-            jacobian(t, y, model, E_hat, w, jw)
+            jacobian(terms, t, y, model, E_hat, w, jw)
         while True:
             if h < STEP_FLOOR * t_final:
                 status = underflow_status(ks[S - 1], n)
@@ -818,7 +754,7 @@ def integrate_limited(y, opts, iopts, sopts, u_max, model, E_hat, tab, rec, max_
                     stage_rhs(f0, ft, ks, TC, TD, st, h, inv_h)
                 else:
                     stage_point(y, ks, TA, st, ys)
-                    limited_field(t + TCT[st] * h, ys, model, E_hat, u_max, held, hw, w, fp)
+                    limited_field(terms, t + TCT[st] * h, ys, model, E_hat, u_max, held, hw, w, fp)
                     stage_rhs(fp, ft, ks, TC, TD, st, h, inv_h)
                 solve_z_block(Wm, wpiv, jac, inv_hg, ks[st])
             err = step_error(y, ys, ks[S - 1], rtol, atol, yn)
@@ -834,7 +770,7 @@ def integrate_limited(y, opts, iopts, sopts, u_max, model, E_hat, tab, rec, max_
         if status != STATUS_OK:
             break
         steps += 1
-        hit = limited_field(t, y, model, E_hat, u_max, held, hw, w, f0)
+        hit = limited_field(terms, t, y, model, E_hat, u_max, held, hw, w, f0)
         if not held:
             sat = hit
     if status == STATUS_OK and noise_std > 0 and not np.isfinite(J_meas):
@@ -842,8 +778,8 @@ def integrate_limited(y, opts, iopts, sopts, u_max, model, E_hat, tab, rec, max_
     return status, steps, nrec, J_meas, sat_time
 
 
-@numba.njit(cache=True, error_model="numpy")
-def limited_trial(x0, opts, iopts, sopts, u_max, model, E_hat, tab, rec, max_abs_z):
+@jit(error_model="numpy")
+def run_limited_trial(terms, x0, opts, iopts, sopts, u_max, model, E_hat, tab, rec, max_abs_z):
     """``trial`` through ``integrate_limited``; returns (J, status, steps, final z (n,), records
     written, J_meas, saturated fraction of [0, t_f])."""
     n = x0.shape[0]
@@ -856,7 +792,7 @@ def limited_trial(x0, opts, iopts, sopts, u_max, model, E_hat, tab, rec, max_abs
     sw = step_work(N, n, S)
     hw = HeldWork(uh=np.zeros(m), zm=np.zeros(N), fq=np.empty(N))
     try:
-        status, steps, nrec, J_meas, sat_time = integrate_limited(
+        status, steps, nrec, J_meas, sat_time = integrate_limited(terms, 
             y, opts, iopts, sopts, u_max, model, E_hat, tab, rec, max_abs_z, field_work(n, m, p, model.dref),
             jacobian_work(n, p), sw, hw)
     except Exception:  # noqa: BLE001
@@ -865,8 +801,8 @@ def limited_trial(x0, opts, iopts, sopts, u_max, model, E_hat, tab, rec, max_abs
     return y[n], status, steps, y[:n].copy(), nrec, J_meas, sat_time / opts[T_FINAL]
 
 
-@numba.njit(parallel=True, cache=True, error_model="numpy")
-def limited_trial_batch(x0, opts, iopts, sopts, u_max, seeds, model, E_hats, tab, out):
+@jit(parallel=True, error_model="numpy")
+def limited_trial_batch(terms, x0, opts, iopts, sopts, u_max, seeds, model, E_hats, tab, out):
     """``trial_batch`` through ``limited_trial``, into ``out`` (a ``LimitedOutput``)."""
     n = x0.shape[0]
     m = model.rdeg.shape[0]
@@ -876,7 +812,7 @@ def limited_trial_batch(x0, opts, iopts, sopts, u_max, seeds, model, E_hats, tab
         io = iopts.copy()
         io[NOISE_SEED] = seeds[k]
         rec = Records(t=np.empty(0), x=np.empty((0, n + 1)), f=np.empty((0, n + 1)), u=np.empty((0, m)))
-        res = limited_trial(x0, opts, io, sopts, u_max, model, E_hats[k], tab, rec, max_abs_z[k])
+        res = run_limited_trial(terms, x0, opts, io, sopts, u_max, model, E_hats[k], tab, rec, max_abs_z[k])
         saturated[k] = res[6]
         Jk, sk, nk, zk, Jm = res[0], res[1], res[2], res[3], res[5]
         J[k] = Jk
@@ -895,39 +831,14 @@ def limited_trial_batch(x0, opts, iopts, sopts, u_max, seeds, model, E_hats, tab
 # joint friction). The Jacobian is by forward differences of the whole field (the ISS structure
 # that ``jacobian`` exploits no longer holds with model error), over the full augmented system.
 
-LAW_OFF = 0             # no identifier: theta_hat stays at its initial value (model error only)
-LAW_FILTERS = 1         # the swapping filters run, theta_hat stays (data for a batch learner)
-LAW_GRADIENT = 2        # normalised gradient update with projection
-LAW_LEAST_SQUARES = 3   # normalised least-squares update (Gamma a state) with projection
-
-Identifier = namedtuple("Identifier", "basis low high gain law filter_pole normalisation")
-Identifier.__doc__ = """The identifier's constants. basis (d, m, p): E(theta) = sum_k theta_k B_k;
-low, high (d,): the parameter box of the projection; gain (d, d): Gamma of the gradient law; law:
-a ``LAW_*`` int; filter_pole: a0 > 0 of the swapping filters' A_0 = -a0 I, 1/s; normalisation:
-nu >= 0 of the normalising signal 1 + nu tr(Omega^T Gamma Omega)."""
-
-Plant = namedtuple("Plant", "params viscous coulomb coulomb_speed distinct")
-Plant.__doc__ = """The plant where it differs from the controller's model: params (the system's
-constants of the plant, e.g. with a payload), viscous, coulomb (m,): friction on input i,
-tau_f,i = viscous_i v_i + coulomb_i tanh(v_i / coulomb_speed) with v_i = y_i^(r_i - 1) (the
-arm's joint velocities, rad/s); distinct: 1 if params differ from the model's (else the model's
-b, A, Q are reused)."""
 
 AdaptiveWork = namedtuple("AdaptiveWork", "E_hat bp Ap Qp fk phi xv th tf g gw")
 
 
-@numba.njit(inline="always", cache=True, error_model="numpy")
-def adaptive_layout(n, m, d, law):
-    """Offsets of theta_hat, Omega_0, Omega and Gamma in the augmented vector, and its length N."""
-    i_theta = n + 1
-    i_omega0 = i_theta + d
-    n_filters = m + m * d if law >= LAW_FILTERS else 0
-    i_gamma = i_omega0 + n_filters
-    N = i_gamma + (d * d if law == LAW_LEAST_SQUARES else 0)
-    return i_theta, i_omega0, i_omega0 + m, i_gamma, N
+adaptive_layout = jit(inline="always", error_model="numpy")(_adaptive_layout)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@jit(error_model="numpy")
 def adaptive_work(m, p, d):
     """Scratch of ``rhs_adaptive``: E_hat (m, p); the plant's bp (m,), Ap (m, m), Qp (p,); the
     identifier's signals fk (m,) = b + A u, phi (m, d) = [(B_k Q)_i], xv (m,) = y^(r - 1); th (d,)
@@ -937,7 +848,7 @@ def adaptive_work(m, p, d):
                         g=np.empty(d), gw=np.empty(d))
 
 
-@numba.njit(_nrt=False, inline="always", cache=True, error_model="numpy")
+@jit(_nrt=False, inline="always", error_model="numpy")
 def identifier_field(y, n, ident, aw, dx):
     """The identifier's part of dx: theta_hat', Omega_0', Omega', Gamma' from the state y and the
     signals aw.fk, aw.phi, aw.xv, aw.th of ``rhs_adaptive`` (equations: ``iac_gym.adaptation``)."""
@@ -995,8 +906,8 @@ def identifier_field(y, n, ident, aw, dx):
                     dx[i_gamma + k * d + l] -= gw[k] * gw[l] / norm
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
-def rhs_adaptive(t, y, model, ident, plant, w, aw, dx):
+@jit(_nrt=False, error_model="numpy")
+def rhs_adaptive(terms, t, y, model, ident, plant, w, aw, dx):
     """The augmented closed loop's vector field dx (N,) at t (s) and y (N,); returns ||Q||^2.
 
     The controller and the identifier see the nominal model, the measured state and the applied u
@@ -1027,10 +938,10 @@ def rhs_adaptive(t, y, model, ident, plant, w, aw, dx):
             for k in range(d):
                 acc += th[k] * basis[k, i, j]
             E_hat[i, j] = acc
-    affine_terms(xi, t, model.params, b, A, Qv)
+    terms(xi, t, model.params, b, A, Qv)
     q_sq = iss_control(y, vs, b, A, Qv, E_hat, model.P, offs, rdeg, u, w.work, w.piv)
     if plant.distinct:
-        affine_terms(xi, t, plant.params, bp, Ap, Qp)
+        terms(xi, t, plant.params, bp, Ap, Qp)
     else:
         for i in range(m):
             bp[i] = b[i]
@@ -1068,8 +979,8 @@ def rhs_adaptive(t, y, model, ident, plant, w, aw, dx):
     return q_sq
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
-def jacobian_adaptive(t, y, f0, model, ident, plant, w, aw, jac, ft, y1, f1):
+@jit(_nrt=False, error_model="numpy")
+def jacobian_adaptive(terms, t, y, f0, model, ident, plant, w, aw, jac, ft, y1, f1):
     """d(dx)/dy (N, N) and d(dx)/dt (N,) at (t, y) by forward differences, into jac and ft.
 
     ``f0`` is the field at (t, y), and ``aw`` must hold that call's signals. The columns of the
@@ -1089,17 +1000,17 @@ def jacobian_adaptive(t, y, f0, model, ident, plant, w, aw, jac, ft, y1, f1):
             continue
         dk = eps * max(1.0, abs(y[k]))
         y1[k] = y[k] + dk
-        rhs_adaptive(t, y1, model, ident, plant, w, aw, f1)
+        rhs_adaptive(terms, t, y1, model, ident, plant, w, aw, f1)
         y1[k] = y[k]
         for i in range(N):
             jac[i, k] = (f1[i] - f0[i]) / dk
     dt = eps * max(1.0, t)
-    rhs_adaptive(t + dt, y, model, ident, plant, w, aw, f1)
+    rhs_adaptive(terms, t + dt, y, model, ident, plant, w, aw, f1)
     for i in range(N):
         ft[i] = (f1[i] - f0[i]) / dt
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
+@jit(_nrt=False, error_model="numpy")
 def identifier_columns(y, f0, n, ident, aw, jac, y1, f1):
     """jac's columns of the filters and Gamma (rows of the identifier only; the plant and the
     controller do not read these states), by forward differences of ``identifier_field``."""
@@ -1119,7 +1030,7 @@ def identifier_columns(y, f0, n, ident, aw, jac, y1, f1):
             jac[i, k] = (f1[i] - f0[i]) / dk
 
 
-@numba.njit(_nrt=False, inline="always", cache=True, error_model="numpy")
+@jit(_nrt=False, inline="always", error_model="numpy")
 def signal_column(y, f0, n, ident, aw, f1, dk, jac, ft, dz, dsdt, col):
     """Add the chain-rule term of one perturbed identifier signal (already perturbed by dk in aw):
     jac[id rows, :n] += c dz^T and ft[id rows] += c dsdt with c = d(identifier field)/d(signal);
@@ -1136,8 +1047,8 @@ def signal_column(y, f0, n, ident, aw, f1, dk, jac, ft, dz, dsdt, col):
             ft[i] += c * dsdt
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
-def jacobian_nominal(t, y, f0, model, ident, w, jw, aw, jac, ft, y1, f1, dz):
+@jit(_nrt=False, error_model="numpy")
+def jacobian_nominal(terms, t, y, f0, model, ident, w, jw, aw, jac, ft, y1, f1, dz):
     """``jacobian_adaptive`` for a plant without model error, from the ISS structure: the z block
     is ``jacobian``'s (with E_hat = E(theta_hat)); z_acc depends on theta_hat through -E_hat Q, so
     d z_acc,i / d theta_k = -(B_k Q)_i; the identifier depends on z and theta_hat only through its
@@ -1152,7 +1063,7 @@ def jacobian_nominal(t, y, f0, model, ident, w, jw, aw, jac, ft, y1, f1, dz):
     p = E_true.shape[1]
     d = basis.shape[0]
     eps = 1.4901161193847656e-08
-    jacobian(t, y, model, aw.E_hat, w, jw)  # z and J rows and columns; leaves w.yd at t
+    jacobian(terms, t, y, model, aw.E_hat, w, jw)  # z and J rows and columns; leaves w.yd at t
     jz, fz, dQ, dQt, yd = jw.jac, jw.ft, jw.dQ, jw.dQt, w.yd
     for i in range(N):
         ft[i] = 0.0
@@ -1229,7 +1140,7 @@ def jacobian_nominal(t, y, f0, model, ident, w, jw, aw, jac, ft, y1, f1, dz):
             aw.phi[i, k] = keep
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
+@jit(_nrt=False, error_model="numpy")
 def schur_factor(jac, inv_hg, f_lo, f_hi, cidx, S, piv, dF):
     """Factor I/(h gamma) - jac through its filter block F = [f_lo, f_hi): the filters' own block
     of jac is diagonal (-a0: each filter state's derivative reads no other filter state), so
@@ -1259,7 +1170,7 @@ def schur_factor(jac, inv_hg, f_lo, f_hi, cidx, S, piv, dF):
     lu_factor(S, piv)
 
 
-@numba.njit(_nrt=False, inline="always", cache=True, error_model="numpy")
+@jit(_nrt=False, inline="always", error_model="numpy")
 def _reads_filters(jac, i, f_lo, f_hi):
     for f in range(f_lo, f_hi):
         if jac[i, f] != 0.0:
@@ -1267,7 +1178,7 @@ def _reads_filters(jac, i, f_lo, f_hi):
     return False
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
+@jit(_nrt=False, error_model="numpy")
 def schur_solve(jac, f_lo, f_hi, cidx, S, piv, dF, x, xc):
     """x <- (I/(h gamma) - jac)^-1 x with the factors of ``schur_factor``."""
     nC = cidx.shape[0]
@@ -1289,8 +1200,8 @@ def schur_solve(jac, f_lo, f_hi, cidx, S, piv, dF, x, xc):
         x[f] = acc
 
 
-@numba.njit(_nrt=False, cache=True, error_model="numpy")
-def integrate_adaptive(y, opts, iopts, model, ident, plant, tab, rec, max_abs_z, w, aw, sw, jac, ft, y1, f1, jw, dz,
+@jit(_nrt=False, error_model="numpy")
+def integrate_adaptive(terms, y, opts, iopts, model, ident, plant, tab, rec, max_abs_z, w, aw, sw, jac, ft, y1, f1, jw, dz,
                        cidx, Sm, spiv, dF, xc):
     """``integrate`` for the augmented vector y (N,): Rodas4 with error control on every
     component and a dense LU of I/(h gamma) - jac (the identifier couples into z through E_hat);
@@ -1322,7 +1233,7 @@ def integrate_adaptive(y, opts, iopts, model, ident, plant, tab, rec, max_abs_z,
             nominal = False
     if noise_std > 0:
         np.random.seed(iopts[NOISE_SEED])
-    rhs_adaptive(t, y, model, ident, plant, w, aw, f0)
+    rhs_adaptive(terms, t, y, model, ident, plant, w, aw, f0)
     for i in range(N):
         yo[i] = y[i]
         fo[i] = f0[i]
@@ -1346,9 +1257,9 @@ def integrate_adaptive(y, opts, iopts, model, ident, plant, tab, rec, max_abs_z,
             status = stop
             break
         if nominal:
-            jacobian_nominal(t, y, f0, model, ident, w, jw, aw, jac, ft, y1, f1, dz)
+            jacobian_nominal(terms, t, y, f0, model, ident, w, jw, aw, jac, ft, y1, f1, dz)
         else:
-            jacobian_adaptive(t, y, f0, model, ident, plant, w, aw, jac, ft, y1, f1)
+            jacobian_adaptive(terms, t, y, f0, model, ident, plant, w, aw, jac, ft, y1, f1)
         while True:
             if h < STEP_FLOOR * t_final:
                 status = underflow_status(ks[S - 1], n)
@@ -1364,7 +1275,7 @@ def integrate_adaptive(y, opts, iopts, model, ident, plant, tab, rec, max_abs_z,
                     stage_rhs(f0, ft, ks, TC, TD, st, h, inv_h)
                 else:
                     stage_point(y, ks, TA, st, ys)
-                    rhs_adaptive(t + TCT[st] * h, ys, model, ident, plant, w, aw, fp)
+                    rhs_adaptive(terms, t + TCT[st] * h, ys, model, ident, plant, w, aw, fp)
                     stage_rhs(fp, ft, ks, TC, TD, st, h, inv_h)
                 schur_solve(jac, f_lo, f_hi, cidx, Sm, spiv, dF, ks[st], xc)
             err = step_error(y, ys, ks[S - 1], rtol, atol, yn)
@@ -1380,14 +1291,14 @@ def integrate_adaptive(y, opts, iopts, model, ident, plant, tab, rec, max_abs_z,
         if status != STATUS_OK:
             break
         steps += 1
-        rhs_adaptive(t, y, model, ident, plant, w, aw, f0)
+        rhs_adaptive(terms, t, y, model, ident, plant, w, aw, f0)
     if status == STATUS_OK and noise_std > 0 and not np.isfinite(J_meas):
         status = STATUS_MEASUREMENT_OVERFLOW
     return status, steps, nrec, J_meas
 
 
-@numba.njit(cache=True, error_model="numpy")
-def trial_adaptive(y0, opts, iopts, model, ident, plant, tab, rec, max_abs_z):
+@jit(error_model="numpy")
+def trial_adaptive(terms, y0, opts, iopts, model, ident, plant, tab, rec, max_abs_z):
     """One adapting trial from the augmented initial vector y0 (N,) (z(0), J(0) = 0, theta_hat(0),
     the filters' and Gamma's initial values; see ``adaptive_layout``).
 
@@ -1410,7 +1321,7 @@ def trial_adaptive(y0, opts, iopts, model, ident, plant, tab, rec, max_abs_z):
         cidx[a - nF] = a
     nC = N - nF
     try:
-        status, steps, nrec, J_meas = integrate_adaptive(
+        status, steps, nrec, J_meas = integrate_adaptive(terms, 
             y, opts, iopts, model, ident, plant, tab, rec, max_abs_z, field_work(n, m, p, model.dref),
             adaptive_work(m, p, d), sw, np.empty((N, N)), np.empty(N), np.empty(N), np.empty(N),
             jacobian_work(n, p), np.empty(n), cidx, np.empty((nC, nC)), np.empty(nC, dtype=np.int64),
@@ -1421,13 +1332,98 @@ def trial_adaptive(y0, opts, iopts, model, ident, plant, tab, rec, max_abs_z):
     return y[n], status, steps, y.copy(), nrec, J_meas
 
 
-@numba.njit(cache=True, error_model="numpy")
-def field_adaptive(t, y, model, ident, plant):
+@jit(error_model="numpy")
+def field_adaptive(terms, t, y, model, ident, plant):
     """The augmented field at (t, y (N,)): returns (dx (N,), u (m,)), for tests."""
     n = model.P.shape[0]
     m = model.rdeg.shape[0]
     p = model.E_true.shape[1]
     w = field_work(n, m, p, model.dref)
     dx = np.empty(y.shape[0])
-    rhs_adaptive(t, y, model, ident, plant, w, adaptive_work(m, p, ident.basis.shape[0]), dx)
+    rhs_adaptive(terms, t, y, model, ident, plant, w, adaptive_work(m, p, ident.basis.shape[0]), dx)
     return dx, w.u.copy()
+
+
+# --- entry points ---------------------------------------------------------------------------
+
+
+@jit(error_model="numpy")
+def trial(terms, x0, opts, iopts, model, E_hat, tab, rec, max_abs_z):
+    """``run_trial`` (one trial with records), called from Python."""
+    return run_trial(terms, x0, opts, iopts, model, E_hat, tab, rec, max_abs_z)
+
+
+@jit(error_model="numpy")
+def limited_trial(terms, x0, opts, iopts, sopts, u_max, model, E_hat, tab, rec, max_abs_z):
+    """``run_limited_trial``, called from Python."""
+    return run_limited_trial(terms, x0, opts, iopts, sopts, u_max, model, E_hat, tab, rec, max_abs_z)
+
+
+SYSTEM_SIGNATURE = numba.types.void(numba.float64[::1], numba.float64, numba.float64[::1], numba.float64[::1],
+                                    numba.float64[:, ::1], numba.float64[::1])
+"""The signature of a system's ``affine_terms(xi, t, params, b, A, Q)``."""
+TERMS = numba.types.FunctionType(SYSTEM_SIGNATURE)
+
+
+class EntryPoint:
+    """A kernel function called from Python with a system's ``affine_terms`` first.
+
+    It is compiled for ``terms`` of type ``TERMS`` (a first-class function), not for a particular
+    system's function: every system shares its machine code and its cache entry, and a new
+    system compiles only its own ``affine_terms``. Compiled on the first call with each layout
+    of the other arguments.
+    """
+
+    def __init__(self, dispatcher):
+        self.dispatcher = dispatcher
+
+    def __call__(self, terms, *args):
+        if self.dispatcher.signatures:  # compilation is disabled: numba converts terms to TERMS
+            try:
+                return self.dispatcher(terms, *args)
+            except TypeError:
+                if (TERMS, *(numba.typeof(a) for a in args)) in self.dispatcher.signatures:
+                    raise
+        self._compile((TERMS, *(numba.typeof(a) for a in args)))
+        return self.dispatcher(terms, *args)
+
+    def _compile(self, signature) -> None:
+        self.dispatcher.disable_compile(False)
+        try:
+            try:
+                self.dispatcher.compile(signature)
+            except Exception as exc:  # noqa: BLE001 (a cache entry that does not load: damage)
+                if isinstance(exc, numba.core.errors.TypingError):
+                    raise
+                discard_damaged(exc)
+                self.dispatcher.compile(signature)
+        finally:
+            self.dispatcher.disable_compile()  # never specialised on a system's own dispatcher type
+
+
+_SYSTEM_FUNCTIONS: dict = {}
+
+
+def system_terms(func):
+    """The function the kernel calls for a system's ``affine_terms``.
+
+    The package's own systems' functions (made by ``iac_gym.engine.cache.jit``, cached under its
+    checked rule) as they are; any other, a plain Python function or a numba dispatcher, is
+    compiled here from its Python source, in memory, once per process, with numpy's error model:
+    it is never read from a cache (so never stale after an edit to a helper it calls, and never
+    loaded from a folder others can write), and compiling it is all a new system costs.
+    """
+    if is_package_function(func):
+        return func
+    py_func = getattr(func, "py_func", func)
+    if not callable(py_func):
+        raise ValueError(f"affine_terms must be a function, got {func!r}")
+    if py_func not in _SYSTEM_FUNCTIONS:
+        _SYSTEM_FUNCTIONS[py_func] = numba.njit(error_model="numpy")(py_func)
+    return _SYSTEM_FUNCTIONS[py_func]
+
+
+ENTRY_POINTS = ("trial", "trial_batch", "field", "field_jacobian", "limited_trial", "limited_trial_batch",
+                "trial_adaptive", "field_adaptive")
+entry = SimpleNamespace(**{name: EntryPoint(globals()[name]) for name in ENTRY_POINTS})
+"""The entry points, each called as ``entry.NAME(terms, *args)``."""
