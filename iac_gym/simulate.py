@@ -211,6 +211,12 @@ def check_realism(control_rate, noise_in_loop, input_limit, m: int, t_final: flo
     return control_dt, bool(noise_in_loop), limit
 
 
+def _writable(a) -> np.ndarray:
+    """``a`` as a writable C-contiguous float64 array (a copy only when needed): the one layout the
+    kernel is compiled for (a read-only array would be another type, and another compilation)."""
+    return np.require(a, np.float64, ["C", "W"])
+
+
 def _seed(value, name: str = "noise_seed") -> int:
     return check_integer(name, value, 0, 2**32 - 1)
 
@@ -283,7 +289,13 @@ class TrialSimulator:
         self._limited = control_rate is not None or input_limit is not None
         self._sopts = np.zeros(layout.N_SOPTS)
         self._sopts[layout.CONTROL_DT], self._sopts[layout.NOISE_IN_LOOP] = control_dt, float(in_loop)
-        self._u_max = np.full(m, np.inf) if limit is None else limit
+        self._u_max = np.full(m, np.inf) if limit is None else _writable(limit)
+        self._free = np.full(m, np.inf), np.zeros(layout.N_SOPTS)  # no limit, continuous control
+        p = system.n_regressors
+        self._no_identifier = layout.Identifier(basis=np.zeros((0, m, p)), low=np.zeros(0), high=np.zeros(0),
+                                                gain=np.zeros((0, 0)), law=layout.LAW_OFF, filter_pole=1.0,
+                                                normalisation=0.0)
+        self._nominal_plant = None  # the controller's model as the plant, built with the model's constants
 
     def _options(self, noise_std, measurement_rate) -> tuple[np.ndarray, np.ndarray]:
         """The kernel's ``opts`` and ``iopts`` arrays (record off, noise seed 0)."""
@@ -307,7 +319,23 @@ class TrialSimulator:
                           K=d.gains_flat, P=d.P, W=self.cost_weight)
             self._constants = {k: np.require(v, v.dtype if v.dtype == np.int64 else np.float64, ["C", "W"])
                                for k, v in fields.items()}
-        return layout.Model(**self._constants, E_true=np.require(E_true, np.float64, ["C", "W"]))
+        return layout.Model(**self._constants, E_true=_writable(E_true))
+
+    def _y0(self) -> np.ndarray:
+        """The integrated vector at t = 0: [z(0), J(0) = 0]."""
+        return np.append(self.xi0, 0.0)
+
+    def _plant(self, params=None, viscous=None, coulomb=None, coulomb_speed: float = 1.0):
+        """The kernel's ``Plant``: by default the controller's model itself (no model error)."""
+        if params is None and viscous is None and coulomb is None:
+            if self._nominal_plant is None:
+                self._nominal_plant = self._plant(self.system.params, np.zeros(self.system.n_outputs),
+                                                  np.zeros(self.system.n_outputs))
+            return self._nominal_plant
+        params = _writable(params)
+        return layout.Plant(params=params, viscous=_writable(viscous),
+                            coulomb=_writable(coulomb), coulomb_speed=float(coulomb_speed),
+                            distinct=bool(not np.array_equal(params, self.system.params)))
 
     def _E(self, name: str, value) -> np.ndarray:
         return check_array(name, value, (self.system.n_outputs, self.system.n_regressors))
@@ -323,7 +351,7 @@ class TrialSimulator:
         """
         m, n = self.system.n_outputs, self.system.n_states
         model = self._model(self._E("E_true", E_true))
-        E_hat = self._E("E_hat", E_hat)
+        E_hat = _writable(self._E("E_hat", E_hat))
         opts, iopts = self._options(noise_std, measurement_rate)
         iopts[layout.RECORD], iopts[layout.NOISE_SEED] = int(bool(record)), _seed(noise_seed)
         Records = layout.Records
@@ -331,13 +359,10 @@ class TrialSimulator:
             cap = self._record_capacity if record else 0
             rec = Records(t=np.empty(cap), x=np.empty((cap, n + 1)), f=np.empty((cap, n + 1)), u=np.empty((cap, m)))
             max_abs_z = np.zeros(n)
-            saturated = None
-            if self._limited:
-                J, status, steps, final_z, nrec, J_meas, saturated = entry.limited_trial(
-                    self._terms, self.xi0, opts, iopts, self._sopts, self._u_max, model, E_hat, self._tableau, rec, max_abs_z)
-            else:
-                J, status, steps, final_z, nrec, J_meas = entry.trial(self._terms, self.xi0, opts, iopts, model,
-                                                                      E_hat, self._tableau, rec, max_abs_z)
+            J, status, steps, y, nrec, J_meas, saturated = entry.trial(
+                self._terms, self._y0(), opts, iopts, self._sopts, self._u_max, model, E_hat, self._no_identifier,
+                self._plant(), self._tableau, rec, max_abs_z)
+            final_z = y[:n]
             if status != TrialStatus.RECORD_FULL:
                 break
             self._record_capacity *= 4
@@ -348,7 +373,7 @@ class TrialSimulator:
         return TrialResult(J=max(float(J), 0.0), status=STATUS_NAMES[status], n_steps=int(steps),
                            max_abs_error=max_abs_z, final_error=final_z, trajectory=trajectory,
                            J_measured=float(J_meas) if opts[layout.NOISE_STD] > 0 else None,
-                           saturated_fraction=None if saturated is None else float(saturated))
+                           saturated_fraction=float(saturated) if self._limited else None)
 
     def run_batch(self, E_true: np.ndarray, E_hats: np.ndarray, noise_std: float = 0.0,
                   measurement_rate: float = 1000.0, noise_seeds=None) -> BatchResult:
@@ -364,7 +389,7 @@ class TrialSimulator:
             raise ValueError(f"E_hats must have shape (B, {m}, {p}), got {E_hats.shape}")
         if E_hats.dtype.kind not in "iuf":
             raise ValueError(f"E_hats must be a real array, got dtype {E_hats.dtype}")
-        E_hats = np.ascontiguousarray(E_hats, dtype=np.float64)
+        E_hats = _writable(E_hats)
         if not np.all(np.isfinite(E_hats)):
             bad = np.flatnonzero(~np.all(np.isfinite(E_hats.reshape(len(E_hats), -1)), axis=1))
             raise ValueError(f"E_hats must be finite; trials {bad.tolist()} are not")
@@ -379,27 +404,22 @@ class TrialSimulator:
                 raise ValueError(f"noise_seeds must have one seed per trial ({B}), got {given.size}")
             seeds[:] = [_seed(s, "noise_seeds") for s in given]
         opts, iopts = self._options(noise_std, measurement_rate)
-        fields = dict(J=np.empty(B), J_measured=np.empty(B), status=np.empty(B, dtype=np.int64),
-                      steps=np.empty(B, dtype=np.int64), max_abs_z=np.zeros((B, n)), final_z=np.empty((B, n)))
-        saturated = None
-        if self._limited:
-            out = layout.LimitedOutput(**fields, saturated=np.empty(B))
-            entry.limited_trial_batch(self._terms, self.xi0, opts, iopts, self._sopts, self._u_max, seeds, model, E_hats,
-                                self._tableau, out)
-            saturated = out.saturated
-        else:
-            out = layout.BatchOutput(**fields)
-            entry.trial_batch(self._terms, self.xi0, opts, iopts, seeds, model, E_hats, self._tableau, out)
+        out = layout.Output(J=np.empty(B), J_measured=np.empty(B), status=np.empty(B, dtype=np.int64),
+                            steps=np.empty(B, dtype=np.int64), saturated=np.empty(B), max_abs_z=np.zeros((B, n)),
+                            final=np.empty((B, n + 1)))
+        y0s = np.ascontiguousarray(np.broadcast_to(self._y0(), (B, n + 1)))
+        entry.trial_batch(self._terms, y0s, opts, iopts, self._sopts, self._u_max, seeds, model, E_hats,
+                          self._no_identifier, self._plant(), self._tableau, out)
         return BatchResult(J=np.maximum(out.J, 0.0), status=_STATUS_ARRAY[out.status], n_steps=out.steps,
-                           max_abs_error=out.max_abs_z, final_error=out.final_z,
+                           max_abs_error=out.max_abs_z, final_error=out.final[:, :n],
                            J_measured=out.J_measured if opts[layout.NOISE_STD] > 0 else None,
-                           saturated_fraction=saturated)
+                           saturated_fraction=out.saturated if self._limited else None)
 
     def _point(self, t, z, E_true, E_hat):
         n = self.system.n_states
         x = np.zeros(n + 1)
         x[:n] = check_array("z", z, (n,))
-        return check_finite("t", t), x, self._model(self._E("E_true", E_true)), self._E("E_hat", E_hat)
+        return check_finite("t", t), x, self._model(self._E("E_true", E_true)), _writable(self._E("E_hat", E_hat))
 
     def error_derivative(self, t: float, z: np.ndarray, E_true: np.ndarray, E_hat: np.ndarray):
         """The closed loop's vector field at one point, for inspection and tests (not the hot path).
@@ -408,7 +428,8 @@ class TrialSimulator:
         time ``t`` (s) and tracking error ``z`` (n,).
         """
         t, x, model, E_hat = self._point(t, z, E_true, E_hat)
-        dx, u, q_sq = entry.field(self._terms, t, x, model, E_hat)
+        dx, u, q_sq = entry.field_at(self._terms, t, x, self._free[1], self._free[0], model, E_hat,
+                                     self._no_identifier, self._plant())
         return dx[:-1], u, float(q_sq)
 
     def error_jacobian(self, t: float, z: np.ndarray, E_true: np.ndarray, E_hat: np.ndarray):
@@ -418,7 +439,8 @@ class TrialSimulator:
         built from the ISS structure of the closed loop (see ``jacobian`` in ``iac_gym/engine/kernel.py``).
         """
         t, x, model, E_hat = self._point(t, z, E_true, E_hat)
-        return entry.field_jacobian(self._terms, t, x, model, E_hat)
+        return entry.field_jacobian(self._terms, t, x, self._free[1], self._free[0], model, E_hat,
+                                    self._no_identifier, self._plant())
 
     def _trajectory(self, t: np.ndarray, x: np.ndarray, f: np.ndarray, u: np.ndarray) -> Trajectory:
         n = self.system.n_states
@@ -471,15 +493,14 @@ class TrialSimulator:
         gamma0 = check_array("gamma0", gamma0, (d, d))
         if not (np.allclose(gamma0, gamma0.T) and np.all(np.linalg.eigvalsh(0.5 * (gamma0 + gamma0.T)) > 0)):
             raise ValueError("gamma0 must be symmetric positive definite")
-        ident = layout.Identifier(basis=basis, low=low, high=high, gain=gain, law=law,
-                                  filter_pole=1.0 if identifier is None else identifier.filter_pole,
-                                  normalisation=0.0 if identifier is None else identifier.normalisation)
+        ident = layout.Identifier(basis=_writable(basis), low=_writable(low), high=_writable(high), gain=_writable(gain),
+                                  law=int(law),
+                                  filter_pole=1.0 if identifier is None else float(identifier.filter_pole),
+                                  normalisation=0.0 if identifier is None else float(identifier.normalisation))
         error = ModelError() if model_error is None else model_error
         viscous, coulomb = error.friction(m)
         plant_params = error.plant_params(self.system)
-        plant = layout.Plant(params=np.ascontiguousarray(plant_params, dtype=np.float64), viscous=viscous,
-                             coulomb=coulomb, coulomb_speed=error.coulomb_speed,
-                             distinct=not np.array_equal(plant_params, self.system.params))
+        plant = self._plant(plant_params, viscous, coulomb, error.coulomb_speed)
         i_theta, i_omega0, i_omega, i_gamma, N = (int(v) for v in layout.adaptive_layout(n, m, d, law))
         y0 = np.zeros(N)
         y0[:n] = self.xi0
@@ -497,8 +518,9 @@ class TrialSimulator:
         while True:
             rec = Records(t=np.empty(cap), x=np.empty((cap, N)), f=np.empty((cap, N)), u=np.empty((cap, m)))
             max_abs_z = np.zeros(n)
-            J, status, steps, y, nrec, J_meas = entry.trial_adaptive(self._terms, y0, opts, iopts, model, ident, plant,
-                                                                      self._tableau, rec, max_abs_z)
+            J, status, steps, y, nrec, J_meas, _ = entry.trial(
+                self._terms, y0, opts, iopts, self._free[1], self._free[0], model, np.zeros((m, p)), ident, plant,
+                self._tableau, rec, max_abs_z)
             if status != TrialStatus.RECORD_FULL:
                 break
             cap *= 4

@@ -149,8 +149,8 @@ MUTATIONS = [
              ("tests/test_benchmarks.py::test_reproduce_paper",)),
     # Closer to a real robot (issue 12).
     Mutation("hold-not-held", "iac_gym/engine/kernel.py",
-             "        held_rhs(terms, t, y, model, hw.uh, w, dx)",
-             "        limited_rhs(terms, t, y, model, E_hat, u_max, w, dx)",
+             "        u = uh",
+             "        u = w.u if control(y, model, E_hat, w) >= 0.0 else uh",
              ("tests/test_realism.py::test_each_hold_interval_agrees_with_radau_of_the_held_torque_ode",)),
     Mutation("noise-not-in-the-loop", "iac_gym/engine/kernel.py",
              "        if noisy:",
@@ -187,8 +187,8 @@ MUTATIONS = [
              ("tests/test_quadgp.py::test_credible_regions_cover_the_truth_at_their_nominal_rate",)),
     # Issue 10: the identifier's projection, the model-based learner's information.
     Mutation("xswapping-not-projected", "iac_gym/engine/kernel.py",
-             "                    y[n + 1 + k] = min(max(y[n + 1 + k], ident.low[k]), ident.high[k])",
-             "                    pass",
+             "            y[n + 1 + k] = min(max(y[n + 1 + k], low[k]), high[k])",
+             "            pass",
              ("tests/test_adaptation.py::test_projection_keeps_the_estimate_in_the_box",)),
     Mutation("run-hands-every-info-key", "agents/run.py",
              "            agent.observe({key: info[key] for key in keys})",

@@ -57,19 +57,16 @@ Records = namedtuple("Records", "t x f u")
 Records.__doc__ = """Accepted steps of a trial: t (T,) s, x (T, N) [z, J], f (T, N) their
 derivative, u (T, m) control. T = 0 when not recording."""
 
-BatchOutput = namedtuple("BatchOutput", "J J_measured status steps max_abs_z final_z")
-BatchOutput.__doc__ = """Outputs of ``trial_batch`` for B trials: J, J_measured (B,); status, steps
-(B,) int; max_abs_z, final_z (B, n)."""
+Output = namedtuple("Output", "J J_measured status steps saturated max_abs_z final")
+Output.__doc__ = """Outputs of ``trial_batch`` for B trials: J, J_measured (B,); status, steps (B,)
+int; saturated (B,) the fraction of [0, t_f] with some input at its limit; max_abs_z (B, n);
+final (B, N) the integrated vector at the end ([z, J] and an adapting trial's states)."""
 
 # sopts (float64, length N_SOPTS): the options of sampled-data control and input limits.
 CONTROL_DT = 0     # hold interval, s; 0: continuous control (then only the limits apply)
 NOISE_IN_LOOP = 1  # 1.0: the controller samples z + N(0, NOISE_STD^2) noise (needs CONTROL_DT > 0)
 N_SOPTS = 2
 # u_max (float64, (m,)): the plant's input limits, |u_i| <= u_max[i] (inf: none).
-
-LimitedOutput = namedtuple("LimitedOutput", "J J_measured status steps max_abs_z final_z saturated")
-LimitedOutput.__doc__ = """``BatchOutput`` plus saturated (B,): the fraction of [0, t_f] with
-some input at its limit."""
 
 LAW_OFF = 0             # no identifier: theta_hat stays at its initial value (model error only)
 LAW_FILTERS = 1         # the swapping filters run, theta_hat stays (data for a batch learner)
