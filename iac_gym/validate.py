@@ -1,16 +1,27 @@
 """Validators of user input: each raises ``ValueError`` naming the argument, whatever its type.
 
-They accept Python and numpy real numbers (and 0-d numeric arrays), and refuse booleans, None,
-strings, complex numbers, sequences and anything else with a ``ValueError`` that says which
-argument was wrong and what it must be; numbers too large for a float (``10**400``) are refused
-the same way, never with an ``OverflowError``.
+Numbers must be real: Python and numpy real numbers (and 0-d numeric arrays) are accepted;
+booleans, None, strings, complex numbers, dates and durations, and containers of them are refused
+(numpy would otherwise turn ``True`` into 1.0, drop an imaginary part with only a warning, or
+parse ``"0.3"``) with a ``ValueError`` that says which argument was wrong and what it must be.
+Numbers too large for a float (``10**400``) are refused the same way, never with an
+``OverflowError``. Messages show short reprs (an int of 400 digits, a long list are abridged).
+
+Scalars: ``real_number``, ``check_finite``, ``check_positive_finite``,
+``check_nonnegative_finite``, ``check_integer``. Arrays: ``real_array`` (any shape),
+``check_array`` (a finite array of one shape), ``check_psd_matrix``. Labels: ``check_names``.
 """
 
 from __future__ import annotations
 
 import numbers
+import reprlib
 
 import numpy as np
+
+_reprs = reprlib.Repr()
+_reprs.maxlong, _reprs.maxstring, _reprs.maxother = 40, 40, 60
+_repr = _reprs.repr  # short reprs in messages
 
 
 def is_real(x) -> bool:
@@ -31,18 +42,18 @@ def real_number(name: str, value, requirement: str = "a real number") -> float:
     not a number is refused with "``name`` must be ``requirement``", the caller's whole rule."""
     v = _scalar(value)
     if not is_real(v):
-        raise ValueError(f"{name} must be {requirement}, got {value!r}")
+        raise ValueError(f"{name} must be {requirement}, got {_repr(value)}")
     try:
         return float(v)
     except OverflowError:
-        raise ValueError(f"{name} must be a finite number, got {value!r} (too large for a float)") from None
+        raise ValueError(f"{name} must be a finite number, got {_repr(value)} (too large for a float)") from None
 
 
 def check_finite(name: str, value) -> float:
     """A finite real number, as a float."""
     v = real_number(name, value, "a finite number")
     if not np.isfinite(v):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
+        raise ValueError(f"{name} must be finite, got {_repr(value)}")
     return v
 
 
@@ -51,7 +62,7 @@ def check_positive_finite(name: str, value, unit: str = "") -> float:
     requirement = f"a positive finite number{' of ' + unit if unit else ''}"
     v = real_number(name, value, requirement)
     if not (np.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be {requirement}, got {value!r}")
+        raise ValueError(f"{name} must be {requirement}, got {_repr(value)}")
     return v
 
 
@@ -60,7 +71,7 @@ def check_nonnegative_finite(name: str, value, unit: str = "") -> float:
     requirement = f"a finite number >= 0{' (' + unit + ')' if unit else ''}"
     v = real_number(name, value, requirement)
     if not (np.isfinite(v) and v >= 0):
-        raise ValueError(f"{name} must be {requirement}, got {value!r}")
+        raise ValueError(f"{name} must be {requirement}, got {_repr(value)}")
     return v
 
 
@@ -68,36 +79,62 @@ def check_integer(name: str, value, low: int, high: int) -> int:
     """An integer in [low, high], as an int; integral floats (``1e5``) are accepted."""
     v = _scalar(value)
     if not is_real(v):
-        raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+        raise ValueError(f"{name} must be an integer in [{low}, {high}], got {_repr(value)}")
     if not isinstance(v, numbers.Integral):
         v = float(v)  # a real number that is not too large for a float (else OverflowError below)
         if not (np.isfinite(v) and v == int(v)):
-            raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+            raise ValueError(f"{name} must be an integer in [{low}, {high}], got {_repr(value)}")
     v = int(v)
     if not low <= v <= high:
-        raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+        raise ValueError(f"{name} must be an integer in [{low}, {high}], got {_repr(value)}")
     return v
 
 
-def check_array(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
-    """A finite float64 array of the given shape (C-contiguous copy when needed)."""
+def real_array(name: str, value) -> np.ndarray:
+    """``value`` as a new float64 array, refusing anything but real numbers (any shape; NaN and
+    inf pass).
+
+    Raises:
+        ValueError: an entry is not a real number (bool, complex, str, None, datetime64, ...),
+            or too large for a float64, or the nesting is ragged.
+    """
+    if isinstance(value, np.ndarray) and value.dtype.kind in "iuf":
+        arr = value
+    elif isinstance(value, np.ndarray) and value.dtype.kind in "mM":  # as objects these would become ints
+        raise ValueError(f"{name} must hold real numbers (int or float), got an array of dtype {value.dtype}")
+    else:
+        try:
+            arr = np.asarray(value, dtype=object)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{name} must be an array of real numbers, got {_repr(value)}") from exc
+        for x in arr.flat:
+            if not is_real(x):
+                raise ValueError(f"{name} must hold real numbers (int or float), got {type(x).__name__} {_repr(x)}")
     try:
-        arr = np.asarray(value)
-    except (TypeError, ValueError) as exc:  # ragged nesting
-        raise ValueError(f"{name} must be a real array of shape {shape}, got {value!r}") from exc
-    if arr.dtype.kind not in "iuf":  # refuses bool, complex, str, object (None, ragged)
-        raise ValueError(f"{name} must be a real array of shape {shape}, got {value!r}")
-    if arr.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
-    arr = np.ascontiguousarray(arr, dtype=np.float64)
+        return np.array(arr, dtype=np.float64, order="C")  # a copy (the caller may freeze it), C-contiguous
+    except OverflowError as exc:
+        raise ValueError(f"{name} must be finite; an entry is too large for a float: {_repr(value)}") from exc
+
+
+def check_array(name: str, value, shape: tuple[int, ...], what: str = "") -> np.ndarray:
+    """A finite float64 array of the given shape, a new C-contiguous one; ``what`` explains the
+    entries in the message, e.g. " (one per joint)"."""
+    arr = real_array(name, value)
+    if arr.shape != tuple(shape):
+        if len(shape) == 1:
+            raise ValueError(f"{name} must have {shape[0]} entries{what}, got shape {arr.shape}")
+        raise ValueError(f"{name} must have shape {tuple(shape)}{what}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+        raise ValueError(f"{name} must be finite, got {_repr(arr.tolist())}")
     return arr
 
 
 def check_psd_matrix(name: str, value, shape: tuple[int, int]) -> np.ndarray:
     """A finite symmetric positive semi-definite matrix (relative tolerance 1e-12)."""
-    arr = check_array(name, value, shape)
+    arr = real_array(name, value)
+    if arr.shape != tuple(shape):
+        raise ValueError(f"{name} must be a {shape[0]}x{shape[1]} matrix, got shape {arr.shape}")
+    arr = check_array(name, arr, shape)  # finite
     scale = max(1.0, float(np.abs(arr).max(initial=0.0)))
     if not np.allclose(arr, arr.T, rtol=0.0, atol=1e-12 * scale):
         raise ValueError(f"{name} must be symmetric positive semi-definite; it is not symmetric: {arr.tolist()}")
@@ -105,3 +142,19 @@ def check_psd_matrix(name: str, value, shape: tuple[int, int]) -> np.ndarray:
     if eig.size and eig.min() < -1e-12 * scale:
         raise ValueError(f"{name} must be symmetric positive semi-definite; its eigenvalues are {eig.tolist()}")
     return arr
+
+
+def check_names(name: str, value, size: int, default: str) -> tuple[str, ...]:
+    """``size`` strings (labels or units); None gives ``default.format(i)`` for i = 1..size, and
+    one string stands for all ``size``."""
+    if value is None:
+        return tuple(default.format(i + 1) for i in range(size))
+    if isinstance(value, str):
+        value = (value,) * size
+    try:
+        value = tuple(value)
+    except TypeError:
+        raise ValueError(f"{name} must be {size} strings, got {_repr(value)}") from None
+    if len(value) != size or not all(isinstance(v, str) for v in value):
+        raise ValueError(f"{name} must be {size} strings, got {_repr(value)}")
+    return value

@@ -93,13 +93,13 @@ def test_render_draws_every_output():
     (dict(cost_weight=np.eye(2)), "cost_weight must be a 3x3 matrix"),
     (dict(cost_weight=-np.eye(3)), "cost_weight must be symmetric positive semi-definite"),
     (dict(reference=PolynomialReference(REF[:1])), "reference must have 2 polynomials"),
-    (dict(t_final=None), "t_final must hold real numbers"),
+    (dict(t_final=None), "t_final must be a positive finite number of s, got None"),
     (dict(max_steps=1.5), "max_steps must be an integer"),
     (dict(max_steps=2**63), "max_steps must be an integer"),
     (dict(measurement_rate=0.1), "t_final \\* measurement_rate must be between 1"),
     (dict(measurement_rate=1e20), "t_final \\* measurement_rate must be between 1"),
     (dict(parameter_names=("a", "b")), "parameter_names must be 4 strings"),
-    (dict(divergence_penalty=1j), "divergence_penalty must hold real numbers"),
+    (dict(divergence_penalty=1j), "divergence_penalty must be a positive finite number, got 1j"),
 ])
 def test_spec_validation_names_the_field(changes, message):
     with pytest.raises(ValueError, match=message):

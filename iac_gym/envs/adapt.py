@@ -17,7 +17,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
-from . import checks
+from ..validate import check_array, check_integer, check_positive_finite
 from .iss_bandit import ISSBanditEnv
 from .spec import ISSBanditSpec
 from .two_link_iss import two_link_spec
@@ -92,11 +92,11 @@ class ISSAdaptEnv(gym.Env):
             raise ValueError("the episodic env draws the truth at reset; a truth_schedule is not supported")
         self.iss_spec = spec
         self.trials = ISSBanditEnv(spec)
-        self.n_trials = checks.integer("n_trials", n_trials, 1, 10**6)
-        self.error_scale = checks.positive("error_scale", error_scale)
+        self.n_trials = check_integer("n_trials", n_trials, 1, 10**6)
+        self.error_scale = check_positive_finite("error_scale", error_scale)
         d, m = spec.n_parameters, spec.system.n_outputs
-        self.truth_low = spec.low.copy() if truth_low is None else checks.real_vector("truth_low", truth_low, d)
-        self.truth_high = spec.high.copy() if truth_high is None else checks.real_vector("truth_high", truth_high, d)
+        self.truth_low = spec.low.copy() if truth_low is None else check_array("truth_low", truth_low, (d,))
+        self.truth_high = spec.high.copy() if truth_high is None else check_array("truth_high", truth_high, (d,))
         if not np.all(self.truth_low < self.truth_high):
             raise ValueError(f"truth_low must be below truth_high, got {self.truth_low.tolist()}, "
                              f"{self.truth_high.tolist()}")
@@ -181,7 +181,7 @@ class ISSAdaptVectorEnv(SyncVectorEnv):
     def __init__(self, num_envs: int, render_mode: str | None = None, **kwargs):
         if render_mode is not None:
             raise ValueError("the episodic env does not render")
-        num_envs = checks.integer("num_envs", num_envs, 1, 4096)
+        num_envs = check_integer("num_envs", num_envs, 1, 4096)
         super().__init__([partial(self.env_class, **kwargs) for _ in range(num_envs)],
                          autoreset_mode=AutoresetMode.SAME_STEP)
 

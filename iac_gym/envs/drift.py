@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from . import checks
+from ..validate import check_integer, check_positive_finite, real_array
 
 TRUTH_STREAM = 24301
 """Second entry of the truth generator's seed: ``default_rng((seed, TRUTH_STREAM))``."""
@@ -44,8 +44,8 @@ class StepChange(TruthSchedule):
     to: Any
 
     def __post_init__(self):
-        object.__setattr__(self, "trial", checks.integer("trial", self.trial, 0, 2**62))
-        to = checks.real_array("to", self.to)
+        object.__setattr__(self, "trial", check_integer("trial", self.trial, 0, 2**62))
+        to = real_array("to", self.to)
         if to.ndim != 1 or not np.all(np.isfinite(to)):
             raise ValueError(f"to must be a vector of finite numbers, got {self.to!r}")
         object.__setattr__(self, "to", to)
@@ -66,7 +66,7 @@ class RandomWalk(TruthSchedule):
     std: float
 
     def __post_init__(self):
-        object.__setattr__(self, "std", checks.positive("std", self.std))
+        object.__setattr__(self, "std", check_positive_finite("std", self.std))
 
     def truth(self, k, base, current, rng, low, high):
         if k == 0:
@@ -86,7 +86,7 @@ class RandomDraw(TruthSchedule):
         for name in ("low", "high"):
             value = getattr(self, name)
             if value is not None:
-                arr = checks.real_array(name, value)
+                arr = real_array(name, value)
                 if arr.ndim != 1 or not np.all(np.isfinite(arr)):
                     raise ValueError(f"{name} must be None or a vector of finite numbers, got {value!r}")
                 object.__setattr__(self, name, arr)

@@ -9,7 +9,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..simulate import BatchResult, TrialResult, Trajectory
-from . import checks
+from ..validate import check_array, real_array
 from .drift import truth_rng
 from .spec import ISSBanditSpec
 
@@ -168,7 +168,7 @@ class ISSBanditEnv(gym.Env):
                 raise ValueError("options may set true_theta or true_delta, not both")
             if keys:
                 d = self.iss_spec.n_parameters
-                theta = checks.real_vector(keys[0], options[keys[0]], d, " (one per parameter)")
+                theta = check_array(keys[0], options[keys[0]], (d,), " (one per parameter)")
                 self._truth = self._base_truth = theta
         self._true_E = self.iss_spec.E(self._truth)
 
@@ -252,7 +252,7 @@ class ISSBanditEnv(gym.Env):
         """
         d = self.iss_spec.n_parameters
         try:
-            a = checks.real_array("action", action)
+            a = real_array("action", action)
         except ValueError as exc:
             raise ValueError(f"action must be an array of {d} numbers ({exc})") from None
         if a.shape != (d,):
@@ -270,7 +270,7 @@ class ISSBanditEnv(gym.Env):
             ValueError: the wrong shape, or a row that ``check_action`` refuses (named "env i").
         """
         d = self.iss_spec.n_parameters
-        a = checks.real_array("actions", actions)
+        a = real_array("actions", actions)
         if a.shape != (num_envs, d):
             raise ValueError(f"actions must have shape ({num_envs}, {d}), got {a.shape}")
         bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1))

@@ -23,7 +23,8 @@ from ..control import ISSDesign
 from ..reference import PolynomialReference
 from ..simulate import MAX_SAMPLES, MAX_STEPS_LIMIT, TrialSimulator, check_measurement, check_realism
 from ..systems.base import ControlAffineSystem
-from . import checks
+from ..validate import (check_array, check_integer, check_names, check_positive_finite, check_psd_matrix, real_array,
+                        real_number)
 from .drift import TruthSchedule
 
 def entry_basis(shape: tuple[int, int], entries) -> np.ndarray:
@@ -111,7 +112,7 @@ class ISSBanditSpec:
         if not isinstance(self.reference, PolynomialReference):
             raise ValueError(f"reference must be a PolynomialReference, got {type(self.reference).__name__}")
         m, n, p = self.system.n_outputs, self.system.n_states, self.system.n_regressors
-        basis = checks.real_array("basis", self.basis)
+        basis = real_array("basis", self.basis)
         if basis.ndim != 3 or basis.shape[0] < 1 or basis.shape[1:] != (m, p):
             raise ValueError(f"basis must have shape (d, {m}, {p}) with d >= 1, got {basis.shape}")
         if not np.all(np.isfinite(basis)):
@@ -119,31 +120,31 @@ class ISSBanditSpec:
         d = basis.shape[0]
         if np.linalg.matrix_rank(basis.reshape(d, -1)) < d:
             raise ValueError("basis matrices must be linearly independent (else two actions give the same E)")
-        low = checks.real_vector("low", self.low, d, " (one per parameter)")
-        high = checks.real_vector("high", self.high, d, " (one per parameter)")
+        low = check_array("low", self.low, (d,), " (one per parameter)")
+        high = check_array("high", self.high, (d,), " (one per parameter)")
         if not np.all(low < high):
             raise ValueError(f"low must be below high in every entry, got low={low.tolist()}, high={high.tolist()}")
         if self.reference.coeffs.shape[0] != m:
             raise ValueError(f"reference must have {m} polynomials, got {self.reference.coeffs.shape[0]}")
         if not isinstance(self.gains, (list, tuple)) or len(self.gains) != m:
             raise ValueError(f"gains must be {m} sequences (one per output), got {self.gains!r}")
-        gains = tuple(tuple(checks.real_vector(f"gains[{i}]", k, r, f" (relative degree {r})").tolist())
+        gains = tuple(tuple(check_array(f"gains[{i}]", k, (r,), f" (relative degree {r})").tolist())
                       for i, (k, r) in enumerate(zip(self.gains, self.system.relative_degrees)))
         values = dict(
             basis=basis, low=low, high=high, gains=gains,
-            true_theta=checks.real_vector("true_theta", self.true_theta, d, " (one per parameter)"),
-            cost_weight=checks.psd_matrix("cost_weight", self.cost_weight, n),
-            t_final=checks.positive("t_final", self.t_final, "number of seconds"),
-            max_steps=checks.integer("max_steps", self.max_steps, 1, MAX_STEPS_LIMIT),
-            noise_std=checks.real_scalar("noise_std", self.noise_std),
-            measurement_rate=checks.real_scalar("measurement_rate", self.measurement_rate),
-            parameter_names=checks.names("parameter_names", self.parameter_names, d, "theta_{}"),
-            parameter_units=checks.names("parameter_units", self.parameter_units, d, ""),
-            output_names=checks.names("output_names", self.output_names, m, "y_{}"),
-            output_units=checks.names("output_units", self.output_units, m, ""),
+            true_theta=check_array("true_theta", self.true_theta, (d,), " (one per parameter)"),
+            cost_weight=check_psd_matrix("cost_weight", self.cost_weight, (n, n)),
+            t_final=check_positive_finite("t_final", self.t_final, "s"),
+            max_steps=check_integer("max_steps", self.max_steps, 1, MAX_STEPS_LIMIT),
+            noise_std=real_number("noise_std", self.noise_std),
+            measurement_rate=real_number("measurement_rate", self.measurement_rate),
+            parameter_names=check_names("parameter_names", self.parameter_names, d, "theta_{}"),
+            parameter_units=check_names("parameter_units", self.parameter_units, d, ""),
+            output_names=check_names("output_names", self.output_names, m, "y_{}"),
+            output_units=check_names("output_units", self.output_units, m, ""),
         )
         for name in ("rtol", "atol", "divergence_threshold", "divergence_penalty"):
-            values[name] = checks.positive(name, getattr(self, name))
+            values[name] = check_positive_finite(name, getattr(self, name))
         check_measurement(values["noise_std"], values["measurement_rate"])
         samples = values["t_final"] * values["measurement_rate"]
         if not 1.0 <= samples <= MAX_SAMPLES:  # the simulator's bound, and at least one sampling interval
@@ -223,7 +224,7 @@ def spec_from_config(config: dict, system_kwargs: dict | None = None, **changes)
     """
     kwargs = dict(config.get("system_kwargs", {}))
     for name, value in (system_kwargs or {}).items():
-        kwargs[name] = checks.positive(name, value)
+        kwargs[name] = check_positive_finite(name, value)
     basis = np.asarray(config["basis"], dtype=np.float64)
     low, high = np.asarray(config["theta_low"], dtype=np.float64), np.asarray(config["theta_high"], dtype=np.float64)
     truth = np.asarray(config["theta_true"], dtype=np.float64)

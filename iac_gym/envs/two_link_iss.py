@@ -6,7 +6,7 @@ import numpy as np
 
 from ..reference import PolynomialReference, quintic_coefficients
 from ..systems.two_link import TwoLinkArm
-from . import checks
+from ..validate import check_array, check_finite, check_positive_finite, check_psd_matrix
 from .iss_bandit import ISSBanditEnv
 from .spec import ISSBanditSpec, entry_basis
 from .vector import ISSBanditVectorEnv
@@ -25,14 +25,14 @@ def two_link_spec(entries, true_delta, Kp=(10.0, 10.0), Kd=(5.0, 5.0), Q1=None, 
     Arguments as for ``TwoLinkISSEnv``; ``arm`` holds the physical constants (m1, ..., g).
     """
     d = len(entries)
-    true_delta = checks.real_vector("true_delta", true_delta, d, f" (one per unknown entry of E: {list(entries)})")
-    Kp = checks.real_vector("Kp", Kp, 2, " (one per joint)")
-    Kd = checks.real_vector("Kd", Kd, 2, " (one per joint)")
-    Q1 = 100.0 * np.eye(2) if Q1 is None else checks.psd_matrix("Q1", Q1, 2)
-    Q2 = 100.0 * np.eye(2) if Q2 is None else checks.psd_matrix("Q2", Q2, 2)
-    t_final = checks.positive("t_final", t_final)
-    q_final = checks.finite("q_final", q_final)
-    constants = {name: checks.positive(name, value) for name, value in arm.items()}
+    true_delta = check_array("true_delta", true_delta, (d,), f" (one per unknown entry of E: {list(entries)})")
+    Kp = check_array("Kp", Kp, (2,), " (one per joint)")
+    Kd = check_array("Kd", Kd, (2,), " (one per joint)")
+    Q1 = 100.0 * np.eye(2) if Q1 is None else check_psd_matrix("Q1", Q1, (2, 2))
+    Q2 = 100.0 * np.eye(2) if Q2 is None else check_psd_matrix("Q2", Q2, (2, 2))
+    t_final = check_positive_finite("t_final", t_final)
+    q_final = check_finite("q_final", q_final)
+    constants = {name: check_positive_finite(name, value) for name, value in arm.items()}
     W = np.zeros((4, 4))
     W[0::2, 0::2] = Q1  # z = [e1, e1', e2, e2']
     W[1::2, 1::2] = Q2
@@ -200,7 +200,7 @@ class TwoLinkISSEnv(ISSBanditEnv):
         self.Kp = np.array([k[0] for k in spec.gains])
         self.Kd = np.array([k[1] for k in spec.gains])
         self.Q1, self.Q2 = spec.cost_weight[0::2, 0::2].copy(), spec.cost_weight[1::2, 1::2].copy()
-        self.t_final, self.q_final = spec.t_final, checks.finite("q_final", q_final)
+        self.t_final, self.q_final = spec.t_final, check_finite("q_final", q_final)
 
     # Each key of this environment's info and the generic key it comes from (a column slice for errors).
     _INFO_KEYS = (("J", "J", None), ("delta_hat", "theta_hat", None), ("clipped", "clipped", None),
