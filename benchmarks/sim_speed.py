@@ -2,7 +2,7 @@
 
 Times ``env.step`` (one ISS-controlled trial of the paper's arm, default settings) and, in the
 same run, the same trial integrated by ``scipy.integrate.solve_ivp(method="LSODA", rtol=1e-6)``
-on the plain-numpy right-hand side of ``iac_gym.validation`` (what a user would write instead).
+on the plain-numpy right-hand side of ``iac_gym.paper_model`` (what a user would write instead).
 Both costs are compared with a Radau solution at rtol 1e-10, atol 1e-12.
 
 Then, for every registered id: d, J at theta = 0, ms per trial (env.step) and the vector env's
@@ -29,7 +29,7 @@ import scipy.integrate
 import iac_gym  # noqa: F401
 from common import (CommonArgs, arg, env_settings, machine_line, make_env, make_vec, median_seconds, parse_args,
                     tee_stdout)
-from iac_gym.validation import closed_loop, radau_cost
+from iac_gym.paper_model import closed_loop, radau_cost
 
 
 @dataclasses.dataclass

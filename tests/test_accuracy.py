@@ -6,7 +6,7 @@ import scipy.integrate
 
 from conftest import delta_matrix
 from iac_gym.envs import TwoLinkISSEnv
-from iac_gym.validation import PAPER, closed_loop, error_derivative, quintic, radau_cost, state_to_z
+from iac_gym.paper_model import PAPER, closed_loop, error_derivative, quintic, radau_cost, state_to_z
 
 NON_DEFAULT = dict(true_delta=(-0.2, 0.45), Kp=(15.0, 8.0), Kd=(6.0, 4.0),
                    Q1=[[50.0, 10.0], [10.0, 20.0]], Q2=[[5.0, 0.0], [0.0, 30.0]], t_final=3.0, q_final=1.0,

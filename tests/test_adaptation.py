@@ -2,7 +2,7 @@
 
 References: scipy's Radau on a plain-numpy augmented closed loop (``reference_models.
 xswapping_closed_loop``, sharing no code with the compiled trial; the arm's H, C, G from the
-plain-numpy ``iac_gym.validation``), and the identifier's theory on a synthetic first-order plant.
+plain-numpy ``iac_gym.paper_model``), and the identifier's theory on a synthetic first-order plant.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from iac_gym.control import ISSDesign
 from iac_gym.envs import entry_basis
 from iac_gym.reference import PolynomialReference
 from iac_gym.simulate import TrialSimulator
-from iac_gym.validation import PAPER, robot_matrices
+from iac_gym.paper_model import PAPER, robot_matrices
 from reference_models import xswapping_closed_loop
 from toy_systems import Excitation
 

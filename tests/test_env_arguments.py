@@ -16,7 +16,7 @@ import pytest
 import iac_gym  # noqa: F401
 from iac_gym.adaptation import ModelError, XSwapping
 from iac_gym.envs.drift import StepChange
-from iac_gym.validation import radau_cost, state_to_z
+from iac_gym.paper_model import radau_cost, state_to_z
 from test_accuracy import reference_kwargs
 
 README = Path(__file__).resolve().parent.parent / "README.md"

@@ -16,7 +16,7 @@ Random Variables*, 1992, ch. 3), and cumulants of independent terms add:
     kappa_4     = sum_k w_k^4 48 (s^8 tr(W^4) + 4 s^6 x_k^T W^4 x_k)
 
 The noiseless samples x_k come from an independent scipy Radau solution of the paper's closed
-loop (``iac_gym.validation``, dense output), sharing no code with the compiled simulator.
+loop (``iac_gym.paper_model``, dense output), sharing no code with the compiled simulator.
 Over M independent trials the sample mean has standard error sqrt(Var / M), and the sample
 variance has standard error sqrt(kappa_4 / M + 2 Var^2 / (M - 1)) (exact for i.i.d. samples);
 both are tested with a z-score bound of 5 (a false alarm about once in 1.7 million runs for a
@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 
 import iac_gym  # noqa: F401
-from iac_gym.validation import radau_cost, state_to_z
+from iac_gym.paper_model import radau_cost, state_to_z
 
 NOISE_STD = 0.01  # rad, rad/s
 RATE = 500.0  # Hz (not the default 1000, so that the rate must reach the vector env): 1000 intervals

@@ -1,7 +1,7 @@
 """Closer to a real robot: sampled-data control, torque limits, drifting truths, the episodic task.
 
 References share no code with the kernel: the held-torque ODE is written here in plain numpy from
-``iac_gym.validation``'s paper equations and solved with scipy's Radau.
+``iac_gym.paper_model``'s paper equations and solved with scipy's Radau.
 """
 
 import warnings
@@ -19,7 +19,7 @@ import agents
 import iac_gym  # noqa: F401
 from iac_gym.envs import TwoLinkISSAdaptEnv
 from iac_gym.envs.drift import TRUTH_STREAM, RandomDraw, RandomWalk, StepChange
-from iac_gym.validation import PAPER, robot_matrices
+from iac_gym.paper_model import PAPER, robot_matrices
 
 ZERO = np.zeros(2)
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import iac_gym  # noqa: F401
-from iac_gym.validation import closed_loop, error_derivative, quintic, radau_cost
+from iac_gym.paper_model import closed_loop, error_derivative, quintic, radau_cost
 
 TRUTH = (0.3, 0.6, 0.2, -0.4)
 

@@ -1,4 +1,4 @@
-"""A plain-numpy implementation of the paper's two-link closed loop, for validation.
+"""The reference model: a plain-numpy implementation of the paper's two-link closed loop.
 
 Written straight from the paper's equations (robot, robot_c, robot_g, tau_nominal_robot,
 tau_robust_robot, uncertain_robot, cost) and sharing no code with the compiled simulator: it is
