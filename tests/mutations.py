@@ -193,6 +193,19 @@ MUTATIONS = [
              "            agent.observe({key: info[key] for key in keys})",
              "            agent.observe(dict(info))",
              ("tests/test_adaptation.py::test_run_hands_a_model_based_learner_only_what_it_names",)),
+    # One vocabulary: the truth is true_theta on every id, every id's info has the generic keys.
+    Mutation("arm-ignores-true-theta", "iac_gym/envs/two_link_iss.py",
+             'else ("true_theta", true_theta)',
+             'else ("true_theta", UNSET)',
+             ("tests/test_vocabulary.py::test_every_id_takes_true_theta_and_its_plant_runs_with_it",)),
+    Mutation("arm-info-renames-theta-hat", "iac_gym/envs/two_link_iss.py",
+             'info["delta_hat"] = info["theta_hat"].copy()',
+             'info["delta_hat"] = info.pop("theta_hat")',
+             ("tests/test_vocabulary.py::test_every_id_info_has_the_generic_keys_and_values",)),
+    Mutation("true-delta-taken-everywhere", "iac_gym/envs/presets.py",
+             'if "true_delta" in spec_fields:',
+             'if False:',
+             ("tests/test_vocabulary.py::test_true_delta_elsewhere_is_a_value_error_that_says_to_use_true_theta",)),
 ]
 
 

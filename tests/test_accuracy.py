@@ -16,7 +16,7 @@ NON_DEFAULT = dict(true_delta=(-0.2, 0.45), Kp=(15.0, 8.0), Kd=(6.0, 4.0),
 def reference_kwargs(kw):
     params = dict(PAPER)
     params.update({k: kw[k] for k in PAPER if k in kw})
-    return dict(true_delta=kw.get("true_delta", (0.3, 0.6)), Kp=kw.get("Kp", (10.0, 10.0)),
+    return dict(true_delta=kw.get("true_theta", kw.get("true_delta", (0.3, 0.6))), Kp=kw.get("Kp", (10.0, 10.0)),
                 Kd=kw.get("Kd", (5.0, 5.0)), Q1=kw.get("Q1"), Q2=kw.get("Q2"), qf=kw.get("q_final", 1.5),
                 tf=kw.get("t_final", 2.0), params=params, gravity=kw.get("gravity", "paper"))
 

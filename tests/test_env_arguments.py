@@ -137,6 +137,7 @@ def adds_friction(kwargs, base, changed):
 
 # argument -> (base configuration, changed value, check)
 CASES = {
+    "true_theta": ({}, (0.2, 0.5), physics_changes_J),
     "true_delta": ({}, (0.2, 0.5), physics_changes_J),
     "Kp": ({}, (12.0, 9.0), physics_changes_J),
     "Kd": ({}, (6.0, 4.0), physics_changes_J),

@@ -20,7 +20,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from ..validate import check_array, check_integer, check_positive_finite
 from .iss_bandit import ISSBanditEnv
 from .spec import ISSBanditSpec
-from .two_link_iss import two_link_spec
+from .two_link_iss import UNSET, TwoLinkISSEnv, two_link_spec
 
 
 def summary_size(m: int, d: int) -> int:
@@ -36,9 +36,9 @@ class ISSAdaptEnv(gym.Env):
     The trial of ``ISSBanditEnv(spec)`` (the paper's ISS controller with the estimate
     ``E_hat = E(theta_hat)``), repeated ``n_trials`` times on one plant. At ``reset`` the plant's
     theta is drawn uniformly from ``[truth_low, truth_high]`` (default: the action box) with
-    ``self.np_random``, or set with ``reset(options={"true_theta": ...})`` (``"true_delta"`` on
-    the arm). The policy sees only a summary of its last trial, so it must infer the truth from
-    the costs and errors its estimates produce.
+    ``self.np_random``, or set with ``reset(options={"true_theta": ...})`` (also spelt
+    ``"true_delta"``). The policy sees only a summary of its last trial, so it must infer the
+    truth from the costs and errors its estimates produce.
 
     ## Action Space
 
@@ -126,9 +126,9 @@ class ISSAdaptEnv(gym.Env):
         return self.summary(info), -float(info["J"]), self._k >= self.n_trials, False, info
 
     def summary(self, info: dict[str, Any]) -> np.ndarray:
-        """The observation after a trial with step info ``info`` (generic or arm names)."""
+        """The observation after a trial with step info ``info``."""
         spec = self.iss_spec
-        theta = np.asarray(info.get("theta_hat", info.get("delta_hat")), dtype=np.float64)
+        theta = np.asarray(info["theta_hat"], dtype=np.float64)
         max_e, fin_e = np.atleast_1d(info["max_abs_e"]), np.atleast_1d(info["final_e"])
         scaled = 2.0 * (theta - spec.low) / (spec.high - spec.low) - 1.0
         log_J = np.log10(max(float(info["J"]), 1e-300)) / 6.0
@@ -151,17 +151,17 @@ class TwoLinkISSAdaptEnv(ISSAdaptEnv):
     - ``truth_low``, ``truth_high``: the box of (D1, D2)'s draw, default ``(-1, -1)``, ``(1, 1)``.
     - ``error_scale``: rad, default 0.1 (see the observation).
     - every argument of ``TwoLinkISS-v0`` that configures the trial (gains, weights, arm,
-      integrator, noise, ``control_rate``, ``noise_in_loop``, ``tau_max``); ``true_delta`` is the
-      fallback truth only (each reset draws one).
+      integrator, noise, ``control_rate``, ``noise_in_loop``, ``tau_max``); ``true_theta`` (alias
+      ``true_delta``) is the fallback truth only (each reset draws one).
     """
 
     def __init__(self, n_trials: int = 10, truth_low=None, truth_high=None, error_scale: float = 0.1,
-                 true_delta=(0.3, 0.6), **kwargs):
+                 true_theta=UNSET, **kwargs):
         for name in ("render_mode", "record_trajectory", "truth_schedule"):
             if kwargs.get(name):
                 raise ValueError(f"{name} is not supported by the episodic env")
             kwargs.pop(name, None)
-        spec = two_link_spec(((0, 0), (0, 1)), true_delta, **kwargs)
+        spec = two_link_spec(TwoLinkISSEnv.UNKNOWN_ENTRIES, true_theta, **kwargs)
         super().__init__(spec, n_trials=n_trials, truth_low=truth_low, truth_high=truth_high,
                          error_scale=error_scale)
 

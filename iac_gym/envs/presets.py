@@ -17,7 +17,8 @@ class ConfiguredISSEnv(ISSBanditEnv):
     ``system_kwargs`` (the system's physical constants) and any ``ISSBanditSpec`` field
     (``true_theta``, ``noise_std``, ``rtol``, ``cost_weight``, ...). The reference is the
     configuration's: a different ``t_final`` shortens or extends the trial, it does not
-    rescale the reference (pass ``reference=`` too).
+    rescale the reference (pass ``reference=`` too). ``true_delta``, the two-link arm's alias
+    of ``true_theta``, is refused here with a ``ValueError`` that says to use ``true_theta``.
     """
 
     config: Callable[[], dict]
@@ -27,5 +28,8 @@ class ConfiguredISSEnv(ISSBanditEnv):
                  system_kwargs: dict | None = None, **spec_fields):
         if system_kwargs is not None and not isinstance(system_kwargs, dict):
             raise ValueError(f"system_kwargs must be a dict of physical constants, got {system_kwargs!r}")
+        if "true_delta" in spec_fields:
+            raise ValueError(f"true_delta is not an argument of {type(self).__name__}: use true_theta for the "
+                             f"plant's true parameters")
         spec = spec_from_config(type(self).config(), system_kwargs, **{**self.labels, **spec_fields})
         super().__init__(spec, render_mode=render_mode, record_trajectory=record_trajectory)

@@ -12,20 +12,52 @@ from .spec import ISSBanditSpec, entry_basis
 from .vector import ISSBanditVectorEnv
 
 ARM_CONSTANTS = ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "g")
+TRUE_E = ((0.3, 0.6), (0.2, -0.4))
+"""The plant's E when no truth is given: the paper's first row ``(D1, D2)``, and a second row
+of the same size that is not proportional to it (this package's choice: the paper has none)."""
 
 
-def two_link_spec(entries, true_delta, Kp=(10.0, 10.0), Kd=(5.0, 5.0), Q1=None, Q2=None, t_final: float = 2.0,
-                  q_final: float = 1.5, gravity: str = "paper", divergence_threshold: float = 1e3,
-                  divergence_penalty: float = 1e6, rtol: float = 1e-6, atol: float = 1e-8,
-                  max_steps: int = 100_000, noise_std: float = 0.0, measurement_rate: float = 1000.0,
-                  control_rate=None, noise_in_loop: bool = False, tau_max=None, truth_schedule=None,
-                  adaptation=None, model_error=None, **arm) -> ISSBanditSpec:
+class _Unset:
+    """The default of ``true_theta`` and of its alias ``true_delta``: not given."""
+
+    def __repr__(self) -> str:
+        return "<not given: the preset's truth>"
+
+
+UNSET = _Unset()
+
+
+def two_link_truth(entries, true_theta=UNSET, true_delta=UNSET) -> np.ndarray:
+    """The plant's true theta for the unknown ``entries`` of E, given as ``true_theta`` or as its
+    alias ``true_delta`` (the paper's D1, D2); ``TRUE_E``'s entries when neither is given.
+
+    Raises:
+        ValueError: both are given, or the one given is not ``len(entries)`` finite real numbers
+            (the message names the argument as it was passed).
+    """
+    if true_theta is not UNSET and true_delta is not UNSET:
+        raise ValueError("true_theta and true_delta are the same argument (true_delta is an alias of "
+                         "true_theta): pass only one of them")
+    name, value = ("true_delta", true_delta) if true_delta is not UNSET else ("true_theta", true_theta)
+    if value is UNSET:
+        value = [TRUE_E[i][j] for i, j in entries]
+    return check_array(name, value, (len(entries),), f" (one per unknown entry of E: {list(entries)})")
+
+
+def two_link_spec(entries, true_theta=UNSET, Kp=(10.0, 10.0), Kd=(5.0, 5.0), Q1=None, Q2=None,
+                  t_final: float = 2.0, q_final: float = 1.5, gravity: str = "paper",
+                  divergence_threshold: float = 1e3, divergence_penalty: float = 1e6, rtol: float = 1e-6,
+                  atol: float = 1e-8, max_steps: int = 100_000, noise_std: float = 0.0,
+                  measurement_rate: float = 1000.0, control_rate=None, noise_in_loop: bool = False, tau_max=None,
+                  truth_schedule=None, adaptation=None, model_error=None, true_delta=UNSET,
+                  **arm) -> ISSBanditSpec:
     """The spec of the paper's arm with the entries ``entries`` ((i, j) of E, row-major) unknown.
 
-    Arguments as for ``TwoLinkISSEnv``; ``arm`` holds the physical constants (m1, ..., g).
+    Arguments as for ``TwoLinkISSEnv`` (``true_theta``, or its alias ``true_delta``, defaults to
+    ``TRUE_E``'s entries); ``arm`` holds the physical constants (m1, ..., g).
     """
     d = len(entries)
-    true_delta = check_array("true_delta", true_delta, (d,), f" (one per unknown entry of E: {list(entries)})")
+    true_theta = two_link_truth(entries, true_theta, true_delta)
     Kp = check_array("Kp", Kp, (2,), " (one per joint)")
     Kd = check_array("Kd", Kd, (2,), " (one per joint)")
     Q1 = 100.0 * np.eye(2) if Q1 is None else check_psd_matrix("Q1", Q1, (2, 2))
@@ -43,7 +75,7 @@ def two_link_spec(entries, true_delta, Kp=(10.0, 10.0), Kd=(5.0, 5.0), Q1=None, 
                          f"got {t_final!r}") from None
     return ISSBanditSpec(
         system=TwoLinkArm(**constants, gravity=gravity), basis=entry_basis((2, 2), entries),
-        low=-np.ones(d), high=np.ones(d), true_theta=true_delta,
+        low=-np.ones(d), high=np.ones(d), true_theta=true_theta,
         reference=PolynomialReference(np.stack([coeffs, coeffs])), gains=[(Kp[0], Kd[0]), (Kp[1], Kd[1])],
         cost_weight=W, t_final=t_final, rtol=rtol, atol=atol, max_steps=max_steps,
         divergence_threshold=divergence_threshold, divergence_penalty=divergence_penalty, noise_std=noise_std,
@@ -57,8 +89,8 @@ class TwoLinkISSEnv(ISSBanditEnv):
     """One closed-loop trial of the two-link arm under the ISS adaptive controller, as a bandit.
 
     A preset of ``ISSBanditEnv``: ``two_link_spec`` builds its ``ISSBanditSpec`` from the
-    keyword arguments below, and the info keeps this environment's names (``delta_hat``, per-joint
-    ``max_abs_e``, ``max_abs_e_dot``, ...).
+    keyword arguments below, and the info has the generic keys and this environment's names
+    (``delta_hat``, ``max_abs_e_dot``, ...) as well.
 
     ## Description
 
@@ -118,21 +150,26 @@ class TwoLinkISSEnv(ISSBanditEnv):
 
     ## Info
 
-    ``J`` (float, the cost; the penalty if diverged), ``delta_hat`` (the estimate applied, after
-    clipping), ``clipped``, ``diverged``, ``status`` ("ok", "diverged" or "max_steps"),
-    ``max_abs_e`` and ``final_e`` (rad, per joint), ``max_abs_e_dot`` and ``final_e_dot``
-    (rad/s), ``n_steps`` (integrator steps), and, when ``record_trajectory=True`` or
-    ``render_mode="rgb_array"``, ``trajectory``: a dict of arrays ``t`` (T,) s, ``q``,
-    ``q_dot``, ``q_ref``, ``q_dot_ref`` (T, 2) rad and rad/s, ``tau`` (T, 2) N m, ``cost`` (T,).
+    ``J`` (float, the cost; the penalty if diverged), ``theta_hat`` and ``delta_hat`` (2,) (the
+    estimate applied, after clipping, under both names), ``clipped``, ``diverged``, ``status``
+    ("ok", "diverged" or "max_steps"), ``max_abs_e`` and ``final_e`` (rad, per joint),
+    ``max_abs_e_dot`` and ``final_e_dot`` (rad/s, per joint), ``max_abs_z`` and ``final_z`` (4,)
+    (all errors, ``z = [e1, e1', e2, e2']``), ``n_steps`` (integrator steps); with noise
+    ``J_noiseless``, with ``tau_max`` ``saturated_fraction``, with ``adaptation`` or
+    ``model_error`` ``theta_final`` and ``estimates`` (see ``ISSBanditEnv``). When
+    ``record_trajectory=True`` or ``render_mode="rgb_array"``, ``trajectory``: a dict of arrays
+    ``t`` (T,) s, ``q``, ``q_dot``, ``q_ref``, ``q_dot_ref`` (T, 2) rad and rad/s, ``tau`` (T, 2)
+    N m, ``cost`` (T,), and the generic ``xi``, ``xi_ref`` (T, 4), ``y``, ``y_ref``, ``u`` (T, 2).
 
     ## Arguments
 
     ```python
-    gym.make("TwoLinkISS-v0", true_delta=(0.3, 0.6), Kp=(10.0, 10.0), Kd=(5.0, 5.0),
+    gym.make("TwoLinkISS-v0", true_theta=(0.3, 0.6), Kp=(10.0, 10.0), Kd=(5.0, 5.0),
              Q1=100 * np.eye(2), Q2=100 * np.eye(2), t_final=2.0, q_final=1.5)
     ```
 
-    - ``true_delta``: the plant's (D1, D2). Default (0.3, 0.6), the paper's.
+    - ``true_theta`` (alias ``true_delta``, the paper's name): the plant's (D1, D2). Default
+      (0.3, 0.6), the paper's. Pass one of the two names, not both.
     - ``Kp``, ``Kd``: per-joint proportional (1/s^2) and derivative (1/s) gains; both > 0 for
       a Hurwitz ``At``. Defaults (10, 10) and (5, 5) (the paper gives none).
     - ``Q1``, ``Q2``: 2x2 symmetric PSD cost weights on the angle and velocity errors. Default
@@ -161,7 +198,7 @@ class TwoLinkISSEnv(ISSBanditEnv):
       with a joint at its limit.
     - ``truth_schedule``: None (default) or an ``iac_gym.envs.drift`` schedule
       (``StepChange``, ``RandomWalk``, ``RandomDraw``) that changes the true ``(D1, D2)``
-      from trial to trial; ``reset(options={"true_delta": ...})`` sets it explicitly.
+      from trial to trial; ``reset(options={"true_theta": ...})`` sets it explicitly.
     - ``adaptation``: None (default, the paper's bandit) or an ``iac_gym.adaptation.XSwapping``:
       the classical X-swapping identifier adapts E_hat during the trial from the action; the
       info adds ``theta_final`` and ``estimates`` (see ``ISSBanditEnv``).
@@ -176,9 +213,10 @@ class TwoLinkISSEnv(ISSBanditEnv):
     """
 
     UNKNOWN_ENTRIES = ((0, 0), (0, 1))
-    """The entries of E the action estimates, in the action's order (row-major)."""
+    """The entries of E the action estimates, in the action's order (row-major); the default truth
+    is ``TRUE_E`` at these entries."""
 
-    def __init__(self, true_delta=(0.3, 0.6), Kp=(10.0, 10.0), Kd=(5.0, 5.0), Q1=None, Q2=None,
+    def __init__(self, true_theta=UNSET, Kp=(10.0, 10.0), Kd=(5.0, 5.0), Q1=None, Q2=None,
                  t_final: float = 2.0, q_final: float = 1.5, m1: float = 10.5, m2: float = 5.5,
                  l1: float = 1.1, l2: float = 1.1, lc1: float = 0.5, lc2: float = 0.5,
                  I1: float = 11.0 / 12.0, I2: float = 5.5 / 12.0, g: float = 9.8, gravity: str = "paper",
@@ -187,14 +225,14 @@ class TwoLinkISSEnv(ISSBanditEnv):
                  rtol: float = 1e-6, atol: float = 1e-8, max_steps: int = 100_000,
                  noise_std: float = 0.0, measurement_rate: float = 1000.0, control_rate=None,
                  noise_in_loop: bool = False, tau_max=None, truth_schedule=None, adaptation=None,
-                 model_error=None):
-        spec = two_link_spec(self.UNKNOWN_ENTRIES, true_delta, Kp=Kp, Kd=Kd, Q1=Q1, Q2=Q2, t_final=t_final,
+                 model_error=None, true_delta=UNSET):
+        spec = two_link_spec(self.UNKNOWN_ENTRIES, true_theta, Kp=Kp, Kd=Kd, Q1=Q1, Q2=Q2, t_final=t_final,
                              q_final=q_final, gravity=gravity, divergence_threshold=divergence_threshold,
                              divergence_penalty=divergence_penalty, rtol=rtol, atol=atol, max_steps=max_steps,
                              noise_std=noise_std, measurement_rate=measurement_rate, m1=m1, m2=m2, l1=l1, l2=l2,
                              lc1=lc1, lc2=lc2, I1=I1, I2=I2, g=g, control_rate=control_rate,
                              noise_in_loop=noise_in_loop, tau_max=tau_max, truth_schedule=truth_schedule,
-                             adaptation=adaptation, model_error=model_error)
+                             adaptation=adaptation, model_error=model_error, true_delta=true_delta)
         super().__init__(spec, render_mode=render_mode, record_trajectory=record_trajectory)
         self.arm = spec.system
         self.Kp = np.array([k[0] for k in spec.gains])
@@ -202,28 +240,23 @@ class TwoLinkISSEnv(ISSBanditEnv):
         self.Q1, self.Q2 = spec.cost_weight[0::2, 0::2].copy(), spec.cost_weight[1::2, 1::2].copy()
         self.t_final, self.q_final = spec.t_final, check_finite("q_final", q_final)
 
-    # Each key of this environment's info and the generic key it comes from (a column slice for errors).
-    _INFO_KEYS = (("J", "J", None), ("delta_hat", "theta_hat", None), ("clipped", "clipped", None),
-                  ("diverged", "diverged", None), ("status", "status", None), ("max_abs_e", "max_abs_z", 0),
-                  ("max_abs_e_dot", "max_abs_z", 1), ("final_e", "final_z", 0), ("final_e_dot", "final_z", 1),
-                  ("n_steps", "n_steps", None), ("J_noiseless", "J_noiseless", None),
-                  ("saturated_fraction", "saturated_fraction", None))
-
     def batch_info(self, result, thetas, clipped) -> tuple[dict, dict]:
-        """The generic infos under this environment's names: ``delta_hat``, per-joint errors and rates."""
-        generic, present = super().batch_info(result, thetas, clipped)
-        info, mask = {}, {}
-        for key, source, column in self._INFO_KEYS:
-            if source in generic:  # z = [e1, e1', e2, e2']: angles at 0::2, rates at 1::2
-                info[key] = generic[source] if column is None else generic[source][:, column::2].copy()
-                mask[key] = present[source]
-        return info, mask
+        """The generic infos, plus this environment's names: ``delta_hat`` (= ``theta_hat``) and the
+        per-joint rate errors ``max_abs_e_dot``, ``final_e_dot`` (the generic ``max_abs_e``,
+        ``final_e`` are already the per-joint angle errors)."""
+        info, present = super().batch_info(result, thetas, clipped)
+        info["delta_hat"] = info["theta_hat"].copy()
+        # z = [e1, e1', e2, e2']: the rates at 1::2
+        info["max_abs_e_dot"], info["final_e_dot"] = info["max_abs_z"][:, 1::2].copy(), info["final_z"][:, 1::2].copy()
+        for key, source in (("delta_hat", "theta_hat"), ("max_abs_e_dot", "max_abs_z"), ("final_e_dot", "final_z")):
+            present[key] = present[source]
+        return info, present
 
     def trajectory_info(self, trajectory) -> dict[str, np.ndarray]:
-        """``t``, ``q``, ``q_dot``, ``q_ref``, ``q_dot_ref`` (T, 2), ``tau`` (T, 2) N m, ``cost``."""
+        """The generic series, plus ``q``, ``q_dot``, ``q_ref``, ``q_dot_ref`` (T, 2) and ``tau`` (T, 2) N m."""
         xi, ref = trajectory.xi, trajectory.xi_ref
-        return {"t": trajectory.t, "q": xi[:, 0::2], "q_dot": xi[:, 1::2], "q_ref": ref[:, 0::2],
-                "q_dot_ref": ref[:, 1::2], "tau": trajectory.u, "cost": trajectory.cost}  # u is tau for the arm
+        return {**super().trajectory_info(trajectory), "q": xi[:, 0::2], "q_dot": xi[:, 1::2], "q_ref": ref[:, 0::2],
+                "q_dot_ref": ref[:, 1::2], "tau": trajectory.u}  # u is tau for the arm
 
 
 class TwoLinkISSFullEnv(TwoLinkISSEnv):
@@ -271,9 +304,9 @@ class TwoLinkISSFullEnv(TwoLinkISSEnv):
 
     ## Info
 
-    As ``TwoLinkISS-v0``: ``J``, ``delta_hat`` (4,), ``clipped``, ``diverged``, ``status``,
-    ``max_abs_e``, ``final_e`` (rad), ``max_abs_e_dot``, ``final_e_dot`` (rad/s) per joint,
-    ``n_steps``, and the ``trajectory`` on request.
+    As ``TwoLinkISS-v0``: ``J``, ``theta_hat`` and ``delta_hat`` (4,), ``clipped``, ``diverged``,
+    ``status``, ``max_abs_e``, ``final_e`` (rad), ``max_abs_e_dot``, ``final_e_dot`` (rad/s) per
+    joint, ``max_abs_z``, ``final_z`` (4,), ``n_steps``, and the ``trajectory`` on request.
 
     ## Arguments
 
@@ -281,8 +314,8 @@ class TwoLinkISSFullEnv(TwoLinkISSEnv):
     ``t_final`` s; ``q_final`` rad; the arm's ``m1, m2`` kg, ``l1, l2, lc1, lc2`` m,
     ``I1, I2`` kg m^2, ``g`` m/s^2; ``gravity``; ``render_mode``; ``record_trajectory``;
     ``divergence_threshold`` rad, rad/s; ``divergence_penalty``; ``rtol``, ``atol``,
-    ``max_steps``; ``noise_std`` rad, rad/s; ``measurement_rate`` Hz), except ``true_delta``:
-    four entries ``(D1, D2, D3, D4)``, default ``(0.3, 0.6, 0.2, -0.4)``.
+    ``max_steps``; ``noise_std`` rad, rad/s; ``measurement_rate`` Hz), except ``true_theta``
+    (alias ``true_delta``): four entries ``(D1, D2, D3, D4)``, default ``(0.3, 0.6, 0.2, -0.4)``.
 
     ## Version History
 
@@ -290,9 +323,6 @@ class TwoLinkISSFullEnv(TwoLinkISSEnv):
     """
 
     UNKNOWN_ENTRIES = ((0, 0), (0, 1), (1, 0), (1, 1))
-
-    def __init__(self, true_delta=(0.3, 0.6, 0.2, -0.4), **kwargs):
-        super().__init__(true_delta=true_delta, **kwargs)
 
 
 class TwoLinkISSVectorEnv(ISSBanditVectorEnv):
