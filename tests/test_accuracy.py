@@ -6,7 +6,7 @@ import scipy.integrate
 
 from conftest import delta_matrix
 from iac_gym.envs import TwoLinkISSEnv
-from iac_gym.validation import PAPER, closed_loop, error_derivative, quintic, radau_cost, state_to_z
+from iac_gym.paper_model import PAPER, closed_loop, error_derivative, quintic, radau_cost, state_to_z
 
 NON_DEFAULT = dict(true_delta=(-0.2, 0.45), Kp=(15.0, 8.0), Kd=(6.0, 4.0),
                    Q1=[[50.0, 10.0], [10.0, 20.0]], Q2=[[5.0, 0.0], [0.0, 30.0]], t_final=3.0, q_final=1.0,
@@ -16,7 +16,7 @@ NON_DEFAULT = dict(true_delta=(-0.2, 0.45), Kp=(15.0, 8.0), Kd=(6.0, 4.0),
 def reference_kwargs(kw):
     params = dict(PAPER)
     params.update({k: kw[k] for k in PAPER if k in kw})
-    return dict(true_delta=kw.get("true_delta", (0.3, 0.6)), Kp=kw.get("Kp", (10.0, 10.0)),
+    return dict(true_delta=kw.get("true_theta", kw.get("true_delta", (0.3, 0.6))), Kp=kw.get("Kp", (10.0, 10.0)),
                 Kd=kw.get("Kd", (5.0, 5.0)), Q1=kw.get("Q1"), Q2=kw.get("Q2"), qf=kw.get("q_final", 1.5),
                 tf=kw.get("t_final", 2.0), params=params, gravity=kw.get("gravity", "paper"))
 

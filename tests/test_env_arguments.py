@@ -16,7 +16,7 @@ import pytest
 import iac_gym  # noqa: F401
 from iac_gym.adaptation import ModelError, XSwapping
 from iac_gym.envs.drift import StepChange
-from iac_gym.validation import radau_cost, state_to_z
+from iac_gym.paper_model import radau_cost, state_to_z
 from test_accuracy import reference_kwargs
 
 README = Path(__file__).resolve().parent.parent / "README.md"
@@ -137,6 +137,7 @@ def adds_friction(kwargs, base, changed):
 
 # argument -> (base configuration, changed value, check)
 CASES = {
+    "true_theta": ({}, (0.2, 0.5), physics_changes_J),
     "true_delta": ({}, (0.2, 0.5), physics_changes_J),
     "Kp": ({}, (12.0, 9.0), physics_changes_J),
     "Kd": ({}, (6.0, 4.0), physics_changes_J),
