@@ -1,13 +1,24 @@
-"""How long does the first trial take: on an empty kernel cache, on a warm one, for a script's system?
+"""How long does the first trial take: the kernel on an empty cache, then each new system on it?
 
-Every measurement is a fresh process. "empty cache": ``IAC_GYM_KERNEL_DIR`` is a new empty folder
-(the first trial compiles the kernel); "warm cache": the folder the last of those runs filled (the
-first trial loads the machine code); "system in __main__": the README's pendulum defined in the
-script itself, which is compiled in memory on every run. Prints the first trial's wall time, the
-whole process's (imports included) and its CPU time (user + system, which a busy machine
-inflates less than wall time), medians over ``--repeats`` processes.
+Every measurement is a fresh process with the kernel cache at a folder of this run
+(``IAC_GYM_KERNEL_DIR``), in this order, so that each row starts from what the rows before it left:
 
-    python benchmarks/compile_time.py          # about 3 minutes on 2 cores
+- "empty cache": ``TwoLinkISS-v0``'s first trial on a new empty folder (the kernel compiles);
+- "warm cache": the same again (everything loads);
+- ``ThreeLinkISS-v0`` and ``SoftLandingISS-v0``: a new system of the package on that folder;
+- "system in a module": the README's pendulum imported from a module of its own;
+- "system in __main__": the same pendulum defined in the script itself;
+- "make_vec after single": an id's single env steps, then the first batch of ``gym.make_vec``
+  in the same process is timed (``TwoLinkISS-v0`` first: the batched entry point compiles;
+  then ``ThreeLinkISS-v0``, a second system's first batch).
+
+Prints each row's time (s) and the process's CPU time (user + system, which a busy machine
+inflates less than wall time), medians over ``--repeats`` folders. ``--source DIR`` measures
+another checkout of the package (e.g. an older build) with the same rows. Before/after numbers:
+run it once per checkout, one after the other.
+
+    python benchmarks/compile_time.py                      # about 3 minutes on 2 cores
+    python benchmarks/compile_time.py --source ../old-checkout
 """
 
 from __future__ import annotations
@@ -18,6 +29,7 @@ import resource
 import subprocess
 import sys
 import tempfile
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -26,25 +38,31 @@ from common import machine_line, parse_args
 
 ROOT = Path(__file__).resolve().parents[1]
 
-ARM = """
-import time
-start = time.perf_counter()
+FIRST_TRIAL = """
+import sys, time
 import numpy as np, gymnasium as gym, iac_gym
-env = gym.make("TwoLinkISS-v0")
+env = gym.make(sys.argv[1])
 env.reset(seed=0)
 t0 = time.perf_counter()
-env.step(np.zeros(2, dtype=np.float32))
-t1 = time.perf_counter()
-print(t1 - t0, t1 - start)
+env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+print(time.perf_counter() - t0)
 """
 
-PENDULUM_MAIN = """
-import time
-start = time.perf_counter()
+VECTOR_AFTER_SINGLE = """
+import sys, time
+import numpy as np, gymnasium as gym, iac_gym
+env = gym.make(sys.argv[1])
+env.reset(seed=0)
+env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+vec = gym.make_vec(sys.argv[1], num_envs=4)
+vec.reset(seed=0)
+t0 = time.perf_counter()
+vec.step(np.zeros((4,) + env.action_space.shape, dtype=np.float32))
+print(time.perf_counter() - t0)
+"""
+
+PENDULUM = '''
 import math, numba, numpy as np
-from iac_gym.control import ISSDesign
-from iac_gym.reference import PolynomialReference
-from iac_gym.simulate import TrialSimulator
 from iac_gym.systems import ControlAffineSystem
 
 @numba.njit
@@ -57,51 +75,75 @@ class Pendulum(ControlAffineSystem):
     relative_degrees = (2,)
     affine_terms = pendulum_terms
     params = np.array([9.8, 1.0])
+'''
 
+PENDULUM_TRIAL = """
+import time
 t0 = time.perf_counter()
+import numpy as np
+from iac_gym.control import ISSDesign
+from iac_gym.reference import PolynomialReference
+from iac_gym.simulate import TrialSimulator
 sim = TrialSimulator(Pendulum(), ISSDesign((2,), [(10.0, 5.0)]),
                      PolynomialReference([[0.0, 0.0, 0.0, 1.25, -0.9375, 0.1875]]), 100 * np.eye(2), 2.0)
 sim.run(np.array([[0.4]]), np.zeros((1, 1)))
-t1 = time.perf_counter()
-print(t1 - t0, t1 - start)
+print(time.perf_counter() - t0)
 """
 
 
 @dataclasses.dataclass
 class Args:
-    repeats: int = dataclasses.field(default=3, metadata={"help": "fresh processes per measurement (median)"})
+    repeats: int = dataclasses.field(default=1, metadata={"help": "cache folders, each measured in order (median)"})
+    source: str = dataclasses.field(default=str(ROOT), metadata={"help": "the checkout of iac-gym to measure"})
 
 
-def first_trial(code: str, folder: str) -> tuple[float, float, float]:
-    """(first trial, whole process, its CPU time) in s, from one fresh process with the kernel
-    cache at ``folder``."""
-    env = dict(os.environ, IAC_GYM_KERNEL_DIR=folder,
-               PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
+def timed(code: str, folder: Path, source: Path, *argv: str, path: str | None = None) -> tuple[float, float]:
+    """(the time the process prints, its CPU time) in s, from one fresh process."""
+    env = dict(os.environ, IAC_GYM_KERNEL_DIR=str(folder),
+               PYTHONPATH=os.pathsep.join(filter(None, [str(source), path])))
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    out = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True, env=env, cwd=folder.parent)
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
-    first, total = out.stdout.split()
-    return float(first), float(total), cpu
+    if out.returncode:
+        raise RuntimeError(out.stderr[-2000:])
+    return float(out.stdout.split()[-1]), after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
 
 
-def report(name: str, times: list[tuple[float, float, float]]) -> None:
-    first, total, cpu = np.median(np.array(times), axis=0)
-    runs = ", ".join(f"{t[0]:.1f}" for t in times)
-    print(f"{name:>28} | {first:15.2f} | {total:11.2f} | {cpu:15.2f} | {runs}")
+def rows(folder: Path, source: Path) -> dict[str, tuple[float, float]]:
+    """Every row, in order, on one new cache folder."""
+    modules = folder.parent / "modules"
+    modules.mkdir()
+    (modules / "pendulum_module.py").write_text(textwrap.dedent(PENDULUM))
+    out = {"TwoLinkISS-v0, empty cache": timed(FIRST_TRIAL, folder, source, "TwoLinkISS-v0"),
+           "TwoLinkISS-v0, warm cache": timed(FIRST_TRIAL, folder, source, "TwoLinkISS-v0")}
+    for env_id in ("ThreeLinkISS-v0", "SoftLandingISS-v0"):
+        out[f"{env_id}, new system"] = timed(FIRST_TRIAL, folder, source, env_id)
+    out["system in a module"] = timed("from pendulum_module import Pendulum\n" + PENDULUM_TRIAL, folder, source,
+                                      path=str(modules))
+    out["system in __main__"] = timed(PENDULUM + PENDULUM_TRIAL, folder, source)
+    for env_id in ("TwoLinkISS-v0", "ThreeLinkISS-v0"):
+        out[f"{env_id} make_vec after single"] = timed(VECTOR_AFTER_SINGLE, folder, source, env_id)
+    return out
 
 
 def main(args: Args) -> None:
-    print(f"machine: {machine_line()}; medians over {args.repeats} fresh processes\n")
-    header = (f"{'first trial of':>28} | {'first trial [s]':>15} | {'process [s]':>11} | "
-              f"{'process CPU [s]':>15} | first trial per run [s]")
+    source = Path(args.source).resolve()
+    if not (source / "iac_gym").is_dir():
+        raise SystemExit(f"--source: {source} holds no iac_gym package")
+    print(f"machine: {machine_line()}; source: {source}; medians over {args.repeats} cache folder(s)\n")
+    runs = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for k in range(args.repeats):
+            base = Path(tmp) / f"run{k}"
+            base.mkdir()
+            runs.append(rows(base / "kernels", source))
+    header = f"{'first trial of':>30} | {'time [s]':>8} | {'process CPU [s]':>15} | per run [s]"
     print(header)
     print("-" * len(header))
-    with tempfile.TemporaryDirectory() as tmp:
-        folders = [tempfile.mkdtemp(dir=tmp) for _ in range(args.repeats)]
-        report("TwoLinkISS-v0, empty cache", [first_trial(ARM, f) for f in folders])
-        report("TwoLinkISS-v0, warm cache", [first_trial(ARM, folders[-1]) for _ in folders])
-        report("pendulum in __main__", [first_trial(PENDULUM_MAIN, tempfile.mkdtemp(dir=tmp)) for _ in folders])
+    for name in runs[0]:
+        values = np.array([run[name] for run in runs])
+        t, cpu = np.median(values, axis=0)
+        print(f"{name:>30} | {t:8.2f} | {cpu:15.2f} | {', '.join(f'{v:.2f}' for v in values[:, 0])}")
 
 
 if __name__ == "__main__":
