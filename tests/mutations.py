@@ -186,6 +186,15 @@ MUTATIONS = [
              "            spread = np.full(d, 1e-9)",
              ("tests/test_quadgp.py::test_credible_regions_cover_the_truth_at_their_nominal_rate",)),
     # Issue 10: the identifier's projection, the model-based learner's information.
+    # The engine's cache: every ancestor is checked, and group access counts.
+    Mutation("cache-checks-only-the-parent", "iac_gym/engine/cache.py",
+             "    for parent in path.parents:",
+             "    for parent in path.parents[:1]:",
+             ("tests/test_engine_cache.py::test_private_dir_checks",)),
+    Mutation("cache-ignores-group-access", "iac_gym/engine/cache.py",
+             "        private = stat.S_IMODE(os.stat(folder).st_mode) & 0o077 == 0",
+             "        private = stat.S_IMODE(os.stat(folder).st_mode) & 0o007 == 0",
+             ("tests/test_engine_cache.py::test_group_accessible_folder_with_a_group_writable_file_is_refused",)),
     Mutation("xswapping-not-projected", "iac_gym/engine/kernel.py",
              "            y[n + 1 + k] = min(max(y[n + 1 + k], low[k]), high[k])",
              "            pass",

@@ -42,8 +42,8 @@ with warnings.catch_warnings(record=True) as caught:
     if "second" in sys.argv:  # another system through the same kernel
         import test_second_system as t2
         out["second"] = t2.make_sim().run(t2.E_TRUE, np.zeros((2, 2))).J
-for name in ("trial", "field"):
-    stats = getattr(entry, name).dispatcher.stats
+for name, function in (("trial", "trial"), ("field", "field_at")):
+    stats = getattr(entry, function).dispatcher.stats
     out[name + "_hits"] = sum(stats.cache_hits.values())
     out[name + "_misses"] = sum(stats.cache_misses.values())
     out[name + "_cache"] = str(stats.cache_path)
@@ -342,8 +342,8 @@ def test_group_accessible_folder_with_a_group_writable_file_is_refused(cache):
     """numba writes 0o664 files under umask 002: fine in a folder nobody else can enter, not in
     one the group can read and enter (a group member could not replace the file, but the check
     does not rely on who is in the group)."""
-    marker = plant_traps(cache, "field")
-    (index,) = numba_files(cache, "field", ".nbi")
+    marker = plant_traps(cache, "field_at")
+    (index,) = numba_files(cache, "field_at", ".nbi")
     index.chmod(0o664)
     cache.chmod(0o750)
     out = probe(cache)
@@ -362,8 +362,8 @@ def test_folder_of_another_user_is_refused(cache):
 
 @needs_root
 def test_numba_index_of_another_user_is_not_unpickled(cache, warm):
-    marker = plant_traps(cache, "field")
-    for index in numba_files(cache, "field", ".nbi"):
+    marker = plant_traps(cache, "field_at")
+    for index in numba_files(cache, "field_at", ".nbi"):
         os.chown(index, OTHER_UID, OTHER_UID)
     out = probe(cache, "field")
     assert not marker.exists()
@@ -411,7 +411,7 @@ def test_world_writable_numba_cache_dir_is_never_read(tmp_path, warm):
 @pytest.mark.parametrize("damage", ["nbi truncated", "nbc truncated", "nbc garbage", "nbi folder"])
 def test_damaged_numba_cache_is_discarded_and_rebuilt(cache, warm, damage):
     kind, how = damage.split()
-    (path,) = numba_files(cache, "field", f".{kind}")
+    (path,) = numba_files(cache, "field_at", f".{kind}")
     data = path.read_bytes()
     if how == "truncated":
         path.write_bytes(data[: len(data) // 2])
