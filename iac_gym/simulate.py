@@ -290,7 +290,7 @@ class TrialSimulator:
         self._sopts = np.zeros(layout.N_SOPTS)
         self._sopts[layout.CONTROL_DT], self._sopts[layout.NOISE_IN_LOOP] = control_dt, float(in_loop)
         self._u_max = np.full(m, np.inf) if limit is None else _writable(limit)
-        self._free = np.full(m, np.inf), np.zeros(layout.N_SOPTS)  # no limit, continuous control
+        self._no_limit, self._continuous = np.full(m, np.inf), np.zeros(layout.N_SOPTS)  # for inspection, adapting
         p = system.n_regressors
         self._no_identifier = layout.Identifier(basis=np.zeros((0, m, p)), low=np.zeros(0), high=np.zeros(0),
                                                 gain=np.zeros((0, 0)), law=layout.LAW_OFF, filter_pole=1.0,
@@ -428,7 +428,7 @@ class TrialSimulator:
         time ``t`` (s) and tracking error ``z`` (n,).
         """
         t, x, model, E_hat = self._point(t, z, E_true, E_hat)
-        dx, u, q_sq = entry.field_at(self._terms, t, x, self._free[1], self._free[0], model, E_hat,
+        dx, u, q_sq = entry.field_at(self._terms, t, x, self._continuous, self._no_limit, model, E_hat,
                                      self._no_identifier, self._plant())
         return dx[:-1], u, float(q_sq)
 
@@ -439,7 +439,7 @@ class TrialSimulator:
         built from the ISS structure of the closed loop (see ``jacobian`` in ``iac_gym/engine/kernel.py``).
         """
         t, x, model, E_hat = self._point(t, z, E_true, E_hat)
-        return entry.field_jacobian(self._terms, t, x, self._free[1], self._free[0], model, E_hat,
+        return entry.field_jacobian(self._terms, t, x, self._continuous, self._no_limit, model, E_hat,
                                     self._no_identifier, self._plant())
 
     def _trajectory(self, t: np.ndarray, x: np.ndarray, f: np.ndarray, u: np.ndarray) -> Trajectory:
@@ -519,7 +519,7 @@ class TrialSimulator:
             rec = Records(t=np.empty(cap), x=np.empty((cap, N)), f=np.empty((cap, N)), u=np.empty((cap, m)))
             max_abs_z = np.zeros(n)
             J, status, steps, y, nrec, J_meas, _ = entry.trial(
-                self._terms, y0, opts, iopts, self._free[1], self._free[0], model, np.zeros((m, p)), ident, plant,
+                self._terms, y0, opts, iopts, self._continuous, self._no_limit, model, np.zeros((m, p)), ident, plant,
                 self._tableau, rec, max_abs_z)
             if status != TrialStatus.RECORD_FULL:
                 break
