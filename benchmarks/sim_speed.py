@@ -5,6 +5,14 @@ same run, the same trial integrated by ``scipy.integrate.solve_ivp(method="LSODA
 on the plain-numpy right-hand side of ``iac_gym.paper_model`` (what a user would write instead).
 Both costs are compared with a Radau solution at rtol 1e-10, atol 1e-12.
 
+Section ``cvode``: the peer a control user would pick today instead of LSODA, SUNDIALS CVODE
+(``scikit-sundae``: BDF, Newton with the dense linear solver) on the same closed loop, its
+right-hand side and a finite-difference Jacobian compiled by numba (``cvode_rhs``, ``cvode_jac``:
+written here from ``iac_gym.paper_model.closed_loop``, sharing no code with the package's
+kernel). At equal accuracy on J: per estimate, the loosest rtol of ``--cvode-rtols`` (atol =
+rtol / 100) at which CVODE's |J - J_Radau| is no larger than the env's, at that rtol and at
+every tighter one of the sweep; then env.step and CVODE trials timed alternately.
+
 Then, for every registered id: d, J at theta = 0, ms per trial (env.step) and the vector env's
 trials/s at N = 256, in the same run.
 
@@ -23,13 +31,14 @@ import time
 from pathlib import Path
 
 import gymnasium as gym
+import numba
 import numpy as np
 import scipy.integrate
 
 import iac_gym  # noqa: F401
 from common import (CommonArgs, arg, env_settings, machine_line, make_env, make_vec, median_seconds, parse_args,
                     tee_stdout)
-from iac_gym.paper_model import closed_loop, radau_cost
+from iac_gym.paper_model import PAPER, closed_loop, lyapunov_P, radau_cost, uncertainty_matrix
 
 
 @dataclasses.dataclass
@@ -45,7 +54,14 @@ class Args(CommonArgs):
     suite_repeats: int = arg(100, "timed env.step calls per id (suite)")
     suite_batch: int = arg(256, "vector-env size N for the suite's trials/s")
     adapt_repeats: int = arg(100, "timed env.step calls per estimate and mode in the adapting-trial section")
-    sections: list = arg(["single", "batched", "suite", "adapting"], "sections to run")
+    cvode_rtols: list = arg([float(f"{10.0 ** (-k / 2):.1g}") for k in range(8, 21)],
+                            "CVODE rtols swept for equal accuracy (atol = rtol / 100), loosest first")
+    cvode_err_floor: float = arg(1e-12, "CVODE's error target is max(env err, this): at the true estimate J is "
+                                 "~1e-19 and both errors are rounding")
+    cvode_repeats: int = arg(100, "timed alternated (env.step, CVODE trial) pairs per estimate")
+    cvode_jacobian: str = arg("numba-fd", "CVODE's Jacobian: numba-fd (cvode_jac) or sundials-dq (CVODE's own "
+                              "difference quotients, one rhs call per column)")
+    sections: list = arg(["single", "cvode", "batched", "suite", "adapting"], "sections to run")
 
 
 def lsoda_cost(delta_hat, rtol: float, atol: float = 1e-6) -> float:
@@ -58,7 +74,7 @@ def lsoda_cost(delta_hat, rtol: float, atol: float = 1e-6) -> float:
 def main(args: Args) -> None:
     with tee_stdout(Path(args.out) / "report.txt"):
         for name in args.sections:
-            {"single": single, "batched": batched, "suite": suite, "adapting": adapting}[name](args)
+            {"single": single, "cvode": cvode, "batched": batched, "suite": suite, "adapting": adapting}[name](args)
 
 
 def single(args: Args) -> None:
@@ -95,6 +111,183 @@ def single(args: Args) -> None:
     print(f"\nmedian over estimates: env {t_env * 1e3:.3f} ms per trial; LSODA rtol={args.lsoda_rtol:g}: "
           f"{t_ls * 1e3:.1f} ms ({t_ls / t_env:.0f}x); LSODA rtol={args.lsoda_tight_rtol:g}: "
           f"{t_lt * 1e3:.1f} ms ({t_lt / t_env:.0f}x)")
+
+
+# The CVODE peer. The closed loop's constants packed in one float vector p, indices below. scikit-sundae
+# calls back 3-argument Python functions (``rhsfn(t, y, yp)``; its 4-argument userdata form needs a
+# truthy object, so a tuple (p,), and numba unboxes a tuple some 1.5 us slower per call than an array):
+# CvodePeer hands it lambdas closing over p.
+_E, _EH, _P, _KP, _KD, _Q1, _Q2, _QF, _TF, _PHYS = 0, 4, 8, 24, 26, 28, 32, 36, 37, 38
+_PHYS_KEYS = ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "g")
+
+
+def cvode_params(delta_hat, true_delta=(0.3, 0.6), Kp=(10.0, 10.0), Kd=(5.0, 5.0), qf=1.5, tf=2.0) -> np.ndarray:
+    """The closed loop's constants as ``cvode_rhs`` reads them: E, E_hat, P, Kp, Kd, Q1, Q2, qf, tf, the arm's.
+
+    TwoLinkISS-v0's defaults (``closed_loop``'s): Q1 = Q2 = 100 I, the paper's arm and gravity.
+    """
+    p = np.zeros(_PHYS + len(_PHYS_KEYS))
+    p[_E:_EH] = uncertainty_matrix(true_delta).ravel()
+    p[_EH:_P] = uncertainty_matrix(delta_hat).ravel()
+    p[_P:_KP] = lyapunov_P(Kp, Kd).ravel()
+    p[_KP:_KD], p[_KD:_Q1] = Kp, Kd
+    p[_Q1:_Q2] = p[_Q2:_QF] = (100 * np.eye(2)).ravel()
+    p[_QF], p[_TF] = qf, tf
+    p[_PHYS:] = [PAPER[k] for k in _PHYS_KEYS]
+    return p
+
+
+@numba.njit(cache=False)
+def _field(t, y, p, out):
+    """out = f(t, y) of the closed loop, the same equations as ``paper_model.closed_loop`` (gravity "paper")."""
+    m1, m2, l1, l2, lc1, lc2 = p[_PHYS], p[_PHYS + 1], p[_PHYS + 2], p[_PHYS + 3], p[_PHYS + 4], p[_PHYS + 5]
+    I1, I2, g = p[_PHYS + 6], p[_PHYS + 7], p[_PHYS + 8]
+    qf, tf = p[_QF], p[_TF]
+    q0, q1, qd0, qd1 = y[0], y[1], y[2], y[3]
+    s = t / tf  # the quintic reference, the same for both joints
+    qr = qf * (10 * s**3 - 15 * s**4 + 6 * s**5)
+    qrd = qf * (30 * s**2 - 60 * s**3 + 30 * s**4) / tf
+    qrdd = qf * (60 * s - 180 * s**2 + 120 * s**3) / tf**2
+    c1 = np.cos(q1)
+    H11 = m1 * lc1**2 + I1 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * c1) + I2
+    H12 = m2 * l1 * lc2 * c1 + m2 * lc2**2 + I2
+    H22 = m2 * lc2**2 + I2
+    h = m2 * l1 * lc2 * np.sin(q1)
+    Cqd0 = -h * qd1 * qd0 + (-h * qd0 - h * qd1) * qd1
+    Cqd1 = h * qd0 * qd0
+    G0 = m1 * lc1 * g * np.cos(q0) + m2 * g * (l2 * np.cos(q0 + q1) + l1 * np.cos(q0))
+    G1 = m2 * lc2 * g * np.cos(q0 + q1)
+    e0, e1, ed0, ed1 = q0 - qr, q1 - qr, qd0 - qrd, qd1 - qrd
+    z0, z1, z2, z3 = e0, ed0, e1, ed1
+    a0 = qrdd - p[_KD] * ed0 - p[_KP] * e0  # nominal: C qd + G + H (q_ref'' - Kd e' - Kp e)
+    a1 = qrdd - p[_KD + 1] * ed1 - p[_KP + 1] * e1
+    tn0 = Cqd0 + G0 + H11 * a0 + H12 * a1
+    tn1 = Cqd1 + G1 + H12 * a0 + H22 * a1
+    GG = G0 * G0 + G1 * G1  # robust: -H (Bt^T P z ||G||^2 - E_hat G)
+    w0 = (p[_P + 4] * z0 + p[_P + 5] * z1 + p[_P + 6] * z2 + p[_P + 7] * z3) * GG
+    w1 = (p[_P + 12] * z0 + p[_P + 13] * z1 + p[_P + 14] * z2 + p[_P + 15] * z3) * GG
+    v0 = w0 - (p[_EH] * G0 + p[_EH + 1] * G1)
+    v1 = w1 - (p[_EH + 2] * G0 + p[_EH + 3] * G1)
+    tau0 = tn0 - (H11 * v0 + H12 * v1)
+    tau1 = tn1 - (H12 * v0 + H22 * v1)
+    r0, r1 = tau0 - Cqd0 - G0, tau1 - Cqd1 - G1  # plant: H^-1 (tau - C qd - G) - E G
+    det = H11 * H22 - H12 * H12
+    out[0], out[1] = qd0, qd1
+    out[2] = (H22 * r0 - H12 * r1) / det - (p[_E] * G0 + p[_E + 1] * G1)
+    out[3] = (H11 * r1 - H12 * r0) / det - (p[_E + 2] * G0 + p[_E + 3] * G1)
+    out[4] = (p[_Q1] * e0 * e0 + (p[_Q1 + 1] + p[_Q1 + 2]) * e0 * e1 + p[_Q1 + 3] * e1 * e1
+              + p[_Q2] * ed0 * ed0 + (p[_Q2 + 1] + p[_Q2 + 2]) * ed0 * ed1 + p[_Q2 + 3] * ed1 * ed1)
+
+
+@numba.njit(cache=False)
+def cvode_rhs(t, y, yp, p):
+    """yp = f(t, y) of the closed loop with constants p (``cvode_params``)."""
+    _field(t, y, p, yp)
+
+
+@numba.njit(cache=False)
+def cvode_jac(t, y, yp, JJ, p):
+    """JJ = df/dy at (t, y) by forward differences, given yp = f(t, y) (one _field call per column)."""
+    n = y.shape[0]
+    x = y.copy()
+    f = np.empty(n)
+    for j in range(n):
+        dx = 1.4901161193847656e-08 * max(abs(y[j]), 1.0)  # sqrt(eps) * scale
+        x[j] = y[j] + dx
+        _field(t, x, p, f)
+        for i in range(n):
+            JJ[i, j] = (f[i] - yp[i]) / dx
+        x[j] = y[j]
+
+
+class CvodePeer:
+    """One CVODE solver (BDF, Newton, dense) at one tolerance, reused for every trial (CVodeReInit)."""
+
+    def __init__(self, rtol: float, atol: float, jacobian: str = "numba-fd", t_final: float = 2.0):
+        import sksundae
+
+        if jacobian not in ("numba-fd", "sundials-dq"):
+            raise ValueError(f"jacobian must be numba-fd or sundials-dq, got {jacobian!r}")
+        self.p = cvode_params((0.0, 0.0), tf=t_final)
+        self.t_final = t_final
+        self.y0 = np.zeros(5)
+        p = self.p  # updated in place per trial
+        rhs = lambda t, y, yp: cvode_rhs(t, y, yp, p)  # noqa: E731
+        jac = lambda t, y, yp, JJ: cvode_jac(t, y, yp, JJ, p)  # noqa: E731
+        self.solver = sksundae.cvode.CVODE(rhs, method="BDF", linsolver="dense", rtol=rtol, atol=atol,
+                                           jacfn=jac if jacobian == "numba-fd" else None, max_num_steps=100_000)
+        self.last = None
+
+    def cost(self, delta_hat) -> float:
+        """J of one trial at the estimate ``delta_hat`` (E's first row)."""
+        self.p[_EH:_P] = uncertainty_matrix(delta_hat).ravel()
+        self.solver.init_step(0.0, self.y0)
+        self.last = res = self.solver.step(self.t_final, tstop=self.t_final)
+        if not res.success or res.t != self.t_final:
+            raise RuntimeError(f"CVODE failed at t = {res.t}: {res.message}")
+        return float(res.y[4])
+
+
+def cvode(args: Args) -> None:
+    """CVODE (scikit-sundae) on the same closed loop at the env's accuracy on J, timed alternately with env.step."""
+    try:
+        import sksundae  # noqa: F401
+    except ImportError:
+        print("\ncvode: scikit-sundae is not installed (pip install scikit-sundae, or the bench extra); skipped")
+        return
+    from importlib.metadata import version
+
+    env = make_env(args)
+    env.reset(seed=0)
+    env.step(np.zeros(2, dtype=np.float32))  # compiles or loads the kernel
+    rtols = sorted((float(r) for r in args.cvode_rtols), reverse=True)
+    peers = {r: CvodePeer(r, r / 100, args.cvode_jacobian) for r in rtols}
+    peers[rtols[0]].cost((0.0, 0.0))  # compiles the numba rhs and Jacobian
+    print(f"\ncvode: SUNDIALS CVODE (scikit-sundae {version('scikit-sundae')}; "
+          f"BDF, Newton, dense linear solver; rhs compiled by numba, Jacobian: {args.cvode_jacobian}) "
+          "on the same closed loop, at equal accuracy on J")
+    print(f"rtol: the loosest of {', '.join(f'{r:g}' for r in rtols)} (atol = rtol / 100) at which CVODE's err <= "
+          f"target = max(env err, {args.cvode_err_floor:g}), there and at every tighter rtol; err: |J - J_Radau| / "
+          f"J_Radau (absolute where J_Radau < 1e-9); ms: medians of {args.cvode_repeats} alternated (env.step, CVODE "
+          "trial) pairs; rhs: CVODE's rhs calls (Jacobian evaluations)\n")
+    header = (f"{'estimate':>10} | {'J (Radau)':>9} | {'env err':>8} | {'target':>8} | {'CVODE rtol':>10} | "
+              f"{'CVODE err':>9} | {'rhs (jac)':>10} | {'env [ms]':>8} | {'CVODE [ms]':>10} | {'CVODE / env':>11}")
+    print(header)
+    print("-" * len(header))
+    ratios, missed = [], []
+    for text in args.estimates:
+        d = np.array([float(v) for v in text.split(",")])
+        J_ref = radau_cost(d)
+        scale = J_ref if abs(J_ref) >= 1e-9 else 1.0
+        err = lambda J: abs(J - J_ref) / scale  # noqa: E731
+        info = env.step(d)[4]
+        e_env = err(info.get("J_noiseless", info["J"]))
+        target = max(e_env, args.cvode_err_floor)
+        errs = {r: err(peers[r].cost(d)) for r in rtols}
+        ok = [r for i, r in enumerate(rtols) if all(errs[s] <= target for s in rtols[i:])]
+        rtol = ok[0] if ok else rtols[-1]
+        peer = peers[rtol]
+        peer.cost(d)
+        calls = f"{peer.last.nfev} ({peer.last.njev})"
+        t_env, t_cv = [], []
+        for _ in range(args.cvode_repeats):
+            t0 = time.perf_counter()
+            env.step(d)
+            t1 = time.perf_counter()
+            peer.cost(d)
+            t2 = time.perf_counter()
+            t_env.append(t1 - t0)
+            t_cv.append(t2 - t1)
+        te, tc = np.median(t_env), np.median(t_cv)
+        ratios.append(tc / te)
+        if not ok:
+            missed.append(text)
+        print(f"{text:>10} | {J_ref:9.3e} | {e_env:8.1e} | {target:8.1e} | {rtol:10.0e} | {errs[rtol]:9.1e} | "
+              f"{calls:>10} | {te * 1e3:8.3f} | {tc * 1e3:10.2f} | {tc / te:10.1f}x"
+              + ("" if ok else " (target missed)"))
+    print(f"\nmedian over estimates: CVODE / env = {np.median(ratios):.1f}x (range {min(ratios):.1f}x-"
+          f"{max(ratios):.1f}x) at equal accuracy on J" + (f"; target missed at {', '.join(missed)}: CVODE at the "
+                                                           "tightest rtol of the sweep" if missed else ""))
 
 
 def suite(args: Args) -> None:
