@@ -66,7 +66,7 @@ def estimates(n: int) -> np.ndarray:
 def batch(thetas: np.ndarray, noise: float = 0.0, **kwargs):
     """The trials of every estimate under the env options ``kwargs`` (one compiled parallel pass)."""
     env = gym.make("TwoLinkISS-v0", max_steps=2_000_000, **kwargs).unwrapped
-    return env.simulator.run_batch(env.true_E, env.iss_spec.E(thetas), noise_std=noise,
+    return env.core.simulator.run_batch(env.iss_spec.E(env.true_parameters), env.iss_spec.E(thetas), noise_std=noise,
                                    noise_seeds=np.arange(len(thetas)))
 
 

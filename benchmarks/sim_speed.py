@@ -5,6 +5,9 @@ same run, the same trial integrated by ``scipy.integrate.solve_ivp(method="LSODA
 on the plain-numpy right-hand side of ``iac_gym.paper_model`` (what a user would write instead).
 Both costs are compared with a Radau solution at rtol 1e-10, atol 1e-12.
 
+Section ``overhead``: what ``env.step`` adds to the compiled trial (env.step against the kernel's
+entry point called with that trial's arguments built once, alternated in rounds).
+
 Section ``cvode``: the peer a control user would pick today instead of LSODA, SUNDIALS CVODE
 (``scikit-sundae``: BDF, Newton with the dense linear solver) on the same closed loop, its
 right-hand side and a finite-difference Jacobian compiled by numba (``cvode_rhs``, ``cvode_jac``:
@@ -61,7 +64,8 @@ class Args(CommonArgs):
     cvode_repeats: int = arg(100, "timed alternated (env.step, CVODE trial) pairs per estimate")
     cvode_jacobian: str = arg("numba-fd", "CVODE's Jacobian: numba-fd (cvode_jac) or sundials-dq (CVODE's own "
                               "difference quotients, one rhs call per column)")
-    sections: list = arg(["single", "cvode", "batched", "suite", "adapting"], "sections to run")
+    overhead_rounds: int = arg(30, "alternated rounds (100 calls each) of env.step and the bare kernel call")
+    sections: list = arg(["single", "overhead", "cvode", "batched", "suite", "adapting"], "sections to run")
 
 
 def lsoda_cost(delta_hat, rtol: float, atol: float = 1e-6) -> float:
@@ -74,7 +78,8 @@ def lsoda_cost(delta_hat, rtol: float, atol: float = 1e-6) -> float:
 def main(args: Args) -> None:
     with tee_stdout(Path(args.out) / "report.txt"):
         for name in args.sections:
-            {"single": single, "cvode": cvode, "batched": batched, "suite": suite, "adapting": adapting}[name](args)
+            {"single": single, "overhead": overhead, "cvode": cvode, "batched": batched, "suite": suite,
+             "adapting": adapting}[name](args)
 
 
 def single(args: Args) -> None:
@@ -111,6 +116,44 @@ def single(args: Args) -> None:
     print(f"\nmedian over estimates: env {t_env * 1e3:.3f} ms per trial; LSODA rtol={args.lsoda_rtol:g}: "
           f"{t_ls * 1e3:.1f} ms ({t_ls / t_env:.0f}x); LSODA rtol={args.lsoda_tight_rtol:g}: "
           f"{t_lt * 1e3:.1f} ms ({t_lt / t_env:.0f}x)")
+
+
+def overhead(args: Args) -> None:
+    """What ``env.step`` adds to the compiled trial: env.step against the kernel's entry point
+    called with the same trial's arguments built once, alternated in rounds, per estimate."""
+    from iac_gym.engine.kernel import entry
+
+    env = make_env(args).unwrapped
+    env.reset(seed=0)
+    sim, spec = env.core.simulator, env.iss_spec
+    print(f"\n## env.step overhead over the bare kernel call\n\nmachine: {machine_line()}; "
+          f"{args.overhead_rounds} alternated rounds of 100 calls each\n")
+    print("| estimate | kernel [ms] | env.step [ms] | overhead (median of per-round ratios - 1) |")
+    print("| --- | --- | --- | --- |")
+    ratios = []
+    for text in args.estimates:
+        theta = np.array([float(v) for v in text.split(",")])
+        env.step(theta)  # compiles or loads
+        E_true, E_hat = spec.E(env.true_parameters), spec.E(theta)
+        opts, iopts = sim._options(spec.noise_std, spec.measurement_rate)
+        n = sim.system.n_states
+        rec = sim._no_records[n + 1]
+        kernel_args = (sim._y0, opts, iopts, sim._sopts, sim._u_max, sim._model(E_true), E_hat, sim._no_identifier,
+                       sim._plant(), sim._tableau, rec)
+        calls = {"kernel": lambda: entry.trial(sim._terms, *kernel_args, np.zeros(n)),
+                 "step": lambda: env.step(theta)}
+        times = {k: [] for k in calls}
+        for _ in range(args.overhead_rounds):
+            for name, call in calls.items():
+                t0 = time.perf_counter()
+                for _ in range(100):
+                    call()
+                times[name].append((time.perf_counter() - t0) / 100)
+        ratio = float(np.median(np.array(times["step"]) / np.array(times["kernel"])))
+        ratios.append(ratio)
+        print(f"| {text} | {np.median(times['kernel']) * 1e3:.3f} | {np.median(times['step']) * 1e3:.3f} | "
+              f"{(ratio - 1) * 100:.1f} % |")
+    print(f"\nmedian over estimates: env.step overhead {(np.median(ratios) - 1) * 100:.1f} % of the kernel's time")
 
 
 # The CVODE peer. The closed loop's constants packed in one float vector p, indices below. scikit-sundae

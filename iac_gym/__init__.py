@@ -23,7 +23,7 @@ ENV_IDS = tuple(_PRESETS)
 """The registered environment ids."""
 
 # Episodic ids (several trials per episode): registered too, but not bandits, so not in ENV_IDS.
-_EPISODIC = {"TwoLinkISSAdapt-v0": ("adapt", "TwoLinkISSAdaptEnv", "TwoLinkISSAdaptVectorEnv")}
+_EPISODIC = {"TwoLinkISSAdapt-v0": ("two_link_iss", "TwoLinkISSAdaptEnv", "TwoLinkISSAdaptVectorEnv")}
 EPISODIC_IDS = tuple(_EPISODIC)
 """The registered episodic adaptation ids (an episode is K trials on a truth drawn at reset)."""
 

@@ -33,7 +33,7 @@ KKK's nonlinear-damping term ``-lambda F^T F P`` in the filters' matrix is not u
 
 The controller is the paper's ISS law with ``E_hat(t) = E(theta_hat(t))``; the filters, the
 estimate and Gamma are extra states of the compiled trial, integrated by the same Rodas4 with
-error control on every state (``iac_gym.engine.kernel.trial_adaptive``). The filters restart at each trial;
+error control on every state (``iac_gym.engine.kernel.integrate``). The filters restart at each trial;
 theta_hat and Gamma are the identifier's memory and carry over from one trial to the next
 (``ISSBanditEnv`` does that), so that the online identifier is comparable trial for trial with
 the iteration-domain learners.
@@ -41,7 +41,8 @@ the iteration-domain learners.
 **Model error** (``ModelError``): the plant may differ from the controller's model by joint
 friction, ``tau_f = F_v q' + F_c tanh(q' / v_c)`` subtracted from each input (viscous and a
 smoothed Coulomb term: an exact sign function would make the vector field discontinuous at
-q' = 0), and by a point payload at the tip of the last link (two-link arm only). The controller
+q' = 0), and by a point payload at the tip of the last link (for systems that define
+``with_payload``: the two-link arm). The controller
 and the identifier keep the nominal model; the true theta is then no longer what a model-based
 fit converges to.
 """
@@ -101,7 +102,8 @@ class ModelError:
         viscous: (m,) or a scalar for every input: viscous friction F_v >= 0, N m s/rad for the arm.
         coulomb: (m,) or a scalar: Coulomb friction F_c >= 0, N m.
         coulomb_speed: v_c > 0 of the smoothed Coulomb term ``F_c tanh(q' / v_c)``, rad/s.
-        payload: a point mass >= 0 at the tip of the last link, kg (``TwoLinkArm`` only).
+        payload: a point mass >= 0 at the tip of the last link, kg (for a system that defines
+            ``with_payload``, such as ``TwoLinkArm``).
 
     Raises:
         ValueError: naming the argument.
@@ -134,45 +136,7 @@ class ModelError:
         return out[0], out[1]
 
     def plant_params(self, system) -> np.ndarray:
-        """The plant's constants: the system's, with the payload added to the last link."""
+        """The plant's constants: the system's, with the payload added (``system.with_payload``)."""
         if self.payload == 0.0:
             return system.params
-        from .systems.two_link import TwoLinkArm
-
-        if not isinstance(system, TwoLinkArm):
-            raise ValueError(f"payload is defined for the two-link arm only, not {type(system).__name__}")
-        return payload_arm(system, self.payload).params
-
-
-def payload_arm(arm, payload: float):
-    """The two-link arm with a point mass ``payload`` (kg) at the tip of link 2: link 2's mass,
-    centre of mass and inertia about it change (parallel-axis theorem); link lengths do not."""
-    from .systems.two_link import TwoLinkArm
-
-    m2 = arm.m2 + payload
-    lc2 = (arm.m2 * arm.lc2 + payload * arm.l2) / m2
-    I2 = arm.I2 + arm.m2 * (lc2 - arm.lc2) ** 2 + payload * (arm.l2 - lc2) ** 2
-    return TwoLinkArm(m1=arm.m1, m2=m2, l1=arm.l1, l2=arm.l2, lc1=arm.lc1, lc2=lc2, I1=arm.I1, I2=I2, g=arm.g,
-                      gravity=arm.gravity)
-
-
-@dataclass
-class AdaptiveTrialResult:
-    """Outcome of one adapting trial: the ``TrialResult`` and the identifier's record.
-
-    Attributes:
-        trial: the ``TrialResult`` (J, status, errors; its trajectory if requested).
-        theta_final: (d,) theta_hat at t_final (on the box). gamma_final: (d, d) Gamma at t_final
-            (least squares), else the gain used. Both are their initial values if the trial failed
-            with a non-finite state. t: (T,) s, theta_hat: (T, d) at every step.
-        filtered_lhs: (T, m) ``x - Omega_0`` and filtered_regressor: (T, m, d) ``Omega^T`` at every
-            step when recorded (None otherwise, and without filters).
-    """
-
-    trial: Any
-    theta_final: np.ndarray
-    gamma_final: np.ndarray
-    t: np.ndarray
-    theta_hat: np.ndarray
-    filtered_lhs: np.ndarray | None = None
-    filtered_regressor: np.ndarray | None = None
+        return system.with_payload(self.payload).params

@@ -29,7 +29,7 @@ from .control import ISSDesign
 from .reference import PolynomialReference
 from .systems.base import ControlAffineSystem
 from .validate import (check_array, check_finite, check_integer, check_nonnegative_finite, check_positive_finite,
-                       check_psd_matrix, real_number)
+                       check_psd_matrix, real_array, real_number)
 
 MAX_STEPS_LIMIT = 10**7
 """Largest step budget of a trial (``max_steps``), and largest ``t_final / max_step``: about a
@@ -94,6 +94,8 @@ class Trajectory:
     Attributes:
         t: (T,) s. xi: (T, n) state. xi_ref: (T, n) reference and its derivatives in xi's layout.
         u: (T, m) control. cost: (T,) running cost J(t). z_dot: (T, n) error derivative.
+        filtered_lhs: (T, m) ``x - Omega_0`` and filtered_regressor: (T, m, d) ``Omega^T``, the
+            X-swapping identifier's filtered signals (adapting trials with filters; else None).
     """
 
     t: np.ndarray
@@ -102,6 +104,8 @@ class Trajectory:
     u: np.ndarray
     cost: np.ndarray
     z_dot: np.ndarray
+    filtered_lhs: np.ndarray | None = None
+    filtered_regressor: np.ndarray | None = None
 
     @property
     def z(self) -> np.ndarray:
@@ -111,37 +115,61 @@ class Trajectory:
 
 @dataclass
 class TrialResult:
-    """Outcome of one trial.
+    """Outcome of one trial, or of B trials (``run_batch``, ``run_adaptive_batch``: then every
+    field but ``trajectory`` and ``estimates`` is an array with a leading axis B).
 
     Attributes:
         J: the cost (eq. cost); finite whenever status is "ok". status: a name of
             ``STATUS_NAMES`` (see ``TrialStatus``), "ok" for a completed trial.
         n_steps: integrator steps taken. max_abs_error, final_error: (n,) over z.
-        trajectory: the time series when requested, else None.
         J_measured: the cost from noisy samples when noise was requested, else None.
+        saturated_fraction: with sampled-data control or input limits, the fraction of the trial
+            with some input at its limit, else None.
+        trajectory: the time series of a recorded trial, else None.
+        theta_final: (d,) an adapting trial's estimate at t_final (on the box). gamma_final:
+            (d, d) its least-squares gain Gamma at t_final, else the gain used. Both are their
+            initial values if the trial failed with a non-finite state. None for a plain trial.
+        estimates: an adapting trial's estimate at every step, ``{"t": (T,) s, "theta_hat":
+            (T, d)}`` (one trial only), else None.
     """
 
-    J: float
-    status: str
-    n_steps: int
+    J: float | np.ndarray
+    status: str | np.ndarray
+    n_steps: int | np.ndarray
     max_abs_error: np.ndarray
     final_error: np.ndarray
+    J_measured: float | np.ndarray | None = None
+    saturated_fraction: float | np.ndarray | None = None
     trajectory: Trajectory | None = None
-    J_measured: float | None = None
-    saturated_fraction: float | None = None
+    theta_final: np.ndarray | None = None
+    gamma_final: np.ndarray | None = None
+    estimates: dict | None = None
 
 
-@dataclass
-class BatchResult:
-    """Outcome of B trials: the fields of ``TrialResult`` stacked along a first axis of size B."""
+@dataclass(frozen=True)
+class Adaptation:
+    """The fixed part of an adapting trial, validated once (``TrialSimulator.adaptation``).
 
-    J: np.ndarray
-    status: np.ndarray
-    n_steps: np.ndarray
-    max_abs_error: np.ndarray
-    final_error: np.ndarray
-    J_measured: np.ndarray | None = None
-    saturated_fraction: np.ndarray | None = None
+    Attributes:
+        basis: (d, m, p) the B_k of ``E_hat = sum_k theta_hat_k B_k``. low, high: (d,) the box.
+        law: the kernel's ``LAW_*`` (0: no identifier, the estimate held). gain: (d, d) the
+            gradient law's Gamma and least squares' default Gamma(0).
+        ident: the kernel's ``Identifier``; plant: its ``Plant`` (with the model error).
+        slots: ``adaptive_layout``'s (i_theta, i_omega0, i_omega, i_gamma, N).
+    """
+
+    basis: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    law: int
+    gain: np.ndarray
+    ident: layout.Identifier
+    plant: layout.Plant
+    slots: tuple
+
+    @property
+    def d(self) -> int:
+        return self.basis.shape[0]
 
 
 def check_measurement(noise_std, measurement_rate, t_final=None) -> tuple[float, float]:
@@ -296,34 +324,43 @@ class TrialSimulator:
                                                 gain=np.zeros((0, 0)), law=layout.LAW_OFF, filter_pole=1.0,
                                                 normalisation=0.0)
         self._nominal_plant = None  # the controller's model as the plant, built with the model's constants
+        self._last_model = None  # the last trial's Model (rebuilt when E_true changes)
+        self._option_arrays: dict = {}  # (noise_std, measurement_rate) -> (opts, iopts)
+        self._no_records: dict = {}  # N -> empty Records
+        self._y0 = np.append(self.xi0, 0.0)  # [z(0), J(0) = 0]; the kernel copies it
 
     def _options(self, noise_std, measurement_rate) -> tuple[np.ndarray, np.ndarray]:
-        """The kernel's ``opts`` and ``iopts`` arrays (record off, noise seed 0)."""
-        noise_std, rate = check_measurement(noise_std, measurement_rate, self.t_final)
-        # Samples at k / rate, k = 0 .. round(t_final * rate), and at least the two ends.
-        n_samples = max(int(round(self.t_final * rate)), 1) + 1
-        opts = np.empty(layout.N_OPTS)
-        opts[layout.T_FINAL], opts[layout.RTOL], opts[layout.ATOL] = self.t_final, self.rtol, self.atol
-        opts[layout.FIRST_STEP], opts[layout.MAX_STEP] = self.first_step, self.max_step
-        opts[layout.Z_LIMIT] = self.divergence_threshold
-        opts[layout.NOISE_STD], opts[layout.SAMPLE_DT] = noise_std, self.t_final / (n_samples - 1)
-        iopts = np.zeros(layout.N_IOPTS, dtype=np.int64)
-        iopts[layout.MAX_STEPS], iopts[layout.N_SAMPLES] = self.max_steps, n_samples
-        return opts, iopts
+        """The kernel's ``opts`` and ``iopts`` arrays (record off, noise seed 0), fresh copies."""
+        cached = self._option_arrays.get((noise_std, measurement_rate)) if (
+            type(noise_std) is float and type(measurement_rate) is float) else None  # validated when stored
+        if cached is None:
+            noise_std, rate = check_measurement(noise_std, measurement_rate, self.t_final)
+            # Samples at k / rate, k = 0 .. round(t_final * rate), and at least the two ends.
+            n_samples = max(int(round(self.t_final * rate)), 1) + 1
+            opts = np.empty(layout.N_OPTS)
+            opts[layout.T_FINAL], opts[layout.RTOL], opts[layout.ATOL] = self.t_final, self.rtol, self.atol
+            opts[layout.FIRST_STEP], opts[layout.MAX_STEP] = self.first_step, self.max_step
+            opts[layout.Z_LIMIT] = self.divergence_threshold
+            opts[layout.NOISE_STD], opts[layout.SAMPLE_DT] = noise_std, self.t_final / (n_samples - 1)
+            iopts = np.zeros(layout.N_IOPTS, dtype=np.int64)
+            iopts[layout.MAX_STEPS], iopts[layout.N_SAMPLES] = self.max_steps, n_samples
+            if len(self._option_arrays) >= 64:
+                self._option_arrays.clear()
+            self._option_arrays[(noise_std, rate)] = cached = (opts, iopts)
+        return cached[0].copy(), cached[1].copy()
 
     def _model(self, E_true: np.ndarray):
         """The kernel's ``Model``: every constant of the closed loop but the estimate."""
+        if self._last_model is not None and np.array_equal(self._last_model.E_true, E_true):
+            return self._last_model
         if self._constants is None:  # writable C arrays: the one layout the kernel is compiled for
             d = self.design
             fields = dict(params=self.system.params, dref=self._dref, rdeg=self._rdeg, offs=d.offsets,
                           K=d.gains_flat, P=d.P, W=self.cost_weight)
             self._constants = {k: np.require(v, v.dtype if v.dtype == np.int64 else np.float64, ["C", "W"])
                                for k, v in fields.items()}
-        return layout.Model(**self._constants, E_true=_writable(E_true))
-
-    def _y0(self) -> np.ndarray:
-        """The integrated vector at t = 0: [z(0), J(0) = 0]."""
-        return np.append(self.xi0, 0.0)
+        self._last_model = layout.Model(**self._constants, E_true=np.array(E_true, dtype=np.float64, order="C"))
+        return self._last_model
 
     def _plant(self, params=None, viscous=None, coulomb=None, coulomb_speed: float = 1.0):
         """The kernel's ``Plant``: by default the controller's model itself (no model error)."""
@@ -340,6 +377,21 @@ class TrialSimulator:
     def _E(self, name: str, value) -> np.ndarray:
         return check_array(name, value, (self.system.n_outputs, self.system.n_regressors))
 
+    def _E_batch(self, name: str, value) -> np.ndarray:
+        """``value`` checked as B estimates of E, (B, m, p) finite real: a writable C float64 array."""
+        m, p = self.system.n_outputs, self.system.n_regressors
+        E = np.asarray(value)
+        if E.ndim != 3 or E.shape[1:] != (m, p):
+            raise ValueError(f"{name} must have shape (B, {m}, {p}), got {E.shape}")
+        if E.dtype.kind not in "iuf":
+            raise ValueError(f"{name} must be a real array, got dtype {E.dtype}")
+        E = _writable(E)
+        if not np.all(np.isfinite(E)):
+            bad = np.flatnonzero(~np.all(np.isfinite(E.reshape(len(E), -1)), axis=1))
+            raise ValueError(f"{name} must be finite; trials {bad.tolist()} are not")
+        return E
+
+    # -- one trial, recorded or not ----------------------------------------------------------------
     def run(self, E_true: np.ndarray, E_hat: np.ndarray, record: bool = False, noise_std: float = 0.0,
             measurement_rate: float = 1000.0, noise_seed: int = 0) -> TrialResult:
         """One trial with the plant's true ``E_true`` and the controller's ``E_hat`` (both m x p).
@@ -349,51 +401,67 @@ class TrialSimulator:
         with independent N(0, noise_std^2) noise on every sample (seeded by ``noise_seed``,
         0 <= seed < 2^32); ``J`` stays the exact cost.
         """
-        m, n = self.system.n_outputs, self.system.n_states
-        model = self._model(self._E("E_true", E_true))
-        E_hat = _writable(self._E("E_hat", E_hat))
-        opts, iopts = self._options(noise_std, measurement_rate)
-        iopts[layout.RECORD], iopts[layout.NOISE_SEED] = int(bool(record)), _seed(noise_seed)
-        Records = layout.Records
-        while True:
-            cap = self._record_capacity if record else 0
-            rec = Records(t=np.empty(cap), x=np.empty((cap, n + 1)), f=np.empty((cap, n + 1)), u=np.empty((cap, m)))
-            max_abs_z = np.zeros(n)
-            J, status, steps, y, nrec, J_meas, saturated = entry.trial(
-                self._terms, self._y0(), opts, iopts, self._sopts, self._u_max, model, E_hat, self._no_identifier,
-                self._plant(), self._tableau, rec, max_abs_z)
-            final_z = y[:n]
-            if status != TrialStatus.RECORD_FULL:
-                break
-            self._record_capacity *= 4
-        trajectory = None
-        if record:
-            trajectory = self._trajectory(rec.t[:nrec], rec.x[:nrec], rec.f[:nrec], rec.u[:nrec])
-        # The integrand z^T W z is >= 0: a negative total is round-off of an exact zero (E_hat = E).
-        return TrialResult(J=max(float(J), 0.0), status=STATUS_NAMES[status], n_steps=int(steps),
-                           max_abs_error=max_abs_z, final_error=final_z, trajectory=trajectory,
-                           J_measured=float(J_meas) if opts[layout.NOISE_STD] > 0 else None,
-                           saturated_fraction=float(saturated) if self._limited else None)
+        return self._run(self._E("E_true", E_true), _writable(self._E("E_hat", E_hat)), bool(record), noise_std,
+                         measurement_rate, _seed(noise_seed))
 
+    def _run(self, E_true, E_hat, record, noise_std, measurement_rate, noise_seed) -> TrialResult:
+        """``run`` for arguments already checked (E_hat a writable C float64 (m, p) array)."""
+        opts, iopts = self._options(noise_std, measurement_rate)
+        iopts[layout.NOISE_SEED] = noise_seed
+        out, rec, max_abs_z = self._integrate(self._y0, opts, iopts, self._sopts, self._u_max, self._model(E_true),
+                                              E_hat, self._no_identifier, self._plant(), record)
+        J, status, steps, y, nrec, J_meas, saturated = out
+        n = self.system.n_states
+        trajectory = self._trajectory(rec, nrec) if record else None
+        return self._result(J, STATUS_NAMES[status], steps, max_abs_z, y[:n], J_meas, saturated, opts,
+                            trajectory=trajectory)
+
+    def _integrate(self, y0, opts, iopts, sopts, u_max, model, E_hat, ident, plant, record: bool):
+        """One kernel trial from y0, with records if asked (retried with four times the room while
+        they overflow): returns the kernel's outputs, the ``Records`` and max |z| (n,)."""
+        m, N = self.system.n_outputs, y0.shape[0]
+        iopts[layout.RECORD] = int(record)
+        cap = self._record_capacity if record else 0
+        while True:
+            if cap:
+                rec = layout.Records(t=np.empty(cap), x=np.empty((cap, N)), f=np.empty((cap, N)), u=np.empty((cap, m)))
+            else:  # never written: one empty set serves every unrecorded trial
+                rec = self._no_records.get(N)
+                if rec is None:
+                    rec = self._no_records[N] = layout.Records(t=np.empty(0), x=np.empty((0, N)), f=np.empty((0, N)),
+                                                               u=np.empty((0, m)))
+            max_abs_z = np.zeros(self.system.n_states)
+            out = entry.trial(self._terms, y0, opts, iopts, sopts, u_max, model, E_hat, ident, plant, self._tableau,
+                              rec, max_abs_z)
+            if out[1] != TrialStatus.RECORD_FULL:
+                return out, rec, max_abs_z
+            cap *= 4
+            self._record_capacity = max(self._record_capacity, cap)
+
+    def _result(self, J, status, steps, max_abs_z, final_z, J_meas, saturated, opts, **extra) -> TrialResult:
+        """A ``TrialResult`` of one trial (kernel scalars) or of a batch (arrays over B)."""
+        batch = isinstance(J, np.ndarray)
+        noisy, limited = opts[layout.NOISE_STD] > 0, self._limited and saturated is not None
+        # The integrand z^T W z is >= 0: a negative total is round-off of an exact zero (E_hat = E).
+        return TrialResult(J=np.maximum(J, 0.0) if batch else max(float(J), 0.0), status=status,
+                           n_steps=steps if batch else int(steps), max_abs_error=max_abs_z, final_error=final_z,
+                           J_measured=(J_meas if batch else float(J_meas)) if noisy else None,
+                           saturated_fraction=(saturated if batch else float(saturated)) if limited else None,
+                           **extra)
+
+    # -- a batch of trials -------------------------------------------------------------------------
     def run_batch(self, E_true: np.ndarray, E_hats: np.ndarray, noise_std: float = 0.0,
-                  measurement_rate: float = 1000.0, noise_seeds=None) -> BatchResult:
+                  measurement_rate: float = 1000.0, noise_seeds=None) -> TrialResult:
         """``run`` for a batch of estimates ``E_hats`` (B, m, p) in one compiled pass over all cores.
 
         Each trial is exactly the one ``run`` computes for the same estimate and noise seed
         (``noise_seeds``, shape (B,)); memory is O(B) (no time series).
         """
-        m, n, p = self.system.n_outputs, self.system.n_states, self.system.n_regressors
-        model = self._model(self._E("E_true", E_true))
-        E_hats = np.asarray(E_hats)
-        if E_hats.ndim != 3 or E_hats.shape[1:] != (m, p):
-            raise ValueError(f"E_hats must have shape (B, {m}, {p}), got {E_hats.shape}")
-        if E_hats.dtype.kind not in "iuf":
-            raise ValueError(f"E_hats must be a real array, got dtype {E_hats.dtype}")
-        E_hats = _writable(E_hats)
-        if not np.all(np.isfinite(E_hats)):
-            bad = np.flatnonzero(~np.all(np.isfinite(E_hats.reshape(len(E_hats), -1)), axis=1))
-            raise ValueError(f"E_hats must be finite; trials {bad.tolist()} are not")
-        B = E_hats.shape[0]
+        E_hats = self._E_batch("E_hats", E_hats)
+        seeds = self._seeds(noise_seeds, E_hats.shape[0])
+        return self._run_batch(self._E("E_true", E_true), E_hats, noise_std, measurement_rate, seeds)
+
+    def _seeds(self, noise_seeds, B: int) -> np.ndarray:
         seeds = np.zeros(B, dtype=np.int64)
         if noise_seeds is not None:
             try:
@@ -403,18 +471,29 @@ class TrialSimulator:
             if given.size != B:
                 raise ValueError(f"noise_seeds must have one seed per trial ({B}), got {given.size}")
             seeds[:] = [_seed(s, "noise_seeds") for s in given]
+        return seeds
+
+    def _run_batch(self, E_true, E_hats, noise_std, measurement_rate, seeds, adaptation=None, y0s=None):
+        """B trials in parallel, arguments already checked; adapting with ``adaptation`` and the
+        initial states ``y0s`` (B, N)."""
+        B, n = E_hats.shape[0], self.system.n_states
         opts, iopts = self._options(noise_std, measurement_rate)
+        if y0s is None:
+            y0s = np.ascontiguousarray(np.broadcast_to(self._y0, (B, n + 1)))
+        N = y0s.shape[1]
         out = layout.Output(J=np.empty(B), J_measured=np.empty(B), status=np.empty(B, dtype=np.int64),
                             steps=np.empty(B, dtype=np.int64), saturated=np.empty(B), max_abs_z=np.zeros((B, n)),
-                            final=np.empty((B, n + 1)))
-        y0s = np.ascontiguousarray(np.broadcast_to(self._y0(), (B, n + 1)))
-        entry.trial_batch(self._terms, y0s, opts, iopts, self._sopts, self._u_max, seeds, model, E_hats,
-                          self._no_identifier, self._plant(), self._tableau, out)
-        return BatchResult(J=np.maximum(out.J, 0.0), status=_STATUS_ARRAY[out.status], n_steps=out.steps,
-                           max_abs_error=out.max_abs_z, final_error=out.final[:, :n],
-                           J_measured=out.J_measured if opts[layout.NOISE_STD] > 0 else None,
-                           saturated_fraction=out.saturated if self._limited else None)
+                            final=np.empty((B, N)))
+        ident, plant = (self._no_identifier, self._plant()) if adaptation is None else (adaptation.ident,
+                                                                                          adaptation.plant)
+        sopts, u_max = (self._sopts, self._u_max) if adaptation is None else (self._continuous, self._no_limit)
+        entry.trial_batch(self._terms, y0s, opts, iopts, sopts, u_max, seeds, self._model(E_true), E_hats, ident,
+                          plant, self._tableau, out)
+        extra = {} if adaptation is None else self._identifier_final(out.final, adaptation, y0s)
+        return self._result(out.J, _STATUS_ARRAY[out.status], out.steps, out.max_abs_z, out.final[:, :n],
+                            out.J_measured, out.saturated if adaptation is None else None, opts, **extra)
 
+    # -- inspection --------------------------------------------------------------------------------
     def _point(self, t, z, E_true, E_hat):
         n = self.system.n_states
         x = np.zeros(n + 1)
@@ -442,8 +521,10 @@ class TrialSimulator:
         return entry.field_jacobian(self._terms, t, x, self._continuous, self._no_limit, model, E_hat,
                                     self._no_identifier, self._plant())
 
-    def _trajectory(self, t: np.ndarray, x: np.ndarray, f: np.ndarray, u: np.ndarray) -> Trajectory:
+    def _trajectory(self, rec, nrec: int) -> Trajectory:
+        """The time series of the first ``nrec`` records (their z and J columns)."""
         n = self.system.n_states
+        t, x, f, u = rec.t[:nrec], rec.x[:nrec], rec.f[:nrec], rec.u[:nrec]
         xi_ref = np.empty((t.size, n))
         for i, (off, r) in enumerate(zip(self.design.offsets, self.system.relative_degrees)):
             for d in range(r):
@@ -451,27 +532,20 @@ class TrialSimulator:
         return Trajectory(t=t.copy(), xi=xi_ref + x[:, :n], xi_ref=xi_ref, u=u.copy(), cost=x[:, n].copy(),
                           z_dot=f[:, :n].copy())
 
-    # -- the adapting trial (issue 10): extra states, appended; the trial above is unchanged -------
-    def run_adaptive(self, E_true: np.ndarray, basis: np.ndarray, low: np.ndarray, high: np.ndarray,
-                     theta0: np.ndarray, identifier=None, gamma0: np.ndarray | None = None, model_error=None,
-                     record: bool = False, noise_std: float = 0.0, measurement_rate: float = 1000.0,
-                     noise_seed: int = 0):
-        """One trial with the X-swapping identifier adapting ``E_hat(t) = sum_k theta_hat_k(t) B_k``
-        and/or a plant with model error (see ``iac_gym.adaptation``).
+    # -- adapting trials: the identifier's states after J ------------------------------------------
+    def adaptation(self, basis: np.ndarray, low: np.ndarray, high: np.ndarray, identifier=None,
+                   model_error=None) -> Adaptation:
+        """The fixed part of adapting trials: the X-swapping identifier adapting
+        ``E_hat(t) = sum_k theta_hat_k(t) B_k`` and/or a plant with model error (see
+        ``iac_gym.adaptation``).
 
         Args:
-            E_true: (m, p) the plant's E. basis: (d, m, p) the B_k. low, high: (d,) the box.
-            theta0: (d,) theta_hat(0) (put on the box). identifier: an ``XSwapping`` or None (no
-                identifier: theta_hat held, for a plant with model error).
-            gamma0: (d, d) symmetric positive definite Gamma(0) for least squares; default
-                ``identifier.gain * I``.
+            basis: (d, m, p) the B_k. low, high: (d,) the box of theta_hat, low < high.
+            identifier: an ``XSwapping`` or None (no identifier: theta_hat held, for a plant with
+                model error).
             model_error: a ``ModelError`` or None.
-            record, noise_std, measurement_rate, noise_seed: as for ``run``.
-
-        Returns:
-            An ``AdaptiveTrialResult``.
         """
-        from .adaptation import AdaptiveTrialResult, ModelError, XSwapping
+        from .adaptation import ModelError, XSwapping
 
         m, n, p = self.system.n_outputs, self.system.n_states, self.system.n_regressors
         basis = np.ascontiguousarray(basis, dtype=np.float64)
@@ -481,66 +555,114 @@ class TrialSimulator:
         low, high = check_array("low", low, (d,)), check_array("high", high, (d,))
         if not np.all(low < high):
             raise ValueError("low must be below high in every entry")
-        theta0 = np.clip(check_array("theta0", theta0, (d,)), low, high)
         if identifier is not None and not isinstance(identifier, XSwapping):
             raise ValueError(f"identifier must be an XSwapping or None, got {identifier!r}")
         if model_error is not None and not isinstance(model_error, ModelError):
             raise ValueError(f"model_error must be a ModelError or None, got {model_error!r}")
-        law = 0 if identifier is None else identifier.law_code
+        law = layout.LAW_OFF if identifier is None else identifier.law_code
         gain = np.eye(d) * (1.0 if identifier is None else identifier.gain)
-        if gamma0 is None:
-            gamma0 = gain
-        gamma0 = check_array("gamma0", gamma0, (d, d))
-        if not (np.allclose(gamma0, gamma0.T) and np.all(np.linalg.eigvalsh(0.5 * (gamma0 + gamma0.T)) > 0)):
-            raise ValueError("gamma0 must be symmetric positive definite")
-        ident = layout.Identifier(basis=_writable(basis), low=_writable(low), high=_writable(high), gain=_writable(gain),
-                                  law=int(law),
+        ident = layout.Identifier(basis=_writable(basis), low=_writable(low), high=_writable(high),
+                                  gain=_writable(gain), law=int(law),
                                   filter_pole=1.0 if identifier is None else float(identifier.filter_pole),
                                   normalisation=0.0 if identifier is None else float(identifier.normalisation))
         error = ModelError() if model_error is None else model_error
         viscous, coulomb = error.friction(m)
-        plant_params = error.plant_params(self.system)
-        plant = self._plant(plant_params, viscous, coulomb, error.coulomb_speed)
-        i_theta, i_omega0, i_omega, i_gamma, N = (int(v) for v in layout.adaptive_layout(n, m, d, law))
+        plant = self._plant(error.plant_params(self.system), viscous, coulomb, error.coulomb_speed)
+        slots = tuple(int(v) for v in layout.adaptive_layout(n, m, d, law))
+        return Adaptation(basis=basis, low=low, high=high, law=int(law), gain=gain, ident=ident, plant=plant,
+                          slots=slots)
+
+    def _adaptive_y0(self, adaptation: Adaptation, theta0, gamma0) -> np.ndarray:
+        """The initial state of an adapting trial: z(0), J = 0, theta_hat(0) = ``theta0`` put on the
+        box, the filters' Omega_0(0) = x(0) and Omega(0) = 0, least squares' Gamma(0) = ``gamma0``
+        (symmetric positive definite; None: the identifier's gain)."""
+        d, (i_theta, i_omega0, _, i_gamma, N) = adaptation.d, adaptation.slots
+        theta0 = np.clip(check_array("theta0", theta0, (d,)), adaptation.low, adaptation.high)
+        gamma0 = adaptation.gain if gamma0 is None else check_array("gamma0", gamma0, (d, d))
+        if gamma0 is not adaptation.gain and not (np.allclose(gamma0, gamma0.T) and
+                                                  np.all(np.linalg.eigvalsh(0.5 * (gamma0 + gamma0.T)) > 0)):
+            raise ValueError("gamma0 must be symmetric positive definite")
         y0 = np.zeros(N)
-        y0[:n] = self.xi0
+        y0[:self.system.n_states] = self.xi0
         y0[i_theta:i_theta + d] = theta0
-        if law >= 1:
+        if adaptation.law >= layout.LAW_FILTERS:
             for i, (off, r) in enumerate(zip(self.design.offsets, self.system.relative_degrees)):
                 y0[i_omega0 + i] = self._dref[i, r - 1, 0] + self.xi0[off + r - 1]  # y_d^(r-1)(0) + z(0)
-        if law == 3:
+        if adaptation.law == layout.LAW_LEAST_SQUARES:
             y0[i_gamma:] = gamma0.reshape(-1)
-        model = self._model(self._E("E_true", E_true))
+        return y0
+
+    def _identifier_final(self, final: np.ndarray, adaptation: Adaptation, y0: np.ndarray) -> dict:
+        """``theta_final`` and ``gamma_final`` from the final states (N,) or (B, N) and the initial
+        ones ``y0`` (the initial values where a trial ended with non-finite states)."""
+        d, (i_theta, _, _, i_gamma, _) = adaptation.d, adaptation.slots
+        theta = np.clip(final[..., i_theta:i_theta + d], adaptation.low, adaptation.high)
+        theta0 = y0[..., i_theta:i_theta + d]
+        if adaptation.law == layout.LAW_LEAST_SQUARES:
+            gamma, gamma0 = final[..., i_gamma:].reshape(*final.shape[:-1], d, d), y0[..., i_gamma:].reshape(
+                *y0.shape[:-1], d, d)
+        else:
+            gamma = gamma0 = np.broadcast_to(adaptation.gain, (*final.shape[:-1], d, d))
+        ok = np.all(np.isfinite(theta), axis=-1) & np.all(np.isfinite(gamma), axis=(-2, -1))
+        return dict(theta_final=np.where(ok[..., None], theta, theta0),
+                    gamma_final=np.where(ok[..., None, None], gamma, gamma0))
+
+    def run_adaptive(self, E_true: np.ndarray, adaptation: Adaptation, theta0: np.ndarray,
+                     gamma0: np.ndarray | None = None, record: bool = False, noise_std: float = 0.0,
+                     measurement_rate: float = 1000.0, noise_seed: int = 0) -> TrialResult:
+        """One adapting trial (see ``adaptation``) from ``theta_hat(0) = theta0`` (d,) (put on the
+        box) and, for least squares, ``Gamma(0) = gamma0`` (d, d) symmetric positive definite
+        (default the identifier's gain times I).
+
+        Returns a ``TrialResult`` with ``theta_final``, ``gamma_final`` and ``estimates``; a
+        recorded ``trajectory`` also carries the filtered signals. ``record``, ``noise_std``,
+        ``measurement_rate``, ``noise_seed``: as for ``run``.
+        """
+        if not isinstance(adaptation, Adaptation):
+            raise ValueError(f"adaptation must be an Adaptation (TrialSimulator.adaptation), got {adaptation!r}")
+        return self._run_adaptive(self._E("E_true", E_true), adaptation, self._adaptive_y0(adaptation, theta0, gamma0),
+                                  bool(record), noise_std, measurement_rate, _seed(noise_seed))
+
+    def _run_adaptive(self, E_true, adaptation: Adaptation, y0, record, noise_std, measurement_rate, noise_seed):
+        m, n, p = self.system.n_outputs, self.system.n_states, self.system.n_regressors
         opts, iopts = self._options(noise_std, measurement_rate)
-        iopts[layout.RECORD], iopts[layout.NOISE_SEED] = 1, _seed(noise_seed)
-        Records = layout.Records
-        cap = self._record_capacity
-        while True:
-            rec = Records(t=np.empty(cap), x=np.empty((cap, N)), f=np.empty((cap, N)), u=np.empty((cap, m)))
-            max_abs_z = np.zeros(n)
-            J, status, steps, y, nrec, J_meas, _ = entry.trial(
-                self._terms, y0, opts, iopts, self._continuous, self._no_limit, model, np.zeros((m, p)), ident, plant,
-                self._tableau, rec, max_abs_z)
-            if status != TrialStatus.RECORD_FULL:
-                break
-            cap *= 4
-        x = rec.x[:nrec]
-        trajectory = self._trajectory(rec.t[:nrec], x[:, :n + 1], rec.f[:nrec, :n + 1], rec.u[:nrec]) if record else None
-        result = TrialResult(J=max(float(J), 0.0), status=STATUS_NAMES[status], n_steps=int(steps),
-                             max_abs_error=max_abs_z, final_error=y[:n].copy(), trajectory=trajectory,
-                             J_measured=float(J_meas) if opts[layout.NOISE_STD] > 0 else None)
-        lhs = regressor = None
-        if law >= 1 and record:
-            x_top = np.stack([self.reference.evaluate(rec.t[:nrec], r - 1)[:, i] + x[:, off + r - 1]
-                              for i, (off, r) in enumerate(zip(self.design.offsets, self.system.relative_degrees))],
-                             axis=1)
-            lhs = x_top - x[:, i_omega0:i_omega0 + m]
-            regressor = x[:, i_omega:i_omega + m * d].reshape(-1, m, d)
-        gamma_final = y[i_gamma:].reshape(d, d).copy() if law == 3 else gain
-        theta_final = np.clip(y[i_theta:i_theta + d], low, high)
-        if not (np.all(np.isfinite(theta_final)) and np.all(np.isfinite(gamma_final))):  # a failed trial
-            theta_final, gamma_final = theta0.copy(), gamma0.copy()
-        return AdaptiveTrialResult(trial=result, theta_final=theta_final,
-                                   gamma_final=gamma_final, t=rec.t[:nrec].copy(),
-                                   theta_hat=x[:, i_theta:i_theta + d].copy(), filtered_lhs=lhs,
-                                   filtered_regressor=regressor)
+        iopts[layout.NOISE_SEED] = noise_seed
+        out, rec, max_abs_z = self._integrate(y0, opts, iopts, self._continuous, self._no_limit, self._model(E_true),
+                                              np.zeros((m, p)), adaptation.ident, adaptation.plant, True)
+        J, status, steps, y, nrec, J_meas, _ = out
+        d, (i_theta, i_omega0, i_omega, _, _) = adaptation.d, adaptation.slots
+        x, t = rec.x[:nrec], rec.t[:nrec]
+        trajectory = None
+        if record:
+            trajectory = self._trajectory(rec, nrec)
+            if adaptation.law >= layout.LAW_FILTERS:
+                x_top = np.stack([self.reference.evaluate(t, r - 1)[:, i] + x[:, off + r - 1]
+                                  for i, (off, r) in enumerate(zip(self.design.offsets, self.system.relative_degrees))],
+                                 axis=1)
+                trajectory.filtered_lhs = x_top - x[:, i_omega0:i_omega0 + m]
+                trajectory.filtered_regressor = x[:, i_omega:i_omega + m * d].reshape(-1, m, d)
+        return self._result(J, STATUS_NAMES[status], steps, max_abs_z, y[:n].copy(), J_meas, None, opts,
+                            trajectory=trajectory, estimates={"t": t.copy(), "theta_hat": x[:, i_theta:i_theta + d].copy()},
+                            **self._identifier_final(y, adaptation, y0))
+
+    def run_adaptive_batch(self, E_true: np.ndarray, adaptation: Adaptation, theta0s: np.ndarray,
+                           gamma0s: np.ndarray | None = None, noise_std: float = 0.0,
+                           measurement_rate: float = 1000.0, noise_seeds=None) -> TrialResult:
+        """``run_adaptive`` for B trials in one compiled pass over all cores: ``theta0s`` (B, d),
+        ``gamma0s`` (B, d, d) or None, ``noise_seeds`` (B,). Each trial is exactly the one
+        ``run_adaptive`` computes; no time series (``estimates`` and ``trajectory`` are None)."""
+        if not isinstance(adaptation, Adaptation):
+            raise ValueError(f"adaptation must be an Adaptation (TrialSimulator.adaptation), got {adaptation!r}")
+        theta0s = real_array("theta0s", theta0s)
+        if theta0s.ndim != 2 or theta0s.shape[1] != adaptation.d:
+            raise ValueError(f"theta0s must have shape (B, {adaptation.d}), got {theta0s.shape}")
+        B = theta0s.shape[0]
+        if gamma0s is not None:
+            gamma0s = real_array("gamma0s", gamma0s)
+            if gamma0s.shape != (B, adaptation.d, adaptation.d):
+                raise ValueError(f"gamma0s must have shape ({B}, {adaptation.d}, {adaptation.d}), got {gamma0s.shape}")
+        y0s = np.stack([self._adaptive_y0(adaptation, theta0s[k], None if gamma0s is None else gamma0s[k])
+                        for k in range(B)])
+        m, p = self.system.n_outputs, self.system.n_regressors
+        return self._run_batch(self._E("E_true", E_true), np.zeros((B, m, p)), noise_std, measurement_rate,
+                               self._seeds(noise_seeds, B), adaptation, y0s)

@@ -47,7 +47,7 @@ def test_vector_field_matches_paper_formula():
             d_hat = rng.uniform(-1, 1, 2)
             t = rng.uniform(0, ref["tf"])
             z = rng.normal(0, 0.2, 4)
-            dz, tau, _ = env.simulator.error_derivative(t, z, E_true, delta_matrix(d_hat))
+            dz, tau, _ = env.core.simulator.error_derivative(t, z, E_true, delta_matrix(d_hat))
             f = closed_loop(d_hat, **ref)
             qr, qrd, _ = quintic(t, ref["qf"], ref["tf"])
             q = np.array([qr + z[0], qr + z[2]])
@@ -76,11 +76,11 @@ def iss_margin(env, action, E_true):
     tr = info["trajectory"]
     E_hat = delta_matrix(info["delta_hat"])
     e_delta_sq = float(np.sum((E_true - E_hat) ** 2))
-    P = env.design.P
+    P = env.core.design.P
     margins = []
     for t, q, qd, qr, qdr in zip(tr["t"], tr["q"], tr["q_dot"], tr["q_ref"], tr["q_dot_ref"]):
         z = np.array([q[0] - qr[0], qd[0] - qdr[0], q[1] - qr[1], qd[1] - qdr[1]])
-        dz, _, _ = env.simulator.error_derivative(t, z, E_true, E_hat)
+        dz, _, _ = env.core.simulator.error_derivative(t, z, E_true, E_hat)
         V_dot = 2.0 * z @ P @ dz
         margins.append(-z @ z + 0.5 * e_delta_sq - V_dot)
     return np.array(margins), e_delta_sq

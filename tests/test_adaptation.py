@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 import agents
 import iac_gym  # noqa: F401
-from iac_gym.adaptation import ModelError, XSwapping, payload_arm
+from iac_gym.adaptation import ModelError, XSwapping
 from iac_gym.control import ISSDesign
 from iac_gym.envs import entry_basis
 from iac_gym.reference import PolynomialReference
@@ -45,13 +45,13 @@ def radau_adaptive(env, theta0, xswap, model_error=None, rtol=1e-11, atol=1e-12)
     me = ModelError() if model_error is None else model_error
     plant_params = dict(PAPER)
     if me.payload:
-        heavy = payload_arm(arm, me.payload)
+        heavy = arm.with_payload(me.payload)
         plant_params.update(m2=heavy.m2, lc2=heavy.lc2, I2=heavy.I2)
     viscous, coulomb = me.friction(2)
     d = spec.n_parameters
     law = "gradient" if xswap is None else xswap.law
     f = xswapping_closed_loop(arm_model(PAPER), arm_model(plant_params), (2, 2), [list(k) for k in spec.gains],
-                              spec.reference.coeffs, spec.cost_weight, env.unwrapped.true_E, spec.basis, spec.low,
+                              spec.reference.coeffs, spec.cost_weight, env.unwrapped.iss_spec.E(env.unwrapped.true_parameters), spec.basis, spec.low,
                               spec.high, law, xswap.gain if xswap else 0.0, xswap.filter_pole if xswap else 1.0,
                               xswap.normalisation if xswap else 0.0, viscous, coulomb, me.coulomb_speed)
     x0 = np.zeros(4 + 1 + d + 2 + 2 * d + (d * d if law == "least_squares" else 0))
@@ -94,12 +94,14 @@ def test_model_error_without_identifier_matches_radau():
 
 def test_no_identifier_no_model_error_is_the_plain_trial():
     env = gym.make("TwoLinkISS-v0").unwrapped
-    spec, sim = env.iss_spec, env.simulator
+    spec, sim = env.iss_spec, env.core.simulator
     for theta in ([0.0, 0.0], [1.0, -1.0], [0.25, 0.65]):
-        plain = sim.run(env.true_E, spec.E(np.array(theta)))
-        adaptive = sim.run_adaptive(env.true_E, spec.basis, spec.low, spec.high, np.array(theta))
-        assert abs(adaptive.trial.J - plain.J) <= 1e-6 * plain.J
-        np.testing.assert_array_equal(adaptive.theta_hat, np.broadcast_to(theta, adaptive.theta_hat.shape))
+        plain = sim.run(env.iss_spec.E(env.true_parameters), spec.E(np.array(theta)))
+        held = sim.adaptation(spec.basis, spec.low, spec.high)
+        adaptive = sim.run_adaptive(env.iss_spec.E(env.true_parameters), held, np.array(theta))
+        assert abs(adaptive.J - plain.J) <= 1e-6 * plain.J
+        estimates = adaptive.estimates["theta_hat"]
+        np.testing.assert_array_equal(estimates, np.broadcast_to(theta, estimates.shape))
 
 
 def excitation_simulator(**system):
@@ -112,11 +114,11 @@ def run_identifier(sim, truth, law, trials):
     low, high = -5 * np.ones(2), 5 * np.ones(2)
     theta, gamma = np.zeros(2), None
     E_true = np.tensordot(truth, basis, axes=1)
+    # least squares' gain decays like 1/t (its error too): start it high
+    identifier = sim.adaptation(basis, low, high, XSwapping(law=law, gain=1000.0 if law == "least_squares" else 10.0))
     for _ in range(trials):
-        # least squares' gain decays like 1/t (its error too): start it high
-        gain = 1000.0 if law == "least_squares" else 10.0
-        out = sim.run_adaptive(E_true, basis, low, high, theta, XSwapping(law=law, gain=gain), gamma0=gamma)
-        assert out.trial.status == "ok"
+        out = sim.run_adaptive(E_true, identifier, theta, gamma0=gamma)
+        assert out.status == "ok"
         theta = out.theta_final
         gamma = out.gamma_final if law == "least_squares" else None
     return theta
@@ -143,9 +145,10 @@ def test_projection_keeps_the_estimate_in_the_box():
     assert np.all(est >= -1.0) and np.all(est <= 1.0)
     assert est[:, 0].max() == 1.0  # it reached the face and stayed on it
     inner = env.unwrapped  # the same trial in a box 5 times wider: the estimate would leave [-1, 1]
-    wide = inner.simulator.run_adaptive(inner.true_E, inner.iss_spec.basis, -5 * np.ones(2), 5 * np.ones(2),
-                                        np.zeros(2), XSwapping(law="gradient", gain=100.0))
-    assert wide.theta_hat[:, 0].max() > 1.05  # without the bound the estimate would leave the box
+    sim = inner.core.simulator
+    wide_box = sim.adaptation(inner.iss_spec.basis, -5 * np.ones(2), 5 * np.ones(2), XSwapping(law="gradient", gain=100.0))
+    wide = sim.run_adaptive(inner.iss_spec.E(inner.true_parameters), wide_box, np.zeros(2))
+    assert wide.estimates["theta_hat"][:, 0].max() > 1.05  # without the bound the estimate would leave the box
 
 
 @pytest.mark.parametrize("env_id", ["TwoLinkISS-v0", "TwoLinkISSFull-v0"])
@@ -204,9 +207,34 @@ def test_online_identifier_learns_trial_to_trial():
     np.testing.assert_array_equal(history.actions[1:], history.estimates[:-1].astype(np.float32))
 
 
-def test_vector_env_refuses_adaptation():
-    with pytest.raises(ValueError, match="single environment"):
-        gym.make_vec("TwoLinkISS-v0", num_envs=2, adaptation=XSwapping())
+@pytest.mark.parametrize("kwargs", [dict(adaptation=XSwapping(law="least_squares")),
+                                    dict(adaptation=XSwapping(law="gradient", gain=30.0), noise_std=0.01),
+                                    dict(model_error=ModelError(viscous=0.5, payload=0.3), noise_std=0.01)],
+                         ids=["least-squares", "gradient-noisy", "model-error-noisy"])
+def test_vector_env_adapts_exactly_as_single_envs_step_for_step(kwargs):
+    """Each env of the batched adapting trial is the single env's trial, bitwise: its own noise,
+    and its own least-squares gain carried from step to step and restarted by a seeded reset."""
+    n = 3
+    vec = gym.make_vec("TwoLinkISS-v0", num_envs=n, **kwargs)
+    singles = [gym.make("TwoLinkISS-v0", **kwargs).unwrapped for _ in range(n)]
+    rng = np.random.default_rng(5)
+    for seed in (4, 9):
+        vec.reset(seed=seed)
+        for i, env in enumerate(singles):
+            env.reset(seed=seed + i)
+        for _ in range(3):
+            actions = rng.uniform(-1, 1, (n, 2)).astype(np.float32)
+            _, rewards, *_, infos = vec.step(actions)
+            final = infos["final_info"]
+            assert final["theta_final"].shape == (n, 2)
+            for i, env in enumerate(singles):
+                _, reward, *_, info = env.step(actions[i])
+                env.reset()  # the vector env's same-step autoreset
+                assert rewards[i] == reward
+                info.pop("estimates")  # a time series: the vector env records none
+                assert sorted(info) == sorted(k for k in final if not k.startswith("_") and final["_" + k][i])
+                for key, value in info.items():
+                    np.testing.assert_array_equal(final[key][i], value, err_msg=key)
 
 
 anything = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6), st.floats(allow_nan=True),

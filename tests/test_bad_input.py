@@ -84,7 +84,7 @@ def test_step_budget_exhausted_is_reported_as_diverged():
     env = TwoLinkISSEnv(max_steps=5)
     info = env.simulate(np.zeros(2))
     assert info["diverged"] is True and info["status"] == "max_steps"
-    assert info["J"] == env.divergence_penalty
+    assert info["J"] == env.iss_spec.divergence_penalty
 
 
 def test_blow_up_is_caught_not_nan():

@@ -17,7 +17,7 @@ import test_second_system as t2
 env = TwoLinkISSEnv(record_trajectory=True)
 for a in [(0.0, 0.0), (1.0, -1.0), (0.3, 0.6)]:
     assert env.step(np.array(a))[4]["status"] == "ok"
-env.simulator.error_derivative(0.3, np.full(4, 0.01), np.eye(2), np.zeros((2, 2)))
+env.core.simulator.error_derivative(0.3, np.full(4, 0.01), np.eye(2), np.zeros((2, 2)))
 sim = t2.make_sim()
 assert sim.run(t2.E_TRUE, np.zeros((2, 2)), record=True).status == "ok"
 print("ok")

@@ -37,7 +37,7 @@ with warnings.catch_warnings(record=True) as caught:
     if "trial" in sys.argv:
         out["J"] = env.simulate(np.zeros(2))["J"]
     if "field" in sys.argv:
-        z_dot = env.simulator.error_derivative(0.3, np.full(4, 0.1), np.eye(2), np.zeros((2, 2)))[0]
+        z_dot = env.core.simulator.error_derivative(0.3, np.full(4, 0.1), np.eye(2), np.zeros((2, 2)))[0]
         out["field"] = z_dot.tolist()
     if "second" in sys.argv:  # another system through the same kernel
         import test_second_system as t2

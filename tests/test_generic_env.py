@@ -30,7 +30,7 @@ def test_the_env_runs_the_simulators_trial_with_E_of_theta():
     np.testing.assert_array_equal(info["theta_hat"], theta)
     np.testing.assert_array_equal(info["max_abs_z"], ref.max_abs_error)
     np.testing.assert_array_equal(info["max_abs_e"], ref.max_abs_error[[0, 1]])  # outputs y1 (z0) and y2 (z1)
-    np.testing.assert_array_equal(env.true_E, E_TRUE)
+    np.testing.assert_array_equal(env.iss_spec.E(env.true_parameters), E_TRUE)
     assert env.simulate(E_TRUE.ravel())["J"] < 1e-20
 
 

@@ -139,7 +139,7 @@ def two_link():
     from iac_gym.envs import TwoLinkISSEnv
 
     env = TwoLinkISSEnv()
-    return env.simulator, env.true_E
+    return env.core.simulator, env.iss_spec.E(env.true_parameters)
 
 
 @pytest.mark.parametrize("make", [two_link, second_system])

@@ -72,7 +72,7 @@ def test_each_hold_interval_agrees_with_radau_of_the_held_torque_ode(rate, noise
         i0 = np.flatnonzero(np.abs(t - k * dt) < 1e-12)[-1]  # the record after the sample: the new torque
         i1 = np.flatnonzero(np.abs(t - (k + 1) * dt) < 1e-12)[0]  # the interval's end, before the next sample
         assert np.all(tr["tau"][i0:i1] == tr["tau"][i0])  # held
-        ref = held_torque_reference(xi[i0], tr["tau"][i0], t[i0], t[i1], env.true_E)
+        ref = held_torque_reference(xi[i0], tr["tau"][i0], t[i0], t[i1], env.iss_spec.E(env.true_parameters))
         np.testing.assert_allclose(xi[i1], ref, rtol=1e-8, atol=1e-10)
 
 

@@ -18,7 +18,7 @@ def env():
 def test_spaces_and_truth(env):
     assert env.action_space == gym.spaces.Box(-1, 1, (4,), np.float32)
     np.testing.assert_array_equal(env.true_parameters, TRUTH)
-    np.testing.assert_array_equal(env.true_E, np.reshape(TRUTH, (2, 2)))
+    np.testing.assert_array_equal(env.iss_spec.E(env.true_parameters), np.reshape(TRUTH, (2, 2)))
 
 
 @pytest.mark.parametrize("action", [(0.0, 0.0, 0.0, 0.0), (1.0, -1.0, 1.0, -1.0), (0.3, 0.6, 0.0, 0.0),
@@ -50,7 +50,7 @@ def test_vector_field_matches_the_numpy_closed_loop(env):
     for _ in range(20):
         d_hat = rng.uniform(-1, 1, 4)
         t, z = rng.uniform(0, 2.0), rng.normal(0, 0.2, 4)
-        dz, _, _ = env.simulator.error_derivative(t, z, env.true_E, d_hat.reshape(2, 2))
+        dz, _, _ = env.core.simulator.error_derivative(t, z, env.iss_spec.E(env.true_parameters), d_hat.reshape(2, 2))
         qr, qrd, _ = quintic(t, 1.5, 2.0)
         q, qd = np.array([qr + z[0], qr + z[2]]), np.array([qrd + z[1], qrd + z[3]])
         expected = error_derivative(closed_loop(d_hat, true_delta=TRUTH), t, q, qd)
@@ -63,7 +63,7 @@ def test_iss_inequality_along_a_trajectory(env, action):
     recorded trajectory with the independent numpy vector field."""
     tr = env.simulate(np.array(action), record=True)["trajectory"]
     E_hat = np.reshape(action, (2, 2))
-    e_sq = float(np.sum((env.true_E - E_hat) ** 2))
+    e_sq = float(np.sum((env.iss_spec.E(env.true_parameters) - E_hat) ** 2))
     f = closed_loop(action, true_delta=TRUTH)
     worst = -np.inf
     for t, q, qd, qr, qdr in zip(tr["t"], tr["q"], tr["q_dot"], tr["q_ref"], tr["q_dot_ref"]):

@@ -72,13 +72,13 @@ def test_vector_env_api():
 
 def test_batched_simulator_equals_single_trials():
     env = gym.make("TwoLinkISS-v0").unwrapped
-    sim = env.simulator
+    sim = env.core.simulator
     E_hats = np.zeros((5, 2, 2))
     E_hats[:, 0, :] = np.random.default_rng(1).uniform(-1, 1, (5, 2))
     for noise in (0.0, 0.02):
-        batch = sim.run_batch(env.true_E, E_hats, noise_std=noise, noise_seeds=np.arange(5) + 7)
+        batch = sim.run_batch(env.iss_spec.E(env.true_parameters), E_hats, noise_std=noise, noise_seeds=np.arange(5) + 7)
         for k in range(5):
-            one = sim.run(env.true_E, E_hats[k], noise_std=noise, noise_seed=k + 7)
+            one = sim.run(env.iss_spec.E(env.true_parameters), E_hats[k], noise_std=noise, noise_seed=k + 7)
             assert batch.J[k] == one.J and batch.n_steps[k] == one.n_steps
             np.testing.assert_array_equal(batch.max_abs_error[k], one.max_abs_error)
             if noise:
@@ -86,7 +86,7 @@ def test_batched_simulator_equals_single_trials():
     with pytest.raises(ValueError, match=r"E_hats must be finite; trials \[2\]"):
         bad = E_hats.copy()
         bad[2, 0, 0] = np.inf
-        sim.run_batch(env.true_E, bad)
+        sim.run_batch(env.iss_spec.E(env.true_parameters), bad)
 
 
 def test_sb3_vec_env_matches_the_single_env():

@@ -161,7 +161,7 @@ def test_every_id_info_has_the_generic_keys_and_values(env_id, case):
 def test_every_vector_env_info_has_the_generic_keys(env_id):
     N = 3
     vec = gym.make_vec(env_id, num_envs=N, noise_std=0.01)
-    spec = vec.env.iss_spec
+    spec = vec.iss_spec
     vec.reset(seed=2)
     actions = np.random.default_rng(0).uniform(-1, 1, (N, spec.n_parameters)).astype(np.float32)
     final = vec.step(actions)[4]["final_info"]

@@ -1104,26 +1104,38 @@ SYSTEM_SIGNATURE = numba.types.void(numba.float64[::1], numba.float64, numba.flo
 TERMS = numba.types.FunctionType(SYSTEM_SIGNATURE)
 
 
+def _layout_key(args) -> tuple:
+    """What decides the compiled signature of ``args`` at the top level, cheaply: each array's
+    dtype, dimensions, contiguity and writability, each other argument's type. The record
+    arguments (``Model``, ``Plant``, ...) are built by ``iac_gym.simulate`` from writable C
+    float64 (int64 where marked) arrays of fixed dimensions, so their type is their class."""
+    return tuple((a.dtype.num, a.ndim, a.flags.c_contiguous, a.flags.writeable) if isinstance(a, np.ndarray)
+                 else type(a) for a in args)
+
+
 class EntryPoint:
     """A kernel function called from Python with a system's ``affine_terms`` first.
 
     It is compiled for ``terms`` of type ``TERMS`` (a first-class function), not for a particular
     system's function: every system shares its machine code and its cache entry, and a new
     system compiles only its own ``affine_terms``. Compiled on the first call with each layout
-    of the other arguments.
+    of the other arguments; later calls with that layout go straight to the compiled code's
+    native entry (numba's own dispatch would type every record argument again, which costs a
+    good fraction of a short trial).
     """
 
     def __init__(self, dispatcher):
         self.dispatcher = dispatcher
+        self._native: dict = {}
 
     def __call__(self, terms, *args):
-        if self.dispatcher.signatures:  # compilation is disabled: numba converts terms to TERMS
-            try:
-                return self.dispatcher(terms, *args)
-            except TypeError:
-                if (TERMS, *(numba.typeof(a) for a in args)) in self.dispatcher.signatures:
-                    raise
-        self._compile((TERMS, *(numba.typeof(a) for a in args)))
+        native = self._native.get(_layout_key(args))
+        if native is not None:
+            return native(terms, *args)
+        signature = (TERMS, *(numba.typeof(a) for a in args))
+        if signature not in self.dispatcher.overloads:
+            self._compile(signature)
+        self._native[_layout_key(args)] = self.dispatcher.overloads[signature].entry_point
         return self.dispatcher(terms, *args)
 
     def _compile(self, signature) -> None:

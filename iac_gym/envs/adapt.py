@@ -20,7 +20,6 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from ..validate import check_array, check_integer, check_positive_finite
 from .iss_bandit import ISSBanditEnv
 from .spec import ISSBanditSpec
-from .two_link_iss import UNSET, TwoLinkISSEnv, two_link_spec
 
 
 def summary_size(m: int, d: int) -> int:
@@ -137,35 +136,6 @@ class ISSAdaptEnv(gym.Env):
         return np.clip(obs, -1.0, 1.0).astype(np.float32)
 
 
-class TwoLinkISSAdaptEnv(ISSAdaptEnv):
-    """``TwoLinkISSAdapt-v0``: K trials of the paper's arm with (D1, D2) drawn at every reset.
-
-    The arm, controller, action, reward and trial of ``TwoLinkISS-v0``; the episode, observation
-    and truth of ``ISSAdaptEnv``. Observation (9,): ``[log10(J) / 6, tanh(max|e1| / s),
-    tanh(max|e2| / s), tanh(e1(tf) / s), tanh(e2(tf) / s), D_hat1, D_hat2, diverged, k / K]``
-    (s = ``error_scale``, rad), each clipped to [-1, 1].
-
-    ## Arguments
-
-    - ``n_trials``: K, trials per episode (default 10).
-    - ``truth_low``, ``truth_high``: the box of (D1, D2)'s draw, default ``(-1, -1)``, ``(1, 1)``.
-    - ``error_scale``: rad, default 0.1 (see the observation).
-    - every argument of ``TwoLinkISS-v0`` that configures the trial (gains, weights, arm,
-      integrator, noise, ``control_rate``, ``noise_in_loop``, ``tau_max``); ``true_theta`` (alias
-      ``true_delta``) is the fallback truth only (each reset draws one).
-    """
-
-    def __init__(self, n_trials: int = 10, truth_low=None, truth_high=None, error_scale: float = 0.1,
-                 true_theta=UNSET, **kwargs):
-        for name in ("render_mode", "record_trajectory", "truth_schedule"):
-            if kwargs.get(name):
-                raise ValueError(f"{name} is not supported by the episodic env")
-            kwargs.pop(name, None)
-        spec = two_link_spec(TwoLinkISSEnv.UNKNOWN_ENTRIES, true_theta, **kwargs)
-        super().__init__(spec, n_trials=n_trials, truth_low=truth_low, truth_high=truth_high,
-                         error_scale=error_scale)
-
-
 class ISSAdaptVectorEnv(SyncVectorEnv):
     """``num_envs`` episodic envs stepped in turn, autoreset in the same step (SAME_STEP).
 
@@ -176,7 +146,8 @@ class ISSAdaptVectorEnv(SyncVectorEnv):
     episodes' last step.
     """
 
-    env_class: type = TwoLinkISSAdaptEnv
+    env_class: type
+    """The episodic env (a preset sets it)."""
 
     def __init__(self, num_envs: int, render_mode: str | None = None, **kwargs):
         if render_mode is not None:
@@ -184,9 +155,3 @@ class ISSAdaptVectorEnv(SyncVectorEnv):
         num_envs = check_integer("num_envs", num_envs, 1, 4096)
         super().__init__([partial(self.env_class, **kwargs) for _ in range(num_envs)],
                          autoreset_mode=AutoresetMode.SAME_STEP)
-
-
-class TwoLinkISSAdaptVectorEnv(ISSAdaptVectorEnv):
-    """The vector ``TwoLinkISSAdapt-v0``."""
-
-    env_class = TwoLinkISSAdaptEnv

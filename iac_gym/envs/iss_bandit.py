@@ -8,8 +8,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ..simulate import BatchResult, TrialResult, Trajectory
-from ..validate import check_array, real_array
+from ..simulate import TrialResult
+from ..validate import check_array
+from .core import TrialCore
 from .drift import truth_rng
 from .spec import ISSBanditSpec
 
@@ -32,8 +33,7 @@ class ISSBanditEnv(gym.Env):
     ## Action Space
 
     ``Box(spec.low, spec.high, (d,), float32)``: theta_hat. Actions outside the box are clipped
-    (``info["clipped"]``); anything but d finite real numbers raises ``ValueError``
-    (``check_action``).
+    (``info["clipped"]``); anything but d finite real numbers raises ``ValueError``.
 
     ## Observation Space
 
@@ -84,12 +84,12 @@ class ISSBanditEnv(gym.Env):
       reference, and its derivative or, for relative degree 1, the control).
     - ``record_trajectory``: put the time series in ``info``.
 
-    ## Public surface for vector envs and reporting
+    ## Reporting
 
-    ``check_action``/``check_actions`` (validation and clipping), ``batch_info`` (the info
-    arrays of a batch of trials), ``iss_spec`` and ``simulator``; ``true_parameters`` and
-    ``true_E`` are the plant's truth, for the simulator and for reporting (estimate errors),
-    never for a learner (``agents.run`` hands learners only the action space and rewards).
+    ``true_parameters`` is the plant's truth, for reporting (estimate errors) only, never for a
+    learner (``agents.run`` hands learners only the action space and rewards). ``core`` is the
+    ``TrialCore`` that runs the trials and builds the infos (shared with the vector env);
+    ``iss_spec`` the spec.
 
     ## Version History
 
@@ -97,53 +97,41 @@ class ISSBanditEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+    info_views: dict = {}
+    """A preset's extra info keys (see ``core.Views``)."""
+    trajectory_views: dict = {}
+    """A preset's extra ``info["trajectory"]`` keys."""
 
     def __init__(self, spec: ISSBanditSpec, render_mode: str | None = None, record_trajectory: bool = False):
-        if not isinstance(spec, ISSBanditSpec):
-            raise ValueError(f"spec must be an ISSBanditSpec, got {type(spec).__name__}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         if not isinstance(record_trajectory, (bool, np.bool_)):
             raise ValueError(f"record_trajectory must be True or False, got {record_trajectory!r}")
+        self.core = TrialCore(spec, self.info_views, self.trajectory_views)
         self.iss_spec = spec
         self._true_E = spec.E(spec.true_theta)  # the spec is frozen: once, not every trial
         self._truth = spec.true_theta.copy()
         self._base_truth = self._truth
         self._trial = 0
         self._truth_rng = None
-        self.design = spec.design()
-        self.simulator = spec.simulator(self.design)
         self.render_mode = render_mode
         self.record_trajectory = bool(record_trajectory)
-        d = spec.n_parameters
-        self.action_space = spaces.Box(spec.low.astype(np.float32), spec.high.astype(np.float32), (d,), np.float32)
+        self.action_space = self.core.action_space
         self.observation_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
         self._last: tuple[TrialResult, np.ndarray] | None = None
         self._gamma: np.ndarray | None = None  # the least-squares identifier's gain, carried step to step
 
-    # -- the spec's options, read where the old flat environment kept them ----------------------
-    @property
-    def divergence_penalty(self) -> float:
-        return self.iss_spec.divergence_penalty
-
-    @property
-    def noise_std(self) -> float:
-        return self.iss_spec.noise_std
-
-    @property
-    def measurement_rate(self) -> float:
-        return self.iss_spec.measurement_rate
+    @classmethod
+    def build_spec(cls, spec: ISSBanditSpec) -> ISSBanditSpec:
+        """The spec of this environment's arguments (a preset builds it from its own; the vector
+        env calls this with the same keyword arguments)."""
+        return spec
 
     @property
     def true_parameters(self) -> np.ndarray:
         """The plant's true theta (d,) (of the last trial, or the next when none ran since the truth
         was set), a copy. For the plant and for reporting only: not for learners."""
         return self._truth.copy()
-
-    @property
-    def true_E(self) -> np.ndarray:
-        """The plant's E (m, p), a copy, for the simulator and reporting only."""
-        return self._true_E.copy()
 
     # -- Gymnasium API ---------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -183,11 +171,11 @@ class ISSBanditEnv(gym.Env):
         self._trial += 1
 
     def step(self, action):
-        self.check_action(action)  # a refused action does not advance the schedule
+        theta, clipped = self.core.action(action)  # a refused action does not advance the schedule
         if self._truth_rng is None:
             self.reset_truth(None, None)
         self.next_truth()
-        info = self.simulate(action, record=self.record_trajectory or self.render_mode == "rgb_array")
+        info = self._trial_info(theta, clipped, self.record_trajectory or self.render_mode == "rgb_array")
         return np.zeros(1, dtype=np.float32), -info["J"], True, False, info
 
     def render(self):
@@ -200,7 +188,7 @@ class ISSBanditEnv(gym.Env):
         result, theta = self._last
         names = self.iss_spec.parameter_names
         est = ", ".join(f"{k} = {v:.4g}" for k, v in zip(names, theta))
-        J = self.divergence_penalty if result.status != "ok" else result.J
+        J = self.iss_spec.divergence_penalty if result.status != "ok" else result.J
         title = f"{est}   J = {J:.4g}" + ("   DIVERGED" if result.status != "ok" else "")
         return render_trial(result.trajectory, self.iss_spec, title)
 
@@ -211,120 +199,17 @@ class ISSBanditEnv(gym.Env):
         The same validation and clipping as ``step``; counts as no step. ``record=True`` adds the
         ``trajectory`` time series.
         """
-        theta, clipped = self.check_action(theta_hat)
-        noise_seed = int(self.np_random.integers(2**32)) if self.noise_std > 0 else 0
-        if self.iss_spec.adaptation is not None or self.iss_spec.model_error is not None:
-            return self._simulate_adaptive(theta, clipped, record, noise_seed)
-        result = self.simulator.run(self._true_E, self.iss_spec.E(theta), record=record, noise_std=self.noise_std,
-                                    measurement_rate=self.measurement_rate, noise_seed=noise_seed)
+        theta, clipped = self.core.action(theta_hat)
+        return self._trial_info(theta, clipped, bool(record))
+
+    def _trial_info(self, theta: np.ndarray, clipped: bool, record: bool) -> dict[str, Any]:
+        """One trial of the checked estimate at the current truth; its info. With an identifier,
+        the info has ``theta_final`` (d,) (the next trial's start for an online identifier) and
+        ``estimates`` (``t`` (T,) s, ``theta_hat`` (T, d)); a recorded ``trajectory`` has the
+        filtered signals ``filtered_lhs`` (T, m) = x - Omega_0 and ``filtered_regressor``
+        (T, m, d) = Omega^T. The least-squares gain carries to the next trial when this one is ok."""
+        result = self.core.run(theta, self._true_E, self.core.noise_seed(self.np_random), self._gamma, record)
+        if self.core.carries_gain and result.status == "ok":
+            self._gamma = result.gamma_final
         self._last = (result, theta)
-        return self._info(result, theta, clipped)
-
-    def _simulate_adaptive(self, theta: np.ndarray, clipped: bool, record: bool, noise_seed: int) -> dict[str, Any]:
-        """A trial with the X-swapping identifier and/or model error (``TrialSimulator.run_adaptive``).
-
-        The info gains ``theta_final`` (d,), the identifier's estimate at the end of the trial (the
-        next trial's starting point for an online identifier), and ``estimates``: ``t`` (T,) s and
-        ``theta_hat`` (T, d) at every step; a recorded ``trajectory`` also carries the filtered
-        signals ``filtered_lhs`` (T, m) = x - Omega_0 and ``filtered_regressor`` (T, m, d) = Omega^T.
-        """
-        spec = self.iss_spec
-        out = self.simulator.run_adaptive(self._true_E, spec.basis, spec.low, spec.high, theta, spec.adaptation,
-                                          gamma0=self._gamma, model_error=spec.model_error, record=record,
-                                          noise_std=self.noise_std, measurement_rate=self.measurement_rate,
-                                          noise_seed=noise_seed)
-        if spec.adaptation is not None and spec.adaptation.law == "least_squares" and out.trial.status == "ok":
-            self._gamma = out.gamma_final
-        self._last = (out.trial, theta)
-        info = self._info(out.trial, theta, clipped)
-        info["theta_final"] = out.theta_final
-        info["estimates"] = {"t": out.t, "theta_hat": out.theta_hat}
-        if record and out.filtered_lhs is not None:
-            info["trajectory"]["filtered_lhs"] = out.filtered_lhs
-            info["trajectory"]["filtered_regressor"] = out.filtered_regressor
-        return info
-
-    def check_action(self, action) -> tuple[np.ndarray, bool]:
-        """``action`` validated and clipped to the box: (theta (d,) float64, whether it was clipped).
-
-        Raises:
-            ValueError: not d finite real numbers (bool, complex, strings, dates are refused).
-        """
-        d = self.iss_spec.n_parameters
-        try:
-            a = real_array("action", action)
-        except ValueError as exc:
-            raise ValueError(f"action must be an array of {d} numbers ({exc})") from None
-        if a.shape != (d,):
-            raise ValueError(f"action must have shape ({d},) = ({', '.join(self.iss_spec.parameter_names)}), "
-                             f"got shape {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"action must be finite, got {a.tolist()}")
-        clipped = np.clip(a, self.action_space.low, self.action_space.high)
-        return clipped, bool(np.any(clipped != a))
-
-    def check_actions(self, actions, num_envs: int) -> tuple[np.ndarray, np.ndarray]:
-        """A batch (num_envs, d) validated and clipped: (thetas (B, d), clipped (B,) bool).
-
-        Raises:
-            ValueError: the wrong shape, or a row that ``check_action`` refuses (named "env i").
-        """
-        d = self.iss_spec.n_parameters
-        a = real_array("actions", actions)
-        if a.shape != (num_envs, d):
-            raise ValueError(f"actions must have shape ({num_envs}, {d}), got {a.shape}")
-        bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1))
-        if bad.size:
-            raise ValueError(f"env {bad[0]}: action must be finite, got {a[bad[0]].tolist()}")
-        clipped = np.clip(a, self.action_space.low, self.action_space.high)
-        return clipped, np.any(clipped != a, axis=1)
-
-    def batch_info(self, result: BatchResult, thetas: np.ndarray, clipped: np.ndarray) -> tuple[dict, dict]:
-        """Step infos of B trials as arrays with a leading axis B, and which envs have each key.
-
-        ``result`` has the fields of ``BatchResult`` (arrays over B); ``thetas`` (B, d) and
-        ``clipped`` (B,) come from ``check_action(s)``. Used by the single and the vector env.
-        """
-        diverged = np.asarray(result.status) != "ok"
-        J = result.J if result.J_measured is None else result.J_measured
-        err, fin = np.asarray(result.max_abs_error), np.asarray(result.final_error)
-        out = self.design.offsets
-        info = {
-            "J": np.where(diverged, self.divergence_penalty, J).astype(np.float64),
-            "theta_hat": np.asarray(thetas, dtype=np.float64),
-            "clipped": np.asarray(clipped, dtype=bool),
-            "diverged": diverged,
-            "status": np.asarray(result.status, dtype=object),
-            "max_abs_e": err[:, out],
-            "final_e": fin[:, out],
-            "max_abs_z": err.copy(),
-            "final_z": fin.copy(),
-            "n_steps": np.asarray(result.n_steps, dtype=np.int64),
-        }
-        if result.saturated_fraction is not None:
-            info["saturated_fraction"] = np.asarray(result.saturated_fraction, dtype=np.float64)
-        present = {key: np.ones(len(diverged), dtype=bool) for key in info}
-        if result.J_measured is not None:
-            info["J_noiseless"] = np.where(diverged, 0.0, result.J).astype(np.float64)
-            present["J_noiseless"] = ~diverged
-        return info, present
-
-    def trajectory_info(self, trajectory: Trajectory) -> dict[str, np.ndarray]:
-        """The ``info["trajectory"]`` dict of one recorded trial."""
-        out = self.design.offsets
-        return {"t": trajectory.t, "xi": trajectory.xi, "xi_ref": trajectory.xi_ref, "y": trajectory.xi[:, out],
-                "y_ref": trajectory.xi_ref[:, out], "u": trajectory.u, "cost": trajectory.cost}
-
-    def _info(self, result: TrialResult, theta: np.ndarray, clipped: bool) -> dict[str, Any]:
-        batch = BatchResult(J=np.array([result.J]), status=np.array([result.status]),
-                            n_steps=np.array([result.n_steps]), max_abs_error=result.max_abs_error[None, :],
-                            final_error=result.final_error[None, :],
-                            J_measured=None if result.J_measured is None else np.array([result.J_measured]),
-                            saturated_fraction=(None if result.saturated_fraction is None
-                                                else np.array([result.saturated_fraction])))
-        arrays, present = self.batch_info(batch, theta[None, :], np.array([clipped]))
-        info: dict[str, Any] = {key: (v[0].copy() if v.ndim > 1 else v[0] if v.dtype == object else v[0].item())
-                                for key, v in arrays.items() if present[key][0]}
-        if result.trajectory is not None:
-            info["trajectory"] = self.trajectory_info(result.trajectory)
-        return info
+        return self.core.info(result, theta, clipped)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Callable
 
 from .iss_bandit import ISSBanditEnv
-from .spec import spec_from_config
+from .spec import ISSBanditSpec, spec_from_config
 
 
 class ConfiguredISSEnv(ISSBanditEnv):
@@ -13,7 +13,8 @@ class ConfiguredISSEnv(ISSBanditEnv):
 
     Subclasses set ``config`` (a function returning the configuration dict) and ``labels``
     (``parameter_names``, ``parameter_units``, ``output_names``, ``output_units``,
-    ``system_name``). Keyword arguments: ``render_mode``, ``record_trajectory``,
+    ``system_name``), or, for arguments of their own, override ``build_spec``; ``info_views``
+    and ``trajectory_views`` add their own names to the infos. Keyword arguments: ``render_mode``, ``record_trajectory``,
     ``system_kwargs`` (the system's physical constants) and any ``ISSBanditSpec`` field
     (``true_theta``, ``noise_std``, ``rtol``, ``cost_weight``, ...). The reference is the
     configuration's: a different ``t_final`` shortens or extends the trial, it does not
@@ -24,12 +25,16 @@ class ConfiguredISSEnv(ISSBanditEnv):
     config: Callable[[], dict]
     labels: dict = {}
 
-    def __init__(self, render_mode: str | None = None, record_trajectory: bool = False,
-                 system_kwargs: dict | None = None, **spec_fields):
+    def __init__(self, render_mode: str | None = None, record_trajectory: bool = False, **arguments):
+        super().__init__(self.build_spec(**arguments), render_mode=render_mode, record_trajectory=record_trajectory)
+
+    @classmethod
+    def build_spec(cls, system_kwargs: dict | None = None, **spec_fields) -> ISSBanditSpec:
+        """The spec of ``config()`` with the system's constants ``system_kwargs`` and the spec
+        fields ``spec_fields`` changed (see the class docstring)."""
         if system_kwargs is not None and not isinstance(system_kwargs, dict):
             raise ValueError(f"system_kwargs must be a dict of physical constants, got {system_kwargs!r}")
         if "true_delta" in spec_fields:
-            raise ValueError(f"true_delta is not an argument of {type(self).__name__}: use true_theta for the "
+            raise ValueError(f"true_delta is not an argument of {cls.__name__}: use true_theta for the "
                              f"plant's true parameters")
-        spec = spec_from_config(type(self).config(), system_kwargs, **{**self.labels, **spec_fields})
-        super().__init__(spec, render_mode=render_mode, record_trajectory=record_trajectory)
+        return spec_from_config(cls.config(), system_kwargs, **{**cls.labels, **spec_fields})

@@ -69,13 +69,14 @@ class ISSBanditSB3VecEnv(VecEnv):
         pass
 
     def get_attr(self, attr_name, indices=None):
-        return [getattr(self.vec.env, attr_name) for _ in self._get_indices(indices)]
+        """The vector env's attribute (its envs share one configuration), once per index."""
+        return [getattr(self.vec, attr_name) for _ in self._get_indices(indices)]
 
     def set_attr(self, attr_name, value, indices=None):
-        setattr(self.vec.env, attr_name, value)
+        setattr(self.vec, attr_name, value)
 
     def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
-        return [getattr(self.vec.env, method_name)(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
+        return [getattr(self.vec, method_name)(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class, indices=None):
         return [False for _ in self._get_indices(indices)]

@@ -191,7 +191,11 @@ class ISSBanditSpec:
 
     def E(self, theta: np.ndarray) -> np.ndarray:
         """``sum_k theta_k B_k`` for theta (d,) -> (m, p), or a batch (B, d) -> (B, m, p)."""
-        return np.tensordot(np.asarray(theta, dtype=np.float64), self.basis, axes=1)
+        theta = np.asarray(theta, dtype=np.float64)  # tensordot's own reshape-and-dot, without its overhead
+        d, shape = self.basis.shape[0], self.basis.shape[1:]
+        if theta.shape[-1:] != (d,):
+            raise ValueError(f"theta must have shape ({d},) or (B, {d}), got {theta.shape}")
+        return np.dot(theta.reshape(-1, d), self.basis.reshape(d, -1)).reshape(theta.shape[:-1] + shape)
 
     def design(self) -> ISSDesign:
         """The ISS controller's fixed matrices for these gains (raises ValueError if not Hurwitz)."""

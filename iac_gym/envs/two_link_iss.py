@@ -7,7 +7,8 @@ import numpy as np
 from ..reference import PolynomialReference, quintic_coefficients
 from ..systems.two_link import TwoLinkArm
 from ..validate import check_array, check_finite, check_positive_finite, check_psd_matrix
-from .iss_bandit import ISSBanditEnv
+from .adapt import ISSAdaptEnv, ISSAdaptVectorEnv
+from .presets import ConfiguredISSEnv
 from .spec import ISSBanditSpec, entry_basis
 from .vector import ISSBanditVectorEnv
 
@@ -85,12 +86,12 @@ def two_link_spec(entries, true_theta=UNSET, Kp=(10.0, 10.0), Kd=(5.0, 5.0), Q1=
         input_limit=tau_max, truth_schedule=truth_schedule, adaptation=adaptation, model_error=model_error)
 
 
-class TwoLinkISSEnv(ISSBanditEnv):
+class TwoLinkISSEnv(ConfiguredISSEnv):
     """One closed-loop trial of the two-link arm under the ISS adaptive controller, as a bandit.
 
-    A preset of ``ISSBanditEnv``: ``two_link_spec`` builds its ``ISSBanditSpec`` from the
-    keyword arguments below, and the info has the generic keys and this environment's names
-    (``delta_hat``, ``max_abs_e_dot``, ...) as well.
+    A preset like the others (``ConfiguredISSEnv``): ``build_spec`` makes its ``ISSBanditSpec``
+    from the keyword arguments below (``two_link_spec``), and the info has the generic keys and
+    this environment's names (``delta_hat``, ``max_abs_e_dot``, ...) as well.
 
     ## Description
 
@@ -208,55 +209,36 @@ class TwoLinkISSEnv(ISSBanditEnv):
     ## Version History
 
     * v0: initial version (``noise_std`` added, default 0, without changing noiseless results;
-      now a preset of ``ISSBanditEnv`` with bitwise the same rewards, and ``true_parameters``,
-      ``check_action`` and ``batch_info`` public).
+      a preset of ``ISSBanditEnv`` with bitwise the same rewards).
     """
 
     UNKNOWN_ENTRIES = ((0, 0), (0, 1))
     """The entries of E the action estimates, in the action's order (row-major); the default truth
     is ``TRUE_E`` at these entries."""
 
-    def __init__(self, true_theta=UNSET, Kp=(10.0, 10.0), Kd=(5.0, 5.0), Q1=None, Q2=None,
-                 t_final: float = 2.0, q_final: float = 1.5, m1: float = 10.5, m2: float = 5.5,
-                 l1: float = 1.1, l2: float = 1.1, lc1: float = 0.5, lc2: float = 0.5,
-                 I1: float = 11.0 / 12.0, I2: float = 5.5 / 12.0, g: float = 9.8, gravity: str = "paper",
-                 render_mode: str | None = None, record_trajectory: bool = False,
-                 divergence_threshold: float = 1e3, divergence_penalty: float = 1e6,
-                 rtol: float = 1e-6, atol: float = 1e-8, max_steps: int = 100_000,
-                 noise_std: float = 0.0, measurement_rate: float = 1000.0, control_rate=None,
-                 noise_in_loop: bool = False, tau_max=None, truth_schedule=None, adaptation=None,
-                 model_error=None, true_delta=UNSET):
-        spec = two_link_spec(self.UNKNOWN_ENTRIES, true_theta, Kp=Kp, Kd=Kd, Q1=Q1, Q2=Q2, t_final=t_final,
+    info_views = {"delta_hat": ("theta_hat", slice(None)),  # z = [e1, e1', e2, e2']: the rates at 1::2
+                  "max_abs_e_dot": ("max_abs_z", slice(1, None, 2)), "final_e_dot": ("final_z", slice(1, None, 2))}
+    trajectory_views = {"q": ("xi", slice(0, None, 2)), "q_dot": ("xi", slice(1, None, 2)),
+                        "q_ref": ("xi_ref", slice(0, None, 2)), "q_dot_ref": ("xi_ref", slice(1, None, 2)),
+                        "tau": ("u", slice(None))}  # u is tau for the arm
+
+    @classmethod
+    def build_spec(cls, true_theta=UNSET, Kp=(10.0, 10.0), Kd=(5.0, 5.0), Q1=None, Q2=None, t_final: float = 2.0,
+                   q_final: float = 1.5, m1: float = 10.5, m2: float = 5.5, l1: float = 1.1, l2: float = 1.1,
+                   lc1: float = 0.5, lc2: float = 0.5, I1: float = 11.0 / 12.0, I2: float = 5.5 / 12.0,
+                   g: float = 9.8, gravity: str = "paper", divergence_threshold: float = 1e3,
+                   divergence_penalty: float = 1e6, rtol: float = 1e-6, atol: float = 1e-8, max_steps: int = 100_000,
+                   noise_std: float = 0.0, measurement_rate: float = 1000.0, control_rate=None,
+                   noise_in_loop: bool = False, tau_max=None, truth_schedule=None, adaptation=None, model_error=None,
+                   true_delta=UNSET) -> ISSBanditSpec:
+        """The spec of these arguments (see the class docstring), for the entries ``UNKNOWN_ENTRIES``."""
+        return two_link_spec(cls.UNKNOWN_ENTRIES, true_theta, Kp=Kp, Kd=Kd, Q1=Q1, Q2=Q2, t_final=t_final,
                              q_final=q_final, gravity=gravity, divergence_threshold=divergence_threshold,
                              divergence_penalty=divergence_penalty, rtol=rtol, atol=atol, max_steps=max_steps,
                              noise_std=noise_std, measurement_rate=measurement_rate, m1=m1, m2=m2, l1=l1, l2=l2,
                              lc1=lc1, lc2=lc2, I1=I1, I2=I2, g=g, control_rate=control_rate,
                              noise_in_loop=noise_in_loop, tau_max=tau_max, truth_schedule=truth_schedule,
                              adaptation=adaptation, model_error=model_error, true_delta=true_delta)
-        super().__init__(spec, render_mode=render_mode, record_trajectory=record_trajectory)
-        self.arm = spec.system
-        self.Kp = np.array([k[0] for k in spec.gains])
-        self.Kd = np.array([k[1] for k in spec.gains])
-        self.Q1, self.Q2 = spec.cost_weight[0::2, 0::2].copy(), spec.cost_weight[1::2, 1::2].copy()
-        self.t_final, self.q_final = spec.t_final, check_finite("q_final", q_final)
-
-    def batch_info(self, result, thetas, clipped) -> tuple[dict, dict]:
-        """The generic infos, plus this environment's names: ``delta_hat`` (= ``theta_hat``) and the
-        per-joint rate errors ``max_abs_e_dot``, ``final_e_dot`` (the generic ``max_abs_e``,
-        ``final_e`` are already the per-joint angle errors)."""
-        info, present = super().batch_info(result, thetas, clipped)
-        info["delta_hat"] = info["theta_hat"].copy()
-        # z = [e1, e1', e2, e2']: the rates at 1::2
-        info["max_abs_e_dot"], info["final_e_dot"] = info["max_abs_z"][:, 1::2].copy(), info["final_z"][:, 1::2].copy()
-        for key, source in (("delta_hat", "theta_hat"), ("max_abs_e_dot", "max_abs_z"), ("final_e_dot", "final_z")):
-            present[key] = present[source]
-        return info, present
-
-    def trajectory_info(self, trajectory) -> dict[str, np.ndarray]:
-        """The generic series, plus ``q``, ``q_dot``, ``q_ref``, ``q_dot_ref`` (T, 2) and ``tau`` (T, 2) N m."""
-        xi, ref = trajectory.xi, trajectory.xi_ref
-        return {**super().trajectory_info(trajectory), "q": xi[:, 0::2], "q_dot": xi[:, 1::2], "q_ref": ref[:, 0::2],
-                "q_dot_ref": ref[:, 1::2], "tau": trajectory.u}  # u is tau for the arm
 
 
 class TwoLinkISSFullEnv(TwoLinkISSEnv):
@@ -335,3 +317,38 @@ class TwoLinkISSFullVectorEnv(ISSBanditVectorEnv):
     """The batched ``TwoLinkISSFull-v0``."""
 
     env_class = TwoLinkISSFullEnv
+
+
+class TwoLinkISSAdaptEnv(ISSAdaptEnv):
+    """``TwoLinkISSAdapt-v0``: K trials of the paper's arm with (D1, D2) drawn at every reset.
+
+    The arm, controller, action, reward and trial of ``TwoLinkISS-v0``; the episode, observation
+    and truth of ``ISSAdaptEnv``. Observation (9,): ``[log10(J) / 6, tanh(max|e1| / s),
+    tanh(max|e2| / s), tanh(e1(tf) / s), tanh(e2(tf) / s), D_hat1, D_hat2, diverged, k / K]``
+    (s = ``error_scale``, rad), each clipped to [-1, 1].
+
+    ## Arguments
+
+    - ``n_trials``: K, trials per episode (default 10).
+    - ``truth_low``, ``truth_high``: the box of (D1, D2)'s draw, default ``(-1, -1)``, ``(1, 1)``.
+    - ``error_scale``: rad, default 0.1 (see the observation).
+    - every argument of ``TwoLinkISS-v0`` that configures the trial (gains, weights, arm,
+      integrator, noise, ``control_rate``, ``noise_in_loop``, ``tau_max``); ``true_theta`` (alias
+      ``true_delta``) is the fallback truth only (each reset draws one).
+    """
+
+    def __init__(self, n_trials: int = 10, truth_low=None, truth_high=None, error_scale: float = 0.1,
+                 true_theta=UNSET, **kwargs):
+        for name in ("render_mode", "record_trajectory", "truth_schedule"):
+            if kwargs.get(name):
+                raise ValueError(f"{name} is not supported by the episodic env")
+            kwargs.pop(name, None)
+        spec = TwoLinkISSEnv.build_spec(true_theta, **kwargs)
+        super().__init__(spec, n_trials=n_trials, truth_low=truth_low, truth_high=truth_high,
+                         error_scale=error_scale)
+
+
+class TwoLinkISSAdaptVectorEnv(ISSAdaptVectorEnv):
+    """The vector ``TwoLinkISSAdapt-v0``."""
+
+    env_class = TwoLinkISSAdaptEnv

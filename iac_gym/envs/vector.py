@@ -1,4 +1,4 @@
-"""Natively batched vector environments over ``TrialSimulator.run_batch``, for every spec."""
+"""Natively batched vector environments over a ``TrialCore``, for every spec."""
 
 from __future__ import annotations
 
@@ -6,10 +6,12 @@ import numbers
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from .core import TrialCore
 from .iss_bandit import ISSBanditEnv
 
 
@@ -31,14 +33,20 @@ class ISSBanditVectorEnv(VectorEnv):
     """``num_envs`` copies of an ISS bandit env stepped in one compiled, parallel pass.
 
     ``gym.make_vec(ID, num_envs=N, **kwargs)`` returns the id's subclass of this class (its
-    ``env_class`` is the single environment, built once with ``kwargs`` for the configuration,
-    validation and info layout): every step runs the N trials of ``actions`` (N, d) together on
-    all cores. It behaves exactly like ``SyncVectorEnv`` with ``autoreset_mode=SAME_STEP`` over N
-    single envs (tested trial for trial): rewards -J, all episodes terminate every step and are
-    reset in the same step, the per-env step infos are in ``infos["final_info"]`` with their
-    ``_key`` masks, ``reset(seed=s)`` seeds env i with ``s + i`` (or takes a list of N seeds).
-    Time series are not recorded (memory is O(N)); rendering is not supported: use the single
-    environment.
+    ``env_class`` is the single environment, whose ``build_spec(**kwargs)`` gives the
+    configuration and whose views name the infos; both environments run their trials through
+    one ``TrialCore``): every step runs the N trials of ``actions`` (N, d) together on all cores.
+    It behaves exactly like ``SyncVectorEnv`` with ``autoreset_mode=SAME_STEP`` over N single
+    envs (tested trial for trial): rewards -J, all episodes terminate every step and are reset in
+    the same step, the per-env step infos are in ``infos["final_info"]`` with their ``_key``
+    masks, ``reset(seed=s)`` seeds env i with ``s + i`` (or takes a list of N seeds).
+
+    With ``adaptation=`` (the X-swapping identifier) each env has its own least-squares gain,
+    carried from step to step and restarted by ``reset(seed=...)``, as in the single env, and the
+    infos have ``theta_final`` (N, d); with ``model_error=`` the plant differs from the model.
+    Time series (``trajectory``, ``estimates``) are not recorded (memory is O(N)); rendering is
+    not supported: use the single environment. The truth is the spec's for every trial (a
+    ``truth_schedule`` orders trials in time: use the single environment).
 
     Args: ``num_envs`` (an integer >= 1) and the keyword arguments of ``env_class``
     (``ISSBanditVectorEnv(N, spec=...)`` for a spec of your own).
@@ -52,22 +60,29 @@ class ISSBanditVectorEnv(VectorEnv):
         if render_mode is not None:
             raise ValueError("the vector environment does not render; use the single environment with "
                              "render_mode='rgb_array'")
-        if kwargs.get("record_trajectory"):
-            raise ValueError("the vector environment records no time series; use env.simulate(record=True)")
-        self.env = self.env_class(**kwargs)
-        if self.env.iss_spec.truth_schedule is not None:
+        if kwargs.pop("record_trajectory", False):
+            raise ValueError("the vector environment records no time series; use the single environment's "
+                             "simulate(theta, record=True)")
+        spec = self.env_class.build_spec(**kwargs)
+        if spec.truth_schedule is not None:
             raise ValueError("the vector environment runs its trials at one truth; a truth_schedule orders "
                              "trials in time: use the single environment")
-        if self.env.iss_spec.adaptation is not None or self.env.iss_spec.model_error is not None:
-            raise ValueError("the vector environment runs the plain trial only; use the single environment for "
-                             "adaptation= and model_error=")
+        self.core = TrialCore(spec, self.env_class.info_views, self.env_class.trajectory_views)
+        self.iss_spec = spec
+        self._true_E = spec.E(spec.true_theta)
         self.num_envs = num_envs
         self.render_mode = None
-        self.single_action_space = self.env.action_space
-        self.single_observation_space = self.env.observation_space
+        self.single_action_space = self.core.action_space
+        self.single_observation_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._rngs = [seeding.np_random(None)[0] for _ in range(self.num_envs)]
+        self._gammas: np.ndarray | None = None  # (N, d, d): each env's least-squares gain
+
+    @property
+    def true_parameters(self) -> np.ndarray:
+        """The plant's true theta (d,), a copy: for reporting only, never for learners."""
+        return self.iss_spec.true_theta.copy()
 
     def reset(self, *, seed: int | list | None = None, options: dict | None = None):
         if seed is not None:
@@ -79,15 +94,20 @@ class ISSBanditVectorEnv(VectorEnv):
                 first = _seed(seed, "seed")
                 seeds = [first + i for i in range(self.num_envs)]
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
+            self._gammas = None  # a new experiment, as in the single env
         return np.zeros((self.num_envs, 1), dtype=np.float32), {}
 
     def step(self, actions):
-        env = self.env
-        thetas, clipped = env.check_actions(actions, self.num_envs)
-        seeds = [int(r.integers(2**32)) for r in self._rngs] if env.noise_std > 0 else None
-        batch = env.simulator.run_batch(env.true_E, env.iss_spec.E(thetas), noise_std=env.noise_std,
-                                        measurement_rate=env.measurement_rate, noise_seeds=seeds)
-        arrays, present = env.batch_info(batch, thetas, clipped)
+        core = self.core
+        thetas, clipped = core.actions(actions, self.num_envs)
+        seeds = [core.noise_seed(r) for r in self._rngs]
+        result = core.run(thetas, self._true_E, seeds, self._gammas)
+        if core.carries_gain:
+            ok = result.status == "ok"
+            gammas = self._gammas if self._gammas is not None else np.broadcast_to(core.adaptation.gain,
+                                                                                   result.gamma_final.shape)
+            self._gammas = np.where(ok[:, None, None], result.gamma_final, gammas)
+        arrays, present = core.infos(result, thetas, clipped)
         # The layout SyncVectorEnv(SAME_STEP) builds with _add_info, built at once.
         final_info: dict[str, Any] = {}
         for key, value in arrays.items():

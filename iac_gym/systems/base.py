@@ -60,6 +60,15 @@ class ControlAffineSystem:
         """Dimension n = sum(r_i) of the linearised state xi."""
         return int(sum(self.relative_degrees))
 
+    def with_payload(self, payload: float) -> "ControlAffineSystem":
+        """This system carrying a point mass ``payload`` (kg) at its tip (for a plant with model
+        error, ``iac_gym.adaptation.ModelError``). Systems that define a payload override this.
+
+        Raises:
+            ValueError: always, for a system that has no payload.
+        """
+        raise ValueError(f"payload is not defined for {type(self).__name__} (it does not override with_payload)")
+
     def evaluate(self, xi: np.ndarray, t: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return ``(b, A, Q)`` at one point (a convenience for tests and plots, not the hot path)."""
         m = self.n_outputs

@@ -110,6 +110,15 @@ class TwoLinkArm(ControlAffineSystem):
         self.params = np.array([self.m1, self.m2, self.l1, self.l2, self.lc1, self.lc2,
                                 self.I1, self.I2, self.g, lever], dtype=np.float64)
 
+    def with_payload(self, payload: float) -> "TwoLinkArm":
+        """This arm with a point mass ``payload`` (kg) at the tip of link 2: link 2's mass,
+        centre of mass and inertia about it change (parallel-axis theorem); link lengths do not."""
+        m2 = self.m2 + payload
+        lc2 = (self.m2 * self.lc2 + payload * self.l2) / m2
+        I2 = self.I2 + self.m2 * (lc2 - self.lc2) ** 2 + payload * (self.l2 - lc2) ** 2
+        return TwoLinkArm(m1=self.m1, m2=m2, l1=self.l1, l2=self.l2, lc1=self.lc1, lc2=lc2, I1=self.I1, I2=I2,
+                          g=self.g, gravity=self.gravity)
+
     def H(self, q) -> np.ndarray:
         """Inertia matrix H(q), 2x2, kg m^2."""
         h11, h12, h22 = _inertia(math.cos(q[1]), self.params)
