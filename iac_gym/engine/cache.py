@@ -101,7 +101,8 @@ def _engine_version() -> str:
     only) and of the numba settings that change the machine code."""
     config = numba.config
     digest = hashlib.sha256(f"{numba.__version__} {config.BOUNDSCHECK} {config.OPT} {config.DEBUGINFO_DEFAULT}".encode())
-    for path in sorted([*(_PACKAGE / "engine").glob("*.py"), _PACKAGE / "control.py", _PACKAGE / "_linalg.py"]):
+    engine = [path for path in (_PACKAGE / "engine").glob("*.py") if path.name != "__main__.py"]  # the warm-up
+    for path in sorted([*engine, _PACKAGE / "control.py", _PACKAGE / "_linalg.py"]):
         digest.update(b"\0" + path.name.encode() + b"\0" + path.read_bytes())
     return digest.hexdigest()[:16]
 

@@ -1045,7 +1045,6 @@ def trial(terms, y0, opts, iopts, sopts, u_max, model, E_hat, ident, plant, tab,
 def trial_batch(terms, y0s, opts, iopts, sopts, u_max, seeds, model, E_hats, ident, plant, tab, out):
     """``trial`` for every y0s[k] (B, N) and E_hats[k] (B, m, p) with noise seed seeds[k] (B,) int,
     in parallel over k, into ``out`` (an ``Output``); no records."""
-    n = model.P.shape[0]
     m = model.rdeg.shape[0]
     N = y0s.shape[1]
     # Plain array names inside the parallel loop (parfors does not write through tuple fields, and
@@ -1071,14 +1070,21 @@ def trial_batch(terms, y0s, opts, iopts, sopts, u_max, seeds, model, E_hats, ide
 
 
 @jit(error_model="numpy")
-def field_at(terms, t, y, sopts, u_max, model, E_hat, ident, plant):
-    """The vector field at (t, y (N,)) under continuous control: returns ([z', J', ...] (N,),
-    u (m,), ||Q||^2 at y's state)."""
+def _field_at(terms, t, y, sopts, u_max, model, E_hat, ident, plant):
+    """The vector field at (t, y (N,)) and the scratch it leaves: (f (N,), sat, mode, work)."""
     mode = mode_of(y, model, u_max, sopts, plant)
     w, jw, sw, hw, aw = work(model.P.shape[0], model.rdeg.shape[0], model.E_true.shape[1], y.shape[0], model.dref, 6,
                              ident)
-    dx = np.empty(y.shape[0])
-    field(terms, t, y, mode, model, E_hat, u_max, ident, plant, w, hw, aw, dx)
+    f = np.empty(y.shape[0])
+    sat = field(terms, t, y, mode, model, E_hat, u_max, ident, plant, w, hw, aw, f)
+    return f, sat, mode, w, jw, hw, aw
+
+
+@jit(error_model="numpy")
+def field_at(terms, t, y, sopts, u_max, model, E_hat, ident, plant):
+    """The vector field at (t, y (N,)) under continuous control: returns ([z', J', ...] (N,),
+    u (m,), ||Q||^2 at y's state)."""
+    dx, _, _, w, _, _, _ = _field_at(terms, t, y, sopts, u_max, model, E_hat, ident, plant)
     q_sq = 0.0
     for j in range(w.Qv.shape[0]):
         q_sq += w.Qv[j] * w.Qv[j]
@@ -1088,12 +1094,8 @@ def field_at(terms, t, y, sopts, u_max, model, E_hat, ident, plant):
 @jit(error_model="numpy")
 def field_jacobian(terms, t, y, sopts, u_max, model, E_hat, ident, plant):
     """The integrator's Jacobian at (t, y (N,)): returns (d(field)/dy (N, N), d(field)/dt (N,))."""
-    mode = mode_of(y, model, u_max, sopts, plant)
-    w, jw, sw, hw, aw = work(model.P.shape[0], model.rdeg.shape[0], model.E_true.shape[1], y.shape[0], model.dref, 6,
-                             ident)
     y = y.copy()
-    f0 = np.empty(y.shape[0])
-    sat = field(terms, t, y, mode, model, E_hat, u_max, ident, plant, w, hw, aw, f0)
+    f0, sat, mode, w, jw, hw, aw = _field_at(terms, t, y, sopts, u_max, model, E_hat, ident, plant)
     jacobian(terms, t, y, f0, sat, mode, model, E_hat, u_max, ident, plant, w, jw, hw, aw)
     return jw.jac.copy(), jw.ft.copy()
 
