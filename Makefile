@@ -1,30 +1,49 @@
-# The two commands of the README: `make demo` (the main job) and `make test` (the test suite).
-# Each creates the virtual environment .venv if it is missing and installs, once per version of
-# pyproject.toml (a stamp file in .venv keyed on its hash), the pinned CPU build of torch and then
-# the project with all its extras; a second run goes straight to the job.
-#   make demo ARGS="--n-jobs 1"          extra arguments for compare_agents.py
+# The two commands of the README: `make demo` (a first comparison of the learners) and `make test`
+# (the test suite); `make docs` builds the documentation site into docs/_build/html.
+# Each creates the virtual environment .venv if it is missing and installs what it needs, once per
+# version of pyproject.toml (a stamp file in .venv keyed on its hash); a second run goes straight
+# to the job.
+#   make demo                            computes the comparison, or replays the runs saved by an earlier demo
+#   make demo ARGS="--fresh"             computes every run again
 #   make test ARGS="-x tests/test_env_api.py"   extra arguments for pytest
 
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
-STAMP := $(VENV)/.installed-$(shell sha256sum pyproject.toml | cut -c1-16)
+HASH := $(shell sha256sum pyproject.toml | cut -c1-16)
+STAMP := $(VENV)/.installed-$(HASH)
+DEMO_STAMP := $(VENV)/.demo-installed-$(HASH)
 # The CPU build this machine holds; any other torch (pulled in by stable-baselines3) downloads several GB.
 TORCH := torch==2.13.0
+# The demo: the recommended learner, the paper's two and random search; 3 seeds x 50 trials.
+DEMO := benchmarks/compare_agents.py --quick --agents best mes gpucb random --out results/demo
 
-.PHONY: demo test install
-demo: $(STAMP)
-	$(PY) benchmarks/compare_agents.py --quick $(ARGS)
+.PHONY: demo test docs install install-demo
+demo: $(DEMO_STAMP)
+	$(PY) $(DEMO) $(ARGS)
 
 test: $(STAMP)
 	$(PY) -m pytest -q $(ARGS)
 
+docs: $(STAMP)
+	$(PY) -m sphinx -W --keep-going -q -b html docs docs/_build/html
+
 install: $(STAMP)
+
+install-demo: $(DEMO_STAMP)
 
 $(STAMP): | $(PY)
 	$(PY) -m pip install --quiet $(TORCH)
 	$(PY) -m pip install --quiet -e ".[all]"
 	rm -f $(VENV)/.installed-*
+	touch $@
+
+# Only what the demo needs (no torch), then the first trial, which compiles the simulation
+# kernel into the per-user cache (about 2 minutes, once per installation).
+$(DEMO_STAMP): | $(PY)
+	$(PY) -m pip install --quiet -e ".[demo]"
+	$(PY) -c "import gymnasium as gym, iac_gym; gym.make('TwoLinkISS-v0').unwrapped.simulate([0.0, 0.0])"
+	rm -f $(VENV)/.demo-installed-*
 	touch $@
 
 $(PY):

@@ -175,3 +175,99 @@ def median_seconds(fn, repeats: int) -> float:
 
 def machine_line() -> str:
     return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
+
+
+def page_field() -> Any:
+    """The ``--page DIR`` argument of the scripts that write a results page."""
+    return arg("", "also copy this run's results page (index.md) and its figures into this folder, "
+                   "e.g. docs/results/NAME (the documentation's results pages)")
+
+
+def new_run_id(script: str) -> str:
+    """A run's id: the script, the UTC start time and 6 random hex digits (stamped in its page and figures)."""
+    import secrets
+
+    return f"{Path(script).stem}-{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}-{secrets.token_hex(3)}"
+
+
+RUN_ID_KEY = "iac-gym run id"
+"""The PNG text key under which a results figure carries its run's id."""
+
+
+class ResultsPage:
+    """The Markdown page of one benchmark run: its tables, its figures, how to reproduce it.
+
+    A script creates one page at its start (``ResultsPage(title, __file__)``), adds its text and
+    tables with ``add`` and its figures with ``figure`` (each saved with the run's id in its PNG
+    metadata, ``RUN_ID_KEY``, and in a corner of the image), and ends with ``write(out, page_dir)``:
+    ``out/index.md``, and with ``page_dir`` (``--page``) a copy of the page and its figures there.
+    The page's header gives the command, the date, the machine, its load and the wall time, and
+    the same run id, so a table and a figure can be checked to come from one run.
+    """
+
+    def __init__(self, title: str, script: str, argv: list[str] | None = None):
+        self.title = title
+        self.script = Path(script).name
+        self.argv = list(sys.argv[1:] if argv is None else argv)
+        self.run_id = new_run_id(script)
+        self.started = time.time()
+        self._t0 = time.perf_counter()
+        self.parts: list[str] = []
+        self.figures: list[Path] = []
+
+    @property
+    def command(self) -> str:
+        import shlex
+
+        return " ".join(["python", f"benchmarks/{self.script}", *map(shlex.quote, self.argv)])
+
+    def add(self, markdown: str, at: int | None = None) -> None:
+        """Append Markdown (a paragraph, a table, a heading) to the page, or insert it before part ``at``."""
+        self.parts.insert(len(self.parts) if at is None else at, markdown.strip("\n"))
+
+    def figure(self, fig, path: Path, caption: str) -> Path:
+        """Save a matplotlib figure to ``path`` stamped with the run id, and show it on the page."""
+        fig.text(0.995, 0.005, f"run {self.run_id}", ha="right", va="bottom", fontsize=6, color="0.45")
+        fig.tight_layout(rect=(0, 0.02, 1, 1))
+        fig.savefig(path, metadata={RUN_ID_KEY: self.run_id})
+        self.figures.append(Path(path))
+        self.add(f"![{caption}]({Path(path).name})")
+        return Path(path)
+
+    def header(self) -> str:
+        load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
+        date = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(self.started))
+        return (f"| run | command | date | machine | load (1, 5, 15 min) at the end | wall time |\n"
+                f"| --- | --- | --- | --- | --- | --- |\n"
+                f"| `{self.run_id}` | `{self.command}` | {date} | {machine_line()} | {load} | "
+                f"{time.perf_counter() - self._t0:.0f} s |")
+
+    def text(self) -> str:
+        return "\n\n".join([f"# {self.title}", self.header(), *self.parts]) + "\n"
+
+    def write(self, out: Path, page_dir: str | Path = "") -> Path:
+        """Write ``out/index.md``; with ``page_dir``, copy it and its figures there too."""
+        import shutil
+
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        text = self.text()
+        path = out / "index.md"
+        path.write_text(text)
+        if page_dir:
+            target = Path(page_dir)
+            target.mkdir(parents=True, exist_ok=True)
+            for old in target.glob("*.png"):
+                old.unlink()  # figures of an earlier run must not linger beside this run's page
+            for fig in self.figures:
+                shutil.copy2(fig, target / fig.name)
+            (target / "index.md").write_text(text)
+        return path
+
+
+def read_run_id(png: Path) -> str | None:
+    """The run id a results figure was saved with (``ResultsPage.figure``), or None."""
+    from PIL import Image
+
+    with Image.open(png) as image:
+        return image.text.get(RUN_ID_KEY)

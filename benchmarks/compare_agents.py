@@ -8,11 +8,15 @@ trials to reach J <= 1% of J(0) (J(0): the cost at theta_hat = 0), trials to rea
 best J, the cumulative regret sum_k J_k (the minimum of J is 0, at the truth), and the wall time.
 
 Writes into ``--out``: ``runs/<learner>__seed<k>.csv`` as each run finishes (a rerun with the
-same folder skips finished runs, so an interrupted benchmark loses nothing), ``trials.csv`` (one
-row per trial of every run), ``table.md`` (also printed), ``learning_curves.png`` (median and
-inter-quartile band over seeds, log-scale cost and estimate error) and ``config.json``.
+same folder replays finished runs instead of computing them again, and says so, so an interrupted
+benchmark loses nothing; ``--fresh`` deletes them first), ``trials.csv`` (one row per trial of
+every run), ``table.md`` (also printed), ``learning_curves.png`` (median and inter-quartile band
+over seeds, log-scale cost and estimate error, the table's thresholds dotted), ``config.json``
+and the results page ``index.md`` (table, figure, command, date, machine, wall time and a run
+id stamped in the figure too; ``--page DIR`` copies it there).
 
-    python benchmarks/compare_agents.py --quick                  # 3 seeds x 50 trials, about 1 min on 2 cores
+    python benchmarks/compare_agents.py --quick                  # 3 seeds x 50 trials, every learner
+    python benchmarks/compare_agents.py --quick --agents best mes gpucb random --fresh   # what `make demo` runs
     python benchmarks/compare_agents.py --out results/full       # 10 seeds x 100 trials
     python benchmarks/compare_agents.py --env TwoLinkISSFull-v0 --out results/full4   # another id
     python benchmarks/compare_agents.py --agents best mes --seeds 0 1 --budget 50 --noise-std 0.01
@@ -39,7 +43,8 @@ import agents
 import iac_gym  # noqa: F401
 import plots
 from agents.sb3 import default_hyperparameters
-from common import DEFAULT_ENV, EnvArgs, arg, check_env_id, env_settings, machine_line, parse_args, seeds_arg
+from common import (DEFAULT_ENV, EnvArgs, ResultsPage, arg, check_env_id, env_settings, machine_line, page_field,
+                    parse_args, seeds_arg)
 from external import EXTERNAL, run_external
 
 ALL_AGENTS = ["mes", "gpucb", "best", "random", "ppo", "a2c", "sac", "td3", "gp_minimize"]
@@ -69,8 +74,9 @@ class Args(EnvArgs):
     n_jobs: int = arg(2, "parallel workers (joblib); 1 runs in-process")
     backend: str = arg("loky", f"joblib backend: {', '.join(BACKENDS)} (dask, ray: a cluster, see --scheduler)")
     scheduler: str = arg("", "dask scheduler / ray cluster address; empty: start a local one")
-    quick: bool = arg(False, "3 seeds x 50 trials (about 1 min on 2 cores); --seeds and --budget given "
-                             "explicitly win")
+    quick: bool = arg(False, "3 seeds x 50 trials; --seeds and --budget given explicitly win")
+    fresh: bool = arg(False, "delete the finished runs in --out and compute every run again")
+    page: str = page_field()
 
 
 def env_config(args: Args) -> dict:
@@ -108,9 +114,12 @@ def run_one(name: str, seed: int, budget: int, env_id: str, env_kwargs: dict, tr
     returns "" without running when the benchmark that queued it is gone (``owner_alive``)."""
     if not owner_alive(owner_pid):
         return ""
-    import torch
-
-    torch.set_num_threads(1)
+    try:
+        import torch  # only with the learn extra (the SB3 learners)
+    except ImportError:
+        torch = None
+    if torch is not None:
+        torch.set_num_threads(1)
     env = gym.make(f"iac_gym:{env_id}", **env_kwargs)  # the prefix imports iac_gym in a fresh worker
     env.unwrapped.simulate(np.zeros(len(truth)))  # numba's one-off compilation, outside the timed run
     if name in EXTERNAL:
@@ -204,22 +213,30 @@ def twins(curves: dict[str, np.ndarray]) -> dict[str, str]:
     return same
 
 
-def learning_curves(runs: dict, path: Path, title: str) -> Path:
-    """Write ``learning_curves_figure(runs, title)`` to ``path``."""
-    return plots.save(learning_curves_figure(runs, title), path)
+def learning_curves(runs: dict, path: Path, title: str, J0: float | None = None, unit: str = "",
+                    page: ResultsPage | None = None) -> Path:
+    """Write ``learning_curves_figure(runs, title, J0, unit)`` to ``path`` (and onto ``page``)."""
+    return plots.save(learning_curves_figure(runs, title, J0, unit), path, page,
+                      "best J so far and estimate error against trials, median and inter-quartile band over seeds")
 
 
-def learning_curves_figure(runs: dict, title: str):
+def learning_curves_figure(runs: dict, title: str, J0: float | None = None, unit: str = ""):
     """Median and inter-quartile band over seeds of the best J so far and of the estimate error.
 
-    The legend sits beside the axes; markers are offset per learner, and a learner whose curves
-    are identical to another's says so in the legend.
+    The recommended learner (``best``) and the paper's two (``mes``, ``gpucb``) are drawn bold in
+    fixed colours, the others thin; the table's thresholds (1% of ``J0``, an error of 0.05) are
+    dotted lines. The legend sits beside the axes; markers are offset per learner, and a learner
+    whose curves are identical to another's says so in the legend.
     """
     from matplotlib.ticker import MaxNLocator
 
     fig, axes = plots.new_figure(12.5, 4.2, rows=1, cols=2)
     medians = {key: {} for key in ("cost", "error")}
+    others = iter(plots.MUTED * 2)
     for i, (name, by_seed) in enumerate(runs.items()):
+        key_name = name.lower()
+        bold = key_name in plots.HIGHLIGHT
+        color = plots.HIGHLIGHT[key_name] if bold else next(others)
         for ax, key in zip(axes[0], ("cost", "error")):
             values = np.maximum(np.stack([r[key] for r in by_seed.values()]), 1e-12)
             if key == "cost":
@@ -228,9 +245,10 @@ def learning_curves_figure(runs: dict, title: str):
             q25, q50, q75 = np.percentile(values, [25, 50, 75], axis=0)
             medians[key][name] = q50
             every = max(1, len(k) // 8)
-            line, = ax.semilogy(k, q50, lw=1.5, marker="os^vD<>px"[i % 9], ms=4,
+            line, = ax.semilogy(k, q50, lw=2.4 if bold else 1.0, color=color, zorder=3 if bold else 2,
+                                marker="os^vD<>px"[i % 9], ms=4 if bold else 3,
                                 markevery=(i * every // max(1, len(runs)), every), label=name)
-            ax.fill_between(k, q25, q75, color=line.get_color(), alpha=0.2)
+            ax.fill_between(k, q25, q75, color=color, alpha=0.2 if bold else 0.08, lw=0)
     same = {key: twins(m) for key, m in medians.items()}
     labels = []
     for name in runs:
@@ -242,13 +260,18 @@ def learning_curves_figure(runs: dict, title: str):
             labels.append(f"{name} ({key} curve = {same[key][name]})")
         else:
             labels.append(name)
+    lines = list(axes[0, 1].get_lines())
+    if J0 is not None:
+        lines.append(axes[0, 0].axhline(0.01 * J0, color="k", ls=":", lw=1.2))
+        labels.append("threshold: 1% of J(0), error 0.05")
+        axes[0, 1].axhline(0.05, color="k", ls=":", lw=1.2)
     axes[0, 0].set_ylabel("best J so far [rad^2 s, weighted]")
-    axes[0, 1].set_ylabel("estimate error |theta_hat - theta| [-]")
+    axes[0, 1].set_ylabel(plots.unit_label("estimate error |theta_hat - theta|", unit))
     for ax in axes[0]:
         ax.set_xlabel("trial")
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(True, which="both", alpha=0.3)
-    axes[0, 1].legend(axes[0, 1].get_lines(), labels, fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0),
+    axes[0, 1].legend(lines, labels, fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0),
                       borderaxespad=0.0)
     fig.suptitle(title, fontsize=10)
     return fig
@@ -302,13 +325,24 @@ def run_all(todo: list, budget: int, env_kwargs: dict, truth: list, out: Path, a
             pass
 
 
-def main(args: Args) -> None:
+def parameter_unit(env: gym.Env) -> str:
+    """The unit of the environment's parameters (its action), "" if it has none."""
+    spec = getattr(env.unwrapped, "iss_spec", None)
+    units = set(spec.parameter_units) if spec is not None else set()
+    return units.pop() if len(units) == 1 else ""
+
+
+def main(args: Args, argv: list[str] | None = None) -> None:
     check_env_id(args.env)
+    page = ResultsPage(f"Learners compared on {args.env}", __file__, argv)
     seeds, budget = [int(s) for s in args.seeds], int(args.budget)
     unknown = [a for a in args.agents if a not in EXTERNAL and a.lower() not in agents.names()]
     if unknown:
         raise SystemExit(f"unknown learners {unknown}; known: {agents.names() + list(EXTERNAL)}")
     out = Path(args.out)
+    if args.fresh:
+        for old in (out / "runs").glob("*.csv"):
+            old.unlink()
     (out / "runs").mkdir(parents=True, exist_ok=True)
     env_kwargs = env_config(args)
     config = dict(budget=budget, env_kwargs=env_kwargs, sac_td3_warmup=warmup_trials(budget))
@@ -328,6 +362,9 @@ def main(args: Args) -> None:
     pairs = [(a, s) for a in args.agents for s in seeds]
     todo = [(a, s) for a, s in pairs if not (out / "runs" / f"{a}__seed{s}.csv").exists()]
     print(f"{len(pairs) - len(todo)} of {len(pairs)} runs already in {out}/runs; running {len(todo)}")
+    if len(todo) < len(pairs):
+        print(f"REPLAYED: {len(pairs) - len(todo)} saved runs are read back, not computed again (pass --fresh, "
+              f"or delete {out}/runs, to compute them with the code as it is now)")
     t0 = time.perf_counter()
     run_all(todo, budget, env_kwargs, truth, out, args)
     runs = {a: {s: load_run(out / "runs" / f"{a}__seed{s}.csv") for s in seeds} for a in args.agents}
@@ -339,10 +376,19 @@ def main(args: Args) -> None:
                 w.writerows(r["rows"])
     text = table(summarise(runs, J0), args, len(seeds), budget, J0)
     (out / "table.md").write_text(text)
-    learning_curves(runs, out / "learning_curves.png",
-                    f"{args.env}, {len(seeds)} seeds, median and inter-quartile band")
+    computed = (f"{len(todo)} of {len(pairs)} runs computed in this run, {len(pairs) - len(todo)} replayed from "
+                f"`{out}/runs`" if len(todo) < len(pairs) else f"all {len(pairs)} runs computed in this run")
+    page.add(f"Every learner over {len(seeds)} seeds, {budget} trials each ({computed}). Median [25%, 75%] over "
+             "seeds; \"trials to ...\" counts the first trial that got there, with how many seeds ever did; J(0) is "
+             "the cost at theta_hat = 0; the regret is the sum of the trials' J (the minimum of J is 0, at the "
+             "truth); the wall time is the run's, environment included.")
+    page.add(text)
+    learning_curves(runs, out / "learning_curves.png", f"{args.env}: {len(seeds)} seeds x {budget} trials, "
+                    "median and inter-quartile band", J0, parameter_unit(base), page)
+    page.write(out, args.page)
     print(text)
-    print(f"{len(todo)} runs in {time.perf_counter() - t0:.0f} s; results in {out}/")
+    print(f"{len(todo)} runs in {time.perf_counter() - t0:.0f} s; results in {out}/ (page: {out}/index.md, "
+          f"run {page.run_id})")
 
 
 if __name__ == "__main__":

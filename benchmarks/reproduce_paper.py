@@ -5,9 +5,11 @@ iterations; D_hat1 and D_hat2 over iterations with the true values marked; q1 ag
 q1_dot against q1_dot_ref before learning, D_hat = 0, and with the learned estimate), and a
 summary (``summary.md``, ``summary.json``): final estimates and errors, J before and after,
 iterations to reach 5% and 1% of the initial cost, and, claim by claim, whether the paper's
-qualitative findings hold.
+qualitative findings hold; and the run's results page (``index.md``: the summary and the
+figures, with the command, date, machine and run id; ``--page DIR`` copies it there).
 
     python benchmarks/reproduce_paper.py --out results/paper        # about 15 s
+    python benchmarks/reproduce_paper.py --page docs/results/paper  # and update the documentation's page
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import numpy as np
 import agents
 import iac_gym  # noqa: F401
 import plots
-from common import CommonArgs, arg, machine_line, make_env, parse_args
+from common import CommonArgs, ResultsPage, arg, machine_line, make_env, page_field, parse_args
 
 
 @dataclasses.dataclass
@@ -30,6 +32,7 @@ class Args(CommonArgs):
     mes_iterations: int = arg(300, "MES learning iterations")
     gpucb_iterations: int = arg(60, "GP-UCB learning iterations")
     seed: int = arg(0, "seed of env.reset (the measurement noise; both learners are deterministic)")
+    page: str = page_field()
 
 
 def first_at_or_below(values: np.ndarray, level: float) -> int | None:
@@ -47,7 +50,8 @@ def settling_iteration(series: np.ndarray, target: float, tol: float) -> int | N
     return k if k < len(series) else None
 
 
-def run_learner(name: str, agent, env, n: int, seed: int, truth: np.ndarray, out: Path) -> dict:
+def run_learner(name: str, agent, env, n: int, seed: int, truth: np.ndarray, out: Path,
+                page: ResultsPage | None = None) -> dict:
     history = agents.run(agent, env, n, seed=seed, progress=True)
     base = env.unwrapped
     before = base.simulate(np.zeros(2), record=True)
@@ -56,12 +60,14 @@ def run_learner(name: str, agent, env, n: int, seed: int, truth: np.ndarray, out
     J1 = after.get("J_noiseless", after["J"])
     label = {"mes": "MES", "gpucb": "GP-UCB"}[name]
     files = [
-        plots.cost_curve(history.costs, f"{label}: cost over learning iterations", out / f"{name}_cost.png"),
+        plots.cost_curve(history.costs, f"{label}: cost over learning iterations", out / f"{name}_cost.png",
+                         page=page),
         plots.estimate_curves(history.estimates, truth, f"{label}: estimates over learning iterations",
-                              out / f"{name}_estimates.png", actions=history.actions if name == "mes" else None),
+                              out / f"{name}_estimates.png", actions=history.actions if name == "mes" else None,
+                              page=page),
         plots.tracking(before["trajectory"], after["trajectory"],
                        ("before learning (D_hat = 0)", f"after learning (D_hat = {np.round(history.estimates[-1], 3)})"),
-                       f"{label}: obtained vs desired first-joint trajectory", out / f"{name}_tracking.png"),
+                       f"{label}: first joint before and after learning", out / f"{name}_tracking.png", page=page),
     ]
     return {
         "iterations": n,
@@ -117,10 +123,10 @@ def cell(text: str) -> str:
     return text.replace("|", "\\|")
 
 
-def markdown(results: dict, claim_list: list[dict], args: Args) -> str:
+def markdown(results: dict, claim_list: list[dict], args: Args, heading: bool = True) -> str:
     lines = [f"# Paper reproduction (TwoLinkISS-v0, noise_std = {args.noise_std})", "",
-             f"machine: {machine_line()}", "",
-             "| learner | iterations | final estimate | error | J before | J after | to 5% of J(0) | to 1% of J(0) |",
+             f"machine: {machine_line()}", ""] if heading else []
+    lines += ["| learner | iterations | final estimate | error | J before | J after | to 5% of J(0) | to 1% of J(0) |",
              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, r in results.items():
         est = ", ".join(f"{v:.4f}" for v in r["final_estimate"])
@@ -131,15 +137,20 @@ def markdown(results: dict, claim_list: list[dict], args: Args) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main(args: Args) -> None:
+def main(args: Args, argv: list[str] | None = None) -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    page = ResultsPage(f"The paper's experiment (TwoLinkISS-v0, noise_std = {args.noise_std})", __file__, argv)
     env = make_env(args)
     truth = np.array(env.unwrapped.true_parameters)  # reporting only
     mes = agents.MES(env.action_space)  # the paper's a, omega, t_f, x(0) = 0
-    results = {"mes": run_learner("mes", mes, env, args.mes_iterations, args.seed, truth, out),
+    page.add(f"MES ({args.mes_iterations} iterations) and GP-UCB ({args.gpucb_iterations} iterations) with the "
+             "paper's settings on `TwoLinkISS-v0`, true (D1, D2) = (0.3, 0.6), starting from D_hat = 0. "
+             "J(0) is the cost of the first trial; an iteration is one closed-loop trial.")
+    tables_at = len(page.parts)  # the tables go before the figures, which the runs add
+    results = {"mes": run_learner("mes", mes, env, args.mes_iterations, args.seed, truth, out, page),
                "gpucb": run_learner("gpucb", agents.GPUCB(env.action_space), env, args.gpucb_iterations,
-                                    args.seed, truth, out)}
+                                    args.seed, truth, out, page)}
     claim_list = claims(results, np.asarray(mes.a_, dtype=float))
     for r in results.values():
         r.pop("_history")
@@ -147,8 +158,10 @@ def main(args: Args) -> None:
                                                       args=dataclasses.asdict(args)), indent=2))
     text = markdown(results, claim_list, args)
     (out / "summary.md").write_text(text)
+    page.add(markdown(results, claim_list, args, heading=False), at=tables_at)
+    page.write(out, args.page)
     print(text)
-    print(f"figures and summary in {out}/")
+    print(f"figures, summary and results page (index.md, run {page.run_id}) in {out}/")
 
 
 if __name__ == "__main__":

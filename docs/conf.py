@@ -1,0 +1,94 @@
+"""Sphinx configuration of the iac-gym documentation (MyST Markdown pages, autodoc API reference).
+
+Build: ``make docs`` (or ``python -m sphinx -W -b html docs docs/_build/html``).
+"""
+
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+project = "iac-gym"
+author = "the iac-gym authors"
+copyright = "the iac-gym authors, MIT licence"
+release = "0.1.0"
+
+extensions = ["myst_parser", "sphinx.ext.autodoc", "sphinx.ext.napoleon", "sphinx.ext.mathjax"]
+source_suffix = {".md": "markdown"}
+root_doc = "index"
+exclude_patterns = ["_build"]
+myst_heading_anchors = 3
+myst_enable_extensions = ["dollarmath"]
+
+autodoc_default_options = {"members": True, "undoc-members": False, "show-inheritance": True}
+autodoc_member_order = "bysource"
+autodoc_typehints = "none"  # the docstrings say the types and units
+# The optional learners' libraries are imported lazily by the package; mocked so that the API
+# pages build with the `docs` extra alone.
+autodoc_mock_imports = ["stable_baselines3", "sb3_contrib", "torch"]
+napoleon_google_docstring = True
+napoleon_numpy_docstring = False
+
+html_theme = "alabaster"
+html_title = "iac-gym"
+html_theme_options = {"description": "Learning-based modular indirect adaptive control as Gymnasium environments",
+                      "fixed_sidebar": True}
+
+# -- the package's docstrings -----------------------------------------------------------------
+# The docstrings are written as plain text with Markdown touches (Gymnasium's classic-control
+# layout: "## Arguments" headings, ```python fences) and Google-style sections (napoleon). This
+# hook, run after napoleon, turns those touches into reStructuredText: fences into code blocks,
+# headings into rubrics, |x| (a norm, not a substitution) escaped, and a paragraph ending in ":"
+# followed by an indented block (equations) into a literal block.
+autodoc_inherit_docstrings = False  # Gymnasium's own Env.step text is not this package's API
+napoleon_use_ivar = True
+
+
+def _escape_pipes(line: str) -> str:
+    parts = line.split("``")
+    for i in range(0, len(parts), 2):  # outside inline literals only
+        parts[i] = parts[i].replace("|", "\\|")
+    return "``".join(parts)
+
+
+def _rst_docstring(lines: list[str]) -> list[str]:
+    out: list[str] = []
+    in_fence = False
+    for line in lines:
+        stripped = line.strip()
+        indent = line[: len(line) - len(line.lstrip())]
+        if stripped.startswith("```"):
+            if in_fence:
+                in_fence = False
+                out.append("")
+            else:
+                in_fence = True
+                out += [f"{indent}.. code-block:: {stripped[3:] or 'text'}", ""]
+            continue
+        if in_fence:
+            out.append("    " + line)
+            continue
+        if stripped.startswith("#") and stripped.lstrip("#").startswith(" "):
+            out += [f"{indent}.. rubric:: {stripped.lstrip('#').strip()}", ""]
+            continue
+        out.append(line if stripped.startswith("..") else _escape_pipes(line))
+    # A paragraph line ending in ":" followed by a more indented block: a literal block.
+    for i, line in enumerate(out):
+        nxt = next((k for k in range(i + 1, len(out)) if out[k].strip()), None)
+        if (nxt is not None and line.rstrip().endswith(":") and not line.rstrip().endswith("::")
+                and not line.lstrip().startswith((":", "..", "-", "*"))
+                and len(out[nxt]) - len(out[nxt].lstrip()) > len(line) - len(line.lstrip())
+                and not out[nxt].lstrip().startswith((":", "..", "-", "*"))):
+            out[i] = line.rstrip() + ":"
+            if nxt == i + 1:
+                out.insert(i + 1, "")
+    return out
+
+
+def _process_docstring(app, what, name, obj, options, lines):
+    lines[:] = _rst_docstring(lines)
+
+
+def setup(app):
+    app.connect("autodoc-process-docstring", _process_docstring, priority=600)
