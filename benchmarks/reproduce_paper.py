@@ -36,18 +36,19 @@ class Args(CommonArgs):
 
 
 def first_at_or_below(values: np.ndarray, level: float) -> int | None:
-    """First index with value <= level, or None."""
+    """The first iteration (1-based: iteration k is the k-th trial) with value <= level, or None."""
     hits = np.flatnonzero(values <= level)
-    return int(hits[0]) if hits.size else None
+    return int(hits[0]) + 1 if hits.size else None
 
 
 def settling_iteration(series: np.ndarray, target: float, tol: float) -> int | None:
-    """First iteration after which |series - target| <= tol for good, or None."""
+    """The first iteration k (1-based) from which |series - target| <= tol for good, or None;
+    ``series[k - 1]`` is the value after the k-th trial."""
     outside = np.flatnonzero(np.abs(series - target) > tol)
     if outside.size == 0:
-        return 0
-    k = int(outside[-1]) + 1
-    return k if k < len(series) else None
+        return 1
+    k = int(outside[-1]) + 2
+    return k if k <= len(series) else None
 
 
 def run_learner(name: str, agent, env, n: int, seed: int, truth: np.ndarray, out: Path,
@@ -146,7 +147,8 @@ def main(args: Args, argv: list[str] | None = None) -> None:
     mes = agents.MES(env.action_space)  # the paper's a, omega, t_f, x(0) = 0
     page.add(f"MES ({args.mes_iterations} iterations) and GP-UCB ({args.gpucb_iterations} iterations) with the "
              "paper's settings on `TwoLinkISS-v0`, true (D1, D2) = (0.3, 0.6), starting from D_hat = 0. "
-             "J(0) is the cost of the first trial; an iteration is one closed-loop trial.")
+             "J(0) is the cost of the first trial; an iteration is one closed-loop trial, counted from 1, in the "
+             "tables as in the figures.")
     tables_at = len(page.parts)  # the tables go before the figures, which the runs add
     results = {"mes": run_learner("mes", mes, env, args.mes_iterations, args.seed, truth, out, page),
                "gpucb": run_learner("gpucb", agents.GPUCB(env.action_space), env, args.gpucb_iterations,

@@ -58,7 +58,8 @@ def test_reproduce_paper(tmp_path):
     assert results["gpucb"]["estimate_error"] <= 0.05
     mes = agents.run(agents.MES(env.action_space), gym.make("TwoLinkISS-v0"), 300, seed=0)
     np.testing.assert_allclose(mes.estimates[-1], results["mes"]["final_estimate"], rtol=1e-12)
-    settled = [int(np.flatnonzero(np.abs(mes.estimates[:, i] - TRUTH[i]) > 0.05)[-1]) + 1 for i in range(2)]
+    # 1-based: the first iteration (trial) whose estimate and all later ones are within 0.05
+    settled = [int(np.flatnonzero(np.abs(mes.estimates[:, i] - TRUTH[i]) > 0.05)[-1]) + 2 for i in range(2)]
     assert results["mes"]["settling_iteration_within_0.05"] == settled and settled[0] < settled[1] < 300
     ptp = np.ptp(mes.actions[-50:], axis=0)
     np.testing.assert_allclose(results["mes"]["late_dither_peak_to_peak"], ptp, rtol=1e-6)

@@ -1,7 +1,8 @@
-"""The README runs as printed.
+"""The README, the front page, holds what it promises and its commands work as printed.
 
-- Every ```python block is run as a script in a fresh subprocess (from an empty folder); it must
-  exit cleanly and print something, and a few blocks must print what their comments say.
+- Its ```python blocks are run by test_docs.py, with the documentation's.
+- It is at most 200 lines, and every number of its results-at-a-glance table is on the results
+  page that row links to (the pages are written by the benchmark runs).
 - Every ```bash block is run, except blocks whose first line marks them ``# long-running`` or
   ``# install``: for those each command is checked instead of run: ``make X`` with ``make -n X``
   (the recipe it would run), ``python benchmarks/S.py ARGS`` by parsing ARGS with the script's
@@ -26,9 +27,6 @@ ROOT = Path(__file__).resolve().parent.parent
 README = (ROOT / "README.md").read_text()
 FENCE = re.compile(r"^```(\w*)\n(.*?)^```", re.M | re.S)
 MARKERS = ("# long-running", "# install")
-# What some blocks must print: a piece of the block -> a piece of its output.
-PRINTS = {'sorted(trial["trajectory"])': "'cost'", "J at D_hat = 0": "J at D_hat = 0: 1.252",
-          "its next step": "[nan nan]", "pendulum J": "pendulum J at E_hat = 0: 0.1049"}
 
 
 def blocks(lang: str) -> list:
@@ -38,20 +36,7 @@ def blocks(lang: str) -> list:
 
 
 def test_the_readme_has_the_blocks_this_test_reads():
-    assert len(blocks("python")) >= 5 and len(blocks("bash")) >= 2
-
-
-@pytest.mark.parametrize("code", blocks("python"))
-def test_python_block_runs_and_prints(code, tmp_path):
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
-    # The pendulum block defines its system in __main__, so it compiles its kernel on every run.
-    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
-                         timeout=300)
-    assert out.returncode == 0, out.stderr[-3000:]
-    assert out.stdout.strip(), "the block printed nothing"
-    for piece, printed in PRINTS.items():
-        if piece in code:
-            assert printed in out.stdout, out.stdout
+    assert len(blocks("python")) >= 3 and len(blocks("bash")) >= 1
 
 
 def commands(code: str) -> list[str]:
@@ -107,7 +92,8 @@ def check_pip(command: str) -> None:
 def check_marked_command(command: str) -> None:
     if command.startswith("make "):
         target = command.split()[1]
-        check_make(target, {"demo": "benchmarks/compare_agents.py --quick", "test": "-m pytest -q"}[target])
+        check_make(target, {"demo": "benchmarks/compare_agents.py --quick", "test": "-m pytest -q",
+                            "docs": "-m sphinx -W"}[target])
     elif command.startswith("python benchmarks/"):
         check_benchmark_command(command)
     elif command.startswith("pip install"):
@@ -149,3 +135,38 @@ def test_readme_refers_to_nothing_outside_the_repository():
     for target in re.findall(r"\]\(([^)#]+)\)", README):
         if not target.startswith("http"):
             assert (ROOT / target).exists(), target
+
+
+def test_the_front_page_is_short():
+    assert README.count("\n") <= 200
+
+
+def glance_rows() -> list[tuple[str, str]]:
+    """(row, linked page) of each row of the results-at-a-glance table."""
+    section = README.split("## Results at a glance", 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in section.splitlines() if line.startswith("| ") and "---" not in line][1:]
+    out = []
+    for row in rows:
+        links = re.findall(r"\]\((docs/results/[^)#]+)\)", row)
+        assert len(links) == 1, f"a row of the table links to one results page: {row}"
+        out.append((row, links[0]))
+    return out
+
+
+NUMBER = re.compile(r"(?<![\w.])\d+(?:\.\d+)?(?:e[-+]?\d+)?(?:/\d+)?(?![\d.])")
+
+
+def test_every_number_at_a_glance_is_on_its_results_page():
+    rows = glance_rows()
+    assert len(rows) >= 4
+    for row, link in rows:
+        page = (ROOT / link).read_text()
+        cells = row.split("|")[2:-2]  # the result cells (not the question, not the link)
+        numbers = [n for cell in cells for n in NUMBER.findall(cell.split("](")[0])]
+        assert numbers, row
+        for n in numbers:
+            assert re.search(rf"(?<![\w.]){re.escape(n)}(?![\d])", page), f"{n} of {row!r} is not on {link}"
+
+
+def test_the_glance_check_can_fail():
+    assert NUMBER.findall("10 trials, 2.43e-05, 6/10, 27x") == ["10", "2.43e-05", "6/10", "27"]

@@ -44,6 +44,23 @@ def plot_trial(axes, trajectory: Trajectory, spec: ISSBanditSpec, label: str = "
             ax.legend(fontsize=7, loc="best")
 
 
+def fit_title(fig, renderer, title: str, fontsize: float = 10.0, margin: float = 0.03):
+    """Set ``title`` as the figure's suptitle, wrapped at spaces (and, if a word is still too long,
+    in a smaller font) so that it fits inside the figure with ``margin`` (a fraction of the width)
+    on each side; returns the Text."""
+    import textwrap
+
+    text = fig.suptitle(title, fontsize=fontsize)
+    room = fig.bbox.width * (1.0 - 2.0 * margin)
+    for chars in range(len(title), 0, -1):
+        text.set_text(textwrap.fill(title, chars, break_long_words=False))
+        if text.get_window_extent(renderer).width <= room:
+            return text
+    while text.get_window_extent(renderer).width > room and text.get_fontsize() > 4:
+        text.set_fontsize(text.get_fontsize() * 0.9)
+    return text
+
+
 def render_trial(trajectory: Trajectory | None, spec: ISSBanditSpec, title: str,
                  size_per_output=(4.0, 5.0), dpi: int = 80) -> np.ndarray:
     """An RGB image (H x W x 3 uint8) of one trial (a blank figure with ``title`` if None)."""
@@ -54,7 +71,7 @@ def render_trial(trajectory: Trajectory | None, spec: ISSBanditSpec, title: str,
     axes = fig.subplots(2, m, sharex=True, squeeze=False)
     if trajectory is not None:
         plot_trial(axes, trajectory, spec)
-    fig.suptitle(title, fontsize=10)
+    fit_title(fig, canvas.get_renderer(), title)
     fig.tight_layout()
     canvas.draw()
     return np.asarray(canvas.buffer_rgba())[:, :, :3].copy()

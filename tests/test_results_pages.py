@@ -1,0 +1,97 @@
+"""The benchmark scripts write their results page from one run: tables, figures, command, run id.
+
+Tiny runs of compare_agents.py and reproduce_paper.py (a few trials) with ``--page``: the page's
+run id is the one in every figure's PNG metadata, in ``--out`` and in the page folder; the page
+holds the table the script printed; a second run replays or (``--fresh``) recomputes, says
+which, and its page and figures carry the new run's id, with no figure of the old run left.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+BENCH = ROOT / "benchmarks"
+sys.path.insert(0, str(BENCH))
+from common import RUN_ID_KEY, ResultsPage, read_run_id  # noqa: E402
+
+pytestmark = pytest.mark.e2e
+
+
+def run(script: str, *args: str) -> str:
+    out = subprocess.run([sys.executable, str(BENCH / script), *args], cwd=BENCH, capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    return out.stdout
+
+
+def run_id_of(page: Path) -> str:
+    m = re.search(r"^\| `([\w.-]+-\d{8}T\d{6}Z-[0-9a-f]{6})` \|", page.read_text(), re.M)
+    assert m, page.read_text()[:500]
+    return m.group(1)
+
+
+def figures_of(page: Path) -> list[str]:
+    return re.findall(r"!\[[^\]]*\]\(([^)]+\.png)\)", page.read_text())
+
+
+def check_one_run(out: Path, page_dir: Path) -> str:
+    page = out / "index.md"
+    run_id = run_id_of(page)
+    assert (page_dir / "index.md").read_text() == page.read_text()
+    names = figures_of(page)
+    assert names
+    for name in names:
+        assert read_run_id(out / name) == run_id and read_run_id(page_dir / name) == run_id, name
+    assert {p.name for p in page_dir.glob("*.png")} == set(names)
+    return run_id
+
+
+def test_compare_agents_page_table_and_figure_are_one_run(tmp_path):
+    out, page_dir = tmp_path / "out", tmp_path / "page"
+    args = ["--out", str(out), "--agents", "best", "random", "--seeds", "0", "1", "--budget", "5", "--n-jobs", "1",
+            "--page", str(page_dir)]
+    first = run("compare_agents.py", *args)
+    assert "REPLAYED" not in first
+    first_id = check_one_run(out, page_dir)
+    assert first_id in first
+    text = (out / "index.md").read_text()
+    assert (out / "table.md").read_text().strip() in text and "all 4 runs computed in this run" in text
+    assert "python benchmarks/compare_agents.py --out" in text and "wall time" in text
+    second = run("compare_agents.py", *args)
+    assert "REPLAYED: 4 saved runs" in second and "running 0" in second
+    second_id = check_one_run(out, page_dir)
+    assert second_id != first_id and "0 of 4 runs computed in this run, 4 replayed" in (out / "index.md").read_text()
+    third = run("compare_agents.py", *args, "--fresh")
+    assert "REPLAYED" not in third and "running 4" in third
+    assert check_one_run(out, page_dir) not in (first_id, second_id)
+
+
+def test_reproduce_paper_page_table_and_figures_are_one_run(tmp_path):
+    out, page_dir = tmp_path / "out", tmp_path / "page"
+    run("reproduce_paper.py", "--out", str(out), "--mes-iterations", "4", "--gpucb-iterations", "3",
+        "--page", str(page_dir))
+    check_one_run(out, page_dir)
+    text = (out / "index.md").read_text()
+    assert "| paper's finding | holds | evidence |" in text
+    assert len(figures_of(out / "index.md")) == 6
+    assert text.index("| learner | iterations |") < text.index("![")  # the tables, then the figures
+
+
+def test_a_figure_saved_by_another_run_is_told_apart(tmp_path):
+    import plots
+
+    a, b = ResultsPage("a", "x.py", []), ResultsPage("b", "x.py", [])
+    assert a.run_id != b.run_id
+    fig, _ = plots.new_figure()
+    plots.save(fig, tmp_path / "f.png", a)
+    assert read_run_id(tmp_path / "f.png") == a.run_id != b.run_id
+    fig, _ = plots.new_figure()
+    plots.save(fig, tmp_path / "g.png")  # without a page: no run id
+    assert read_run_id(tmp_path / "g.png") is None
+    assert RUN_ID_KEY in __import__("PIL.Image", fromlist=["Image"]).open(tmp_path / "f.png").text
