@@ -349,7 +349,7 @@ def plot(args: Args, results: dict, path: Path) -> None:
         ax.set_title(name, fontsize=9)
         ax.set_xlabel("trials")
         ax.grid(True, which="both", alpha=0.3)
-    axes.flat[0].set_ylabel("median |theta_hat - theta|")
+    axes.flat[0].set_ylabel("median |theta_hat - theta| [1/(kg m^2)]")  # every configuration is an arm
     axes.flat[0].legend(fontsize=7)
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)

@@ -277,14 +277,14 @@ def figure(runs: list[dict], names: list[str], path: Path) -> Path:
     truth = next(r["truth"] for r in runs if r["scenario"] == v0)
     for i in range(2):
         axes[0, i].axhline(truth[i], color="k", ls="--", lw=1.0, label=f"true D{i + 1}")
-        axes[0, i].set_ylabel(f"D_hat{i + 1}")
+        axes[0, i].set_ylabel(plots.unit_label(f"D_hat{i + 1}", "1/(kg m^2)"))
         axes[0, i].set_title(f"{v0}: estimate D_hat{i + 1} after each trial")
     axes[1, 0].set_title(f"{v0}: J at the estimate (plain trial)")
     axes[1, 1].set_title("model error + noise: J at the estimate (median of seeds)")
     for ax in axes.ravel():
         ax.set_xlabel("trial")
         ax.grid(True, which="both", alpha=0.3)
-    axes[1, 0].set_ylabel("J_eval")
+    axes[1, 0].set_ylabel("J_eval [rad^2 s, weighted]")
     axes[0, 0].legend(fontsize=7)
     axes[1, 1].legend(fontsize=7)
     return plots.save(fig, path)

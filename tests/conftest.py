@@ -15,3 +15,15 @@ def env() -> TwoLinkISSEnv:
 
 def delta_matrix(d) -> np.ndarray:
     return np.array([[d[0], d[1]], [0.0, 0.0]])
+
+
+# End-to-end test files written before the ``e2e`` marker existed: their tests run the benchmark
+# scripts as the command line does (subprocesses, joblib workers). New end-to-end tests mark
+# themselves with ``@pytest.mark.e2e``.
+E2E_FILES = {"test_benchmarks.py", "test_benchmark_faults.py"}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.path.name in E2E_FILES:
+            item.add_marker(pytest.mark.e2e)

@@ -20,9 +20,6 @@ BENCH = ROOT / "benchmarks"
 sys.path.insert(0, str(BENCH))
 from common import RUN_ID_KEY, ResultsPage, read_run_id  # noqa: E402
 
-pytestmark = pytest.mark.e2e
-
-
 def run(script: str, *args: str) -> str:
     out = subprocess.run([sys.executable, str(BENCH / script), *args], cwd=BENCH, capture_output=True, text=True,
                          timeout=600)
@@ -52,6 +49,7 @@ def check_one_run(out: Path, page_dir: Path) -> str:
     return run_id
 
 
+@pytest.mark.e2e
 def test_compare_agents_page_table_and_figure_are_one_run(tmp_path):
     out, page_dir = tmp_path / "out", tmp_path / "page"
     args = ["--out", str(out), "--agents", "best", "random", "--seeds", "0", "1", "--budget", "5", "--n-jobs", "1",
@@ -72,6 +70,7 @@ def test_compare_agents_page_table_and_figure_are_one_run(tmp_path):
     assert check_one_run(out, page_dir) not in (first_id, second_id)
 
 
+@pytest.mark.e2e
 def test_reproduce_paper_page_table_and_figures_are_one_run(tmp_path):
     out, page_dir = tmp_path / "out", tmp_path / "page"
     run("reproduce_paper.py", "--out", str(out), "--mes-iterations", "4", "--gpucb-iterations", "3",
