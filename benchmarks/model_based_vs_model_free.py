@@ -37,7 +37,7 @@ import numpy as np
 import agents
 import iac_gym  # noqa: F401
 import plots
-from common import CommonArgs, arg, machine_line, parse_args, seeds_arg
+from common import ResultsPage, page_field, CommonArgs, arg, machine_line, parse_args, seeds_arg
 from iac_gym.adaptation import ModelError, XSwapping
 
 METHODS = ("xswap-gradient", "xswap-ls", "batch-ls", "mes", "gpucb", "best")
@@ -57,6 +57,7 @@ class Args(CommonArgs):
     ls_gain: float = arg(100.0, "X-swapping least squares: Gamma(0) = gain I")
     methods: list = arg(list(METHODS), "methods to run")
     floor_points: int = arg(41, "grid points per parameter for the J floor over the box (model-error scenario)")
+    page: str = page_field()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -238,9 +239,11 @@ def cell(text: str) -> str:
     return text.replace("|", "\\|")
 
 
-def markdown(rows: list[dict], claim_list: list[dict], exc: dict, args: Args, seconds: float) -> str:
-    lines = ["# Model-based against model-free", "", f"machine: {machine_line()}; run time {seconds:.0f} s", "",
-             "| scenario | method | seeds | final estimate | error after 1 | error final | J_eval final "
+def markdown(rows: list[dict], claim_list: list[dict], exc: dict, args: Args, seconds: float,
+             heading: bool = True) -> str:
+    lines = ["# Model-based against model-free", "", f"machine: {machine_line()}; run time {seconds:.0f} s", ""] \
+        if heading else []
+    lines += ["| scenario | method | seeds | final estimate | error after 1 | error final | J_eval final "
              "| trials to error <= 0.05 | trials to J_eval <= 1% J(0) | s per run |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
@@ -257,7 +260,7 @@ def markdown(rows: list[dict], claim_list: list[dict], exc: dict, args: Args, se
     return "\n".join(lines) + "\n"
 
 
-def figure(runs: list[dict], names: list[str], path: Path) -> Path:
+def figure(runs: list[dict], names: list[str], path: Path, page: ResultsPage | None = None) -> Path:
     """Row 1: D_hat1, D_hat2 over trials on TwoLinkISS-v0 (truth dashed); row 2: J_eval over trials,
     log scale, on TwoLinkISS-v0 and with model error (median over seeds)."""
     fig, axes = plots.new_figure(11.0, 7.0, rows=2, cols=2)
@@ -287,7 +290,7 @@ def figure(runs: list[dict], names: list[str], path: Path) -> Path:
     axes[1, 0].set_ylabel("J_eval [rad^2 s, weighted]")
     axes[0, 0].legend(fontsize=7)
     axes[1, 1].legend(fontsize=7)
-    return plots.save(fig, path)
+    return plots.save(fig, path, page, "estimates and J at the estimate against trials, every method")
 
 
 def write_csv(runs: list[dict], path: Path) -> None:
@@ -300,7 +303,8 @@ def write_csv(runs: list[dict], path: Path) -> None:
                             " ".join(f"{v:.6g}" for v in r["estimates"][k])])
 
 
-def main(args: Args) -> None:
+def main(args: Args, argv: list[str] | None = None) -> None:
+    page = ResultsPage("Model-based against model-free: measured", __file__, argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     unknown = sorted(set(args.methods) - set(METHODS))
@@ -321,13 +325,21 @@ def main(args: Args) -> None:
     claim_list = claims(rows, exc, names, floor)
     seconds = time.perf_counter() - t0
     text = markdown(rows, claim_list, exc, args, seconds)
-    figure(runs, names, out / "model_based_vs_model_free.png")
+    page.add(f"{args.trials} trials per run ({len(args.seeds)} seeds in the noisy scenario, where the cost noise is the "
+             "only randomness). Errors are to the nominal truth; `J_eval` is the cost of a plain trial (no adaptation, "
+             "no noise, the scenario's plant) at the learner's estimate after that trial; model error: "
+             f"`ModelError(viscous={args.viscous:g}, coulomb={args.coulomb:g}, payload={args.payload:g})` "
+             f"(N m s/rad, N m, kg) and `noise_std = {args.noise_std:g}`. The methods are described in "
+             "[Model-based against model-free](../../guide/model-based.md).")
+    page.add(markdown(rows, claim_list, exc, args, seconds, heading=False))
+    figure(runs, names, out / "model_based_vs_model_free.png", page)
+    page.write(out, args.page)
     write_csv(runs, out / "trials.csv")
     (out / "summary.json").write_text(json.dumps(dict(rows=rows, claims=claim_list, excitation=exc, floor=floor,
                                                       args=dataclasses.asdict(args), seconds=seconds), indent=2))
     (out / "summary.md").write_text(text)
     print(text)
-    print(f"summary, trials.csv and the figure in {out}/")
+    print(f"summary, trials.csv, the figure and the results page (index.md, run {page.run_id}) in {out}/")
 
 
 if __name__ == "__main__":

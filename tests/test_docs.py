@@ -89,7 +89,11 @@ def test_user_text_tells_no_history_and_stays_in_the_repository(path):
     text = path.read_text()
     found = [m.group(0) for m in HISTORY.finditer(text)]
     assert not found, f"development history in {rel(path)}: {found}"
-    assert "shared/" not in text and "../../" not in text.replace("../../README", "")
+    assert "shared/" not in text
+    for target in re.findall(r"\]\(([^)#\s]+)", text):  # every relative link: a file of this repository
+        if not target.startswith(("http://", "https://", "mailto:")):
+            resolved = (path.parent / target).resolve()
+            assert resolved.is_relative_to(ROOT) and resolved.exists(), f"{rel(path)} links to {target}"
 
 
 def test_history_check_can_fail():
@@ -108,7 +112,7 @@ def page_run_id(text: str) -> str:
 
 
 def test_the_docs_ship_generated_pages():
-    assert {p.parent.name for p in generated_pages()} >= {"compare", "paper"}
+    assert {p.parent.name for p in generated_pages()} >= {"compare", "paper", "model-based"}
 
 
 @pytest.mark.parametrize("page", generated_pages(), ids=lambda p: p.parent.name)
