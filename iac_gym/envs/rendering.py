@@ -52,8 +52,11 @@ def fit_title(fig, renderer, title: str, fontsize: float = 10.0, margin: float =
 
     text = fig.suptitle(title, fontsize=fontsize)
     room = fig.bbox.width * (1.0 - 2.0 * margin)
-    for chars in range(len(title), 0, -1):
-        text.set_text(textwrap.fill(title, chars, break_long_words=False))
+    parts = [p.strip() for p in title.split("   ") if p.strip()]  # the env's titles: "estimate   J = ..."
+    candidates = [title, "\n".join(parts)] if len(parts) > 1 else [title]
+    candidates += [textwrap.fill(title, chars, break_long_words=False) for chars in range(len(title), 0, -1)]
+    for candidate in candidates:
+        text.set_text(candidate)
         if text.get_window_extent(renderer).width <= room:
             return text
     while text.get_window_extent(renderer).width > room and text.get_fontsize() > 4:
