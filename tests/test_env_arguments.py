@@ -19,7 +19,7 @@ from iac_gym.envs.drift import StepChange
 from iac_gym.paper_model import radau_cost, state_to_z
 from test_accuracy import reference_kwargs
 
-README = Path(__file__).resolve().parent.parent / "README.md"
+ARGUMENTS_PAGE = Path(__file__).resolve().parent.parent / "docs" / "guide" / "environments.md"
 ACTION = np.zeros(2, dtype=np.float32)
 
 
@@ -174,8 +174,8 @@ CASES = {
 
 
 def documented_arguments() -> set[str]:
-    """The names in the first column of the README's argument table."""
-    text = README.read_text()
+    """The names in the first column of the argument table of the user guide's environment page."""
+    text = ARGUMENTS_PAGE.read_text()
     table = text[text.index("| argument | default |"):].split("\n\n", 1)[0]
     names = set()
     for row in table.splitlines()[2:]:
