@@ -82,6 +82,16 @@ def test_reproduce_paper_page_table_and_figures_are_one_run(tmp_path):
     assert text.index("| learner | iterations |") < text.index("![")  # the tables, then the figures
 
 
+@pytest.mark.e2e
+def test_model_based_vs_model_free_page_table_and_figure_are_one_run(tmp_path):
+    out, page_dir = tmp_path / "out", tmp_path / "page"
+    run("model_based_vs_model_free.py", "--out", str(out), "--trials", "3", "--seeds", "0", "--floor-points", "3",
+        "--methods", "batch-ls", "best", "--page", str(page_dir))
+    check_one_run(out, page_dir)
+    text = (out / "index.md").read_text()
+    assert "| claim | holds | evidence |" in text and "| TwoLinkISS-v0 | batch-ls |" in text
+
+
 def test_a_figure_saved_by_another_run_is_told_apart(tmp_path):
     import plots
 
