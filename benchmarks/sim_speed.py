@@ -143,8 +143,8 @@ def overhead(args: Args) -> None:
         calls = {"kernel": lambda: entry.trial(sim._terms, *kernel_args, np.zeros(n)),
                  "step": lambda: env.step(theta)}
         times = {k: [] for k in calls}
-        for _ in range(args.overhead_rounds):
-            for name, call in calls.items():
+        for round_ in range(args.overhead_rounds):
+            for name, call in (calls.items() if round_ % 2 else reversed(calls.items())):  # order alternates
                 t0 = time.perf_counter()
                 for _ in range(100):
                     call()
