@@ -75,6 +75,21 @@ def lsoda_cost(delta_hat, rtol: float, atol: float = 1e-6) -> float:
     return float(sol.y[4, -1])
 
 
+def estimate(text: str) -> np.ndarray:
+    """An estimate of ``--estimates``, 'a,b', as (d,) floats."""
+    return np.array([float(v) for v in text.split(",")])
+
+
+def against_radau(env, text: str):
+    """For the estimate ``text``: (theta (d,), J by Radau, the error of a J against it (relative;
+    absolute where J_Radau < 1e-9), the env's exact J there, from one step)."""
+    d = estimate(text)
+    J_ref = radau_cost(d)
+    scale = J_ref if abs(J_ref) >= 1e-9 else 1.0
+    info = env.step(d)[4]
+    return d, J_ref, (lambda J: abs(J - J_ref) / scale), info.get("J_noiseless", info["J"])
+
+
 def main(args: Args) -> None:
     with tee_stdout(Path(args.out) / "report.txt"):
         for name in args.sections:
@@ -98,12 +113,7 @@ def single(args: Args) -> None:
     print("-" * len(header))
     rows = []
     for text in args.estimates:
-        d = np.array([float(v) for v in text.split(",")])
-        J_ref = radau_cost(d)
-        scale = J_ref if abs(J_ref) >= 1e-9 else 1.0
-        err = lambda J: abs(J - J_ref) / scale  # noqa: E731
-        info = env.step(d)[4]
-        J_env = info.get("J_noiseless", info["J"])
+        d, J_ref, err, J_env = against_radau(env, text)
         t_env = median_seconds(lambda: env.step(d), args.env_repeats)
         tight = (args.lsoda_tight_rtol, args.lsoda_tight_rtol / 100)
         J_ls, J_lt = lsoda_cost(d, args.lsoda_rtol), lsoda_cost(d, *tight)
@@ -132,7 +142,7 @@ def overhead(args: Args) -> None:
     print("| --- | --- | --- | --- |")
     ratios = []
     for text in args.estimates:
-        theta = np.array([float(v) for v in text.split(",")])
+        theta = estimate(text)
         env.step(theta)  # compiles or loads
         E_true, E_hat = spec.E(env.true_parameters), spec.E(theta)
         opts, iopts = sim._options(spec.noise_std, spec.measurement_rate)
@@ -299,12 +309,8 @@ def cvode(args: Args) -> None:
     print("-" * len(header))
     ratios, missed = [], []
     for text in args.estimates:
-        d = np.array([float(v) for v in text.split(",")])
-        J_ref = radau_cost(d)
-        scale = J_ref if abs(J_ref) >= 1e-9 else 1.0
-        err = lambda J: abs(J - J_ref) / scale  # noqa: E731
-        info = env.step(d)[4]
-        e_env = err(info.get("J_noiseless", info["J"]))
+        d, J_ref, err, J_env = against_radau(env, text)
+        e_env = err(J_env)
         target = max(e_env, args.cvode_err_floor)
         errs = {r: err(peers[r].cost(d)) for r in rtols}
         ok = [r for i, r in enumerate(rtols) if all(errs[s] <= target for s in rtols[i:])]
