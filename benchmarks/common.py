@@ -142,11 +142,26 @@ class _Tee:
 
 
 @contextlib.contextmanager
-def tee_stdout(path: Path) -> Iterator[None]:
-    """Print as usual and also write everything printed (stdout, not tqdm's stderr) to ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w") as fh, contextlib.redirect_stdout(_Tee(sys.stdout, fh)):
+def tee_stdout(path: Path | None, *streams) -> Iterator[None]:
+    """Print as usual and also write everything printed (stdout, not tqdm's stderr) to ``path``
+    (unless None) and to ``streams``."""
+    with contextlib.ExitStack() as stack:
+        if path is not None:
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+            streams += (stack.enter_context(open(path, "w")),)
+        stack.enter_context(contextlib.redirect_stdout(_Tee(sys.stdout, *streams)))
         yield
+
+
+def markdown_row(cells: list[Any]) -> str:
+    """One line of a Markdown pipe table (cells formatted with ``str``)."""
+    return "| " + " | ".join(str(c) for c in cells) + " |"
+
+
+def markdown_table(header: list[str], rows: list[list[Any]] = ()) -> str:
+    """A Markdown pipe table: ``header``, its rule, then one line per row (none: print the rows
+    with ``markdown_row`` as they are measured)."""
+    return "\n".join([markdown_row(header), markdown_row(["---"] * len(header)), *map(markdown_row, rows)])
 
 
 class TimedEnv(gym.Wrapper):
@@ -233,6 +248,17 @@ class ResultsPage:
         self.figures.append(Path(path))
         self.add(f"![{caption}]({Path(path).name})")
         return Path(path)
+
+    @contextlib.contextmanager
+    def report(self, path: Path | None = None) -> Iterator[None]:
+        """Print as usual; what the block prints (stdout, not tqdm's stderr: Markdown) becomes the page's
+        text, before the figures saved meanwhile, and with ``path`` is also written there."""
+        import io
+
+        buffer, at = io.StringIO(), len(self.parts)
+        with tee_stdout(path, buffer):
+            yield
+        self.add(buffer.getvalue(), at=at)
 
     def header(self) -> str:
         load = ", ".join(f"{v:.2f}" for v in os.getloadavg())

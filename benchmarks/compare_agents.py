@@ -325,13 +325,6 @@ def run_all(todo: list, budget: int, env_kwargs: dict, truth: list, out: Path, a
             pass
 
 
-def parameter_unit(env: gym.Env) -> str:
-    """The unit of the environment's parameters (its action), "" if it has none."""
-    spec = getattr(env.unwrapped, "iss_spec", None)
-    units = set(spec.parameter_units) if spec is not None else set()
-    return units.pop() if len(units) == 1 else ""
-
-
 def main(args: Args, argv: list[str] | None = None) -> None:
     check_env_id(args.env)
     page = ResultsPage(f"Learners compared on {args.env}", __file__, argv)
@@ -384,7 +377,7 @@ def main(args: Args, argv: list[str] | None = None) -> None:
              "truth); the wall time is the run's, environment included.")
     page.add(text)
     learning_curves(runs, out / "learning_curves.png", f"{args.env}: {len(seeds)} seeds x {budget} trials, "
-                    "median and inter-quartile band", J0, parameter_unit(base), page)
+                    "median and inter-quartile band", J0, plots.parameter_unit(base), page)
     page.write(out, args.page)
     print(text)
     print(f"{len(todo)} runs in {time.perf_counter() - t0:.0f} s; results in {out}/ (page: {out}/index.md, "

@@ -19,6 +19,9 @@ run it once per checkout, one after the other.
 
     python benchmarks/compile_time.py                      # about 3 minutes on 2 cores
     python benchmarks/compile_time.py --source ../old-checkout
+
+The report (Markdown) goes to ``--out``/report.txt and to the run's results page
+``--out``/index.md (``--page DIR`` copies it there, e.g. docs/results/compile-time).
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common import machine_line, parse_args
+from common import ResultsPage, arg, markdown_row, markdown_table, page_field, parse_args
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -93,8 +96,10 @@ print(time.perf_counter() - t0)
 
 @dataclasses.dataclass
 class Args:
-    repeats: int = dataclasses.field(default=1, metadata={"help": "cache folders, each measured in order (median)"})
-    source: str = dataclasses.field(default=str(ROOT), metadata={"help": "the checkout of iac-gym to measure"})
+    out: str = arg("results/compile_time", "output folder for report.txt and the page (results/ is git-ignored)")
+    repeats: int = arg(1, "cache folders, each measured in order (median)")
+    source: str = arg(str(ROOT), "the checkout of iac-gym to measure")
+    page: str = page_field()
 
 
 def timed(code: str, folder: Path, source: Path, *argv: str, path: str | None = None) -> tuple[float, float]:
@@ -126,24 +131,32 @@ def rows(folder: Path, source: Path) -> dict[str, tuple[float, float]]:
     return out
 
 
-def main(args: Args) -> None:
+def main(args: Args, argv: list[str] | None = None) -> None:
     source = Path(args.source).resolve()
     if not (source / "iac_gym").is_dir():
         raise SystemExit(f"--source: {source} holds no iac_gym package")
-    print(f"machine: {machine_line()}; source: {source}; medians over {args.repeats} cache folder(s)\n")
+    out = Path(args.out)
+    page = ResultsPage("Compile times", __file__, argv)
+    with page.report(out / "report.txt"):
+        report(args, source)
+    page.write(out, args.page)
+
+
+def report(args: Args, source: Path) -> None:
+    print(f"The first trial of each row, in a fresh process, on one new kernel cache folder in this order "
+          f"(source: `{source}`); medians over {args.repeats} cache folder(s). The process's CPU time (user + "
+          "system) is inflated less than the wall time by a busy machine.\n")
+    print(markdown_table(["first trial of", "time [s]", "process CPU [s]", "per folder [s]"]))
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(args.repeats):
             base = Path(tmp) / f"run{k}"
             base.mkdir()
             runs.append(rows(base / "kernels", source))
-    header = f"{'first trial of':>30} | {'time [s]':>8} | {'process CPU [s]':>15} | per run [s]"
-    print(header)
-    print("-" * len(header))
     for name in runs[0]:
         values = np.array([run[name] for run in runs])
         t, cpu = np.median(values, axis=0)
-        print(f"{name:>30} | {t:8.2f} | {cpu:15.2f} | {', '.join(f'{v:.2f}' for v in values[:, 0])}")
+        print(markdown_row([name, f"{t:.2f}", f"{cpu:.2f}", ", ".join(f"{v:.2f}" for v in values[:, 0])]))
 
 
 if __name__ == "__main__":

@@ -19,7 +19,9 @@ the learners' overhead (wall time minus time in the environment) and the coverag
 Finished runs are kept in ``--out``/runs (one JSON file per configuration, learner and seed) and
 reused by a later call only if the configuration, the budget, the learner's code and library
 version and the environment's costs at two fixed estimates are unchanged (``--no-resume``: run
-everything again). The report goes to ``--out``/report.txt and the figure to ``--out``/suite.png.
+everything again). The report (Markdown) goes to ``--out``/report.txt and, with the figure
+(``suite.png``), to the run's results page ``--out``/index.md; ``--page DIR`` copies the page
+there (e.g. docs/results/learner-suite).
 """
 
 from __future__ import annotations
@@ -35,7 +37,8 @@ from pathlib import Path
 import numpy as np
 
 import agents
-from common import TimedEnv, arg, machine_line, parse_args, seeds_arg, tee_stdout
+import plots
+from common import ResultsPage, TimedEnv, arg, page_field, parse_args, seeds_arg
 from external import EXTERNAL, NO_MODEL, run_external
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -97,6 +100,7 @@ class Args:
     configs: list = arg(list(CONFIGS), "configurations to run, by name")
     n_jobs: int = arg(2, "runs in parallel (joblib processes)")
     resume: bool = arg(True, "reuse finished runs in --out/runs whose settings and code are unchanged")
+    page: str = page_field()
 
 
 def make_env(config: SuiteConfig):
@@ -181,17 +185,18 @@ def cached_run(config_name: str, learner: str, seed: int, out: Path, resume: boo
     return result
 
 
-def main(args: Args) -> None:
+def main(args: Args, argv: list[str] | None = None) -> None:
     unknown = [c for c in args.configs if c not in CONFIGS] + [l for l in args.learners if l not in ("best", *EXTERNAL)]
     if unknown:
         raise SystemExit(f"unknown configurations or learners {unknown}; configurations: {', '.join(CONFIGS)}")
     out = Path(args.out)
-    with tee_stdout(out / "report.txt"):
-        t0 = time.perf_counter()
+    page = ResultsPage("The learner suite", __file__, argv)
+    with page.report(out / "report.txt"):
         results = run_all(args, out)
         report(args, results)
-        plot(args, results, out / "suite.png")
-        print(f"\nwhole run: {time.perf_counter() - t0:.0f} s (finished runs reused: {args.resume})")
+        plot(args, results, out / "suite.png", page)
+        print(f"\nFinished runs reused: {args.resume} ({page.run_id}).")
+    page.write(out, args.page)
 
 
 def run_all(args: Args, out: Path) -> dict:
@@ -244,8 +249,8 @@ def cell(errors: np.ndarray | None) -> str:
 
 
 def report(args: Args, results: dict) -> None:
-    print(f"machine: {machine_line()}; seeds {args.seeds} (fewer where a configuration says); error = "
-          f"|theta_hat - theta| (Euclidean), median / worst over the seeds\n")
+    print(f"Seeds {[int(s) for s in args.seeds]} (fewer where a configuration says); error = "
+          f"|theta_hat - theta| (Euclidean), median / worst over the seeds.\n")
     for name in args.configs:
         config = CONFIGS[name]
         truth = true_parameters(name)
@@ -329,32 +334,36 @@ def coverage(args: Args, results: dict) -> None:
                   f"in {np.mean(coords):.0%}")
 
 
-def plot(args: Args, results: dict, path: Path) -> None:
-    """Median error against trials per configuration, every learner's reported estimate."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def plot(args: Args, results: dict, path: Path, page: ResultsPage | None = None) -> Path:
+    """Median error against trials per configuration, every learner's reported estimate; the
+    configuration's budgets (the tables' columns) as dashed lines."""
     n = len(args.configs)
     cols = min(4, n)
-    fig, axes = plt.subplots((n + cols - 1) // cols, cols, figsize=(4 * cols, 3 * ((n + cols - 1) // cols)),
-                             squeeze=False)
+    fig, axes = plots.new_figure(4.0 * cols, 3.0 * ((n + cols - 1) // cols), rows=(n + cols - 1) // cols, cols=cols)
+    others = {learner: color for learner, color in zip([l for l in args.learners if l not in plots.HIGHLIGHT],
+                                                       plots.MUTED * 2)}
     for ax, name in zip(axes.flat, args.configs):
+        config = CONFIGS[name]
         for learner in args.learners:
             runs = results.get((name, learner))
             if runs:
                 err = np.median(np.asarray([r["error"][: len(runs[0]["error"])] for r in runs]), axis=0)
-                ax.semilogy(np.arange(1, err.size + 1), err, label=learner)
+                bold = learner in plots.HIGHLIGHT
+                ax.semilogy(np.arange(1, err.size + 1), np.maximum(err, 1e-12), label=learner,
+                            color=plots.HIGHLIGHT.get(learner, others.get(learner)), lw=2.2 if bold else 1.0,
+                            zorder=3 if bold else 2)
+        for k in sorted({*config.budgets, *config.long_budgets}):
+            ax.axvline(k, color="0.5", lw=0.8, ls="--")
         ax.set_title(name, fontsize=9)
-        ax.set_xlabel("trials")
+        ax.set_xlabel("trial")
+        ax.set_ylabel(plots.unit_label("median |theta_hat - theta|", plots.parameter_unit(make_env(config))),
+                      fontsize=8)
         ax.grid(True, which="both", alpha=0.3)
-    axes.flat[0].set_ylabel("median |theta_hat - theta| [1/(kg m^2)]")  # every configuration is an arm
     axes.flat[0].legend(fontsize=7)
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    return plots.save(fig, path, page, "median estimate error against trials, per configuration; dashed: the "
+                                       "tables' trial counts")
 
 
 if __name__ == "__main__":

@@ -40,6 +40,13 @@ def unit_label(name: str, unit: str) -> str:
     return f"{name} [{unit or '-'}]"
 
 
+def parameter_unit(env) -> str:
+    """The unit of an environment's parameters (its action), "" if they have none or several."""
+    spec = getattr(env.unwrapped, "iss_spec", None)
+    units = set(spec.parameter_units) if spec is not None else set()
+    return units.pop() if len(units) == 1 else ""
+
+
 def cost_curve(costs: np.ndarray, title: str, path: Path, page=None) -> Path:
     """J over learning iterations (iteration k is the k-th trial), log scale."""
     fig, ax = new_figure()

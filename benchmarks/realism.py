@@ -17,7 +17,9 @@ Three experiments on the paper's arm (TwoLinkISS-v0's defaults), each printed as
     python benchmarks/realism.py                     # about 15 minutes on 2 cores
     python benchmarks/realism.py --quick             # a smoke run (seconds to a minute)
 
-Writes report.txt, realism_rate.png and realism_adapt.png into ``--out``.
+Writes report.txt (Markdown), realism_rate.png and realism_adapt.png into ``--out``, and the
+run's results page with them, ``--out``/index.md (``--page DIR`` copies it there, e.g.
+docs/results/realism).
 """
 
 from __future__ import annotations
@@ -31,7 +33,8 @@ import numpy as np
 
 import agents
 import iac_gym  # noqa: F401
-from common import CommonArgs, arg, env_settings, machine_line, parse_args, seeds_arg, tee_stdout
+import plots
+from common import CommonArgs, ResultsPage, arg, env_settings, page_field, parse_args, seeds_arg
 from iac_gym.envs.drift import StepChange
 
 
@@ -51,6 +54,7 @@ class Args(CommonArgs):
     curve_points: int = arg(10, "evaluations along training (learning curve)")
     eval_truths: int = arg(20, "held-out truths of the per-trial comparison")
     quick: bool = arg(False, "a smoke run: 3 rates, 2 seeds, short runs, 2048 training trials")
+    page: str = page_field()
 
     QUICK = dict(rates=[1000.0, 2000.0, 20000.0], n_estimates=4, seeds=[0, 1], change_at=12, trials=30,
                  timesteps=2048, curve_points=2, eval_truths=3, episode_trials=6)
@@ -119,15 +123,11 @@ def rate_sweep(args: Args) -> dict:
     return rows
 
 
-def plot_rates(rows: dict, args: Args, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def plot_rates(rows: dict, args: Args, path: Path, page: ResultsPage | None = None) -> Path:
     rates = np.array(args.rates)
     cont = rows["cont"]
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.8))
+    fig, axes = plots.new_figure(10.0, 3.8, rows=1, cols=2)
+    ax1, ax2 = axes[0]
     # Each condition against its continuous counterpart (the limited loop against the limited one).
     refs = {"exact": cont.J[0], "noisy": cont.J[0], "limited": rows["continuous"]["limited"].J[0]}
     for key, label, style in (("exact", "sampled, exact state", "o-"), ("noisy", "noise in the loop", "s--"),
@@ -138,14 +138,12 @@ def plot_rates(rows: dict, args: Args, path: Path) -> None:
         ax2.plot(rates, div, style, label=label)
     ax1.plot(rates, 2.0 / rates, color="grey", lw=0.8, label="slope -1")
     ax1.set(xscale="log", yscale="log", xlabel="control rate [Hz]",
-            ylabel="|J - J_continuous| / J_continuous at D_hat = 0", title="diverged: not drawn")
-    ax2.set(xscale="log", xlabel="control rate [Hz]", ylabel="fraction of estimates diverged",
+            ylabel="|J - J_cont| / J_cont at D_hat = 0 [-]", title="diverged: not drawn")
+    ax2.set(xscale="log", xlabel="control rate [Hz]", ylabel="fraction of estimates diverged [-]",
             title=f"{args.n_estimates} estimates in the box")
     ax1.legend(fontsize=7)
     ax2.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return plots.save(fig, path, page, "J's change against the control rate, and the estimates that diverged")
 
 
 # ---- 2. tracking a step change -----------------------------------------------------------------
@@ -287,50 +285,52 @@ def adaptation(args: Args) -> dict:
     return dict(results=results, curves=curves, zero=zero)
 
 
-def plot_adaptation(curves: dict, adapt: dict, args: Args, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
+def plot_adaptation(curves: dict, adapt: dict, args: Args, path: Path, page: ResultsPage | None = None) -> Path:
+    fig, axes = plots.new_figure(14.0, 3.8, rows=1, cols=3)
+    axes = axes[0]
     t = np.arange(1, args.trials + 1)
     for label, c in curves.items():
-        axes[0].plot(t, np.median(c, axis=0), label=label)
+        axes[0].plot(t, np.median(c, axis=0), label=label, **style(label))
     axes[0].axvline(args.change_at + 0.5, color="k", lw=0.8)
-    axes[0].axhline(0.01, color="grey", lw=0.8, ls=":")
-    axes[0].set(yscale="log", xlabel="trial", ylabel="J / J(0) of the current truth (median over seeds)",
-                title=f"step change at trial {args.change_at}")
+    axes[0].axhline(0.01, color="grey", lw=0.8, ls=":", label="threshold: 1% of J(0)")
+    axes[0].set(yscale="log", xlabel="trial", ylabel="J / J(0) of the current truth [-]",
+                title=f"step change at trial {args.change_at} (median over seeds)")
     axes[0].legend(fontsize=7)
     for label, pts in adapt["curves"].items():
         axes[1].plot(pts[:, 0], pts[:, 1], "o-", label=label)
     axes[1].axhline(np.median(adapt["zero"]), color="grey", lw=0.8, ls=":", label="D_hat = 0")
-    axes[1].set(yscale="log", xlabel="training trials", ylabel="median episode-mean J (held-out truths)",
-                title="SB3 learning curves")
+    axes[1].set(yscale="log", xlabel="training trials", ylabel="episode-mean J [rad^2 s, weighted]",
+                title="SB3 learning curves (median, held-out truths)")
     axes[1].legend(fontsize=7)
     k = np.arange(1, args.episode_trials + 1)
     for label, (J, _) in adapt["results"].items():
-        axes[2].plot(k, np.median(J, axis=0), "o-", label=label)
-    axes[2].set(yscale="log", xlabel="trial k within the episode", ylabel="median J over held-out truths",
-                title="per-trial comparison")
+        axes[2].plot(k, np.median(J, axis=0), "o-", label=label, **style(label))
+    axes[2].set(yscale="log", xlabel="trial k within the episode", ylabel="J [rad^2 s, weighted]",
+                title="per-trial comparison (median, held-out truths)")
     axes[2].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return plots.save(fig, path, page, "tracking a step change of the truth, and episodic adaptation")
+
+
+def style(label: str) -> dict:
+    """The comparison figures' style: the recommended learner and the paper's MES and GP-UCB bold in
+    their colours, a sliding-window variant dashed."""
+    key = label.replace(",", " ").split()[0].lower()
+    kw = {"color": plots.HIGHLIGHT[key], "lw": 2.2} if key in plots.HIGHLIGHT else {"lw": 1.0}
+    return {**kw, "ls": "--"} if "window" in label else kw
 
 
 def main(argv=None) -> None:
     args = parse_args(Args, __doc__.split("\n")[0], argv)
     out = Path(args.out)
-    t0 = time.perf_counter()
-    with tee_stdout(out / "report.txt"):
-        print(f"# realism.py, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {machine_line()}")
+    page = ResultsPage("Closer to a real robot: measured", __file__, argv)
+    with page.report(out / "report.txt"):
         rows = rate_sweep(args)
-        plot_rates(rows, args, out / "realism_rate.png")
+        plot_rates(rows, args, out / "realism_rate.png", page)
         curves = tracking(args)
         adapt = adaptation(args)
-        plot_adaptation(curves, adapt, args, out / "realism_adapt.png")
-        print(f"\nTotal run time: {time.perf_counter() - t0:.0f} s; figures in {out}")
+        plot_adaptation(curves, adapt, args, out / "realism_adapt.png", page)
+    page.write(out, args.page)
+    print(f"results in {out} (page: {out}/index.md, run {page.run_id})")
 
 
 if __name__ == "__main__":

@@ -12,8 +12,10 @@ wall time of the whole run minus the time spent in the environment).
     python benchmarks/sample_efficiency.py --seeds 0 1 2    # quicker
     python benchmarks/sample_efficiency.py --env TwoLinkISSFull-v0 --budgets 20 40 80
 
-The printed report also goes to ``--out``/report.txt; ``--noise-std`` runs every learner on
-the noisy-cost environment.
+The printed report (Markdown) also goes to ``--out``/report.txt, and with the figure of the
+median and worst error against trials (``errors.png``) to the run's results page,
+``--out``/index.md (``--page DIR`` copies it there, e.g. docs/results/sample-efficiency);
+``--noise-std`` runs every learner on the noisy-cost environment.
 """
 
 from __future__ import annotations
@@ -26,10 +28,10 @@ import numpy as np
 
 import agents
 import iac_gym  # noqa: F401
-from common import EnvArgs, TimedEnv, arg, env_id_of, machine_line, make_env, make_vec, parse_args, seeds_arg, tee_stdout
+import plots
+from common import (EnvArgs, ResultsPage, TimedEnv, arg, env_id_of, make_env, make_vec, markdown_table, page_field,
+                    parse_args, seeds_arg)
 from external import EXTERNAL, run_external
-
-
 
 @dataclasses.dataclass
 class Args(EnvArgs):
@@ -39,6 +41,7 @@ class Args(EnvArgs):
     learners: list = arg(["best", "gpucb", "mes", "random", "gp_minimize", "bayes_opt"],
                          "learners: agents.make names, 'gp_minimize' (scikit-optimize), 'bayes_opt'")
     gpucb_observations: int = arg(100, "observations before timing one GP-UCB iteration")
+    page: str = page_field()
 
 
 def run_agent(name: str, seed: int, n: int, args: Args) -> tuple[np.ndarray, float]:
@@ -54,20 +57,23 @@ def run_agent(name: str, seed: int, n: int, args: Args) -> tuple[np.ndarray, flo
     return estimates, time.perf_counter() - t0 - env.step_time
 
 
-def main(args: Args) -> None:
-    with tee_stdout(Path(args.out) / "report.txt"):
-        report(args)
+def main(args: Args, argv: list[str] | None = None) -> None:
+    out = Path(args.out)
+    page = ResultsPage(f"Sample efficiency on {env_id_of(args)}", __file__, argv)
+    with page.report(out / "report.txt"):
+        report(args, out, page)
+    page.write(out, args.page)
 
 
-def report(args: Args) -> None:
+def report(args: Args, out: Path, page: ResultsPage | None = None) -> None:
     budgets = sorted(int(b) for b in args.budgets)
     n = budgets[-1]
     env_id = env_id_of(args)
     base = make_env(args).unwrapped
     truth = base.true_parameters  # reporting only: the learners never see it
     base.simulate(np.zeros(truth.size))  # compile once, outside the timings
-    print(f"machine: {machine_line()}; {env_id} defaults, noise_std = {args.noise_std}, true theta = "
-          f"{truth.tolist()}, seeds {args.seeds}\n")
+    print(f"{env_id} with its defaults, noise_std = {args.noise_std}, true theta = {truth.tolist()}, "
+          f"seeds {[int(s) for s in args.seeds]}.\n")
     errors = {name: np.empty((len(args.seeds), n)) for name in args.learners}
     overhead = {name: [] for name in args.learners}
     from tqdm.auto import tqdm
@@ -77,21 +83,48 @@ def report(args: Args) -> None:
         est, t = run_agent(name, seed, n, args)
         errors[name][i] = np.linalg.norm(est - truth, axis=1)
         overhead[name].append(t)
-    cols = " | ".join(f"{f'{b} trials: median / worst':>26}" for b in budgets)
-    header = f"{'learner':>12} | {cols} | {'overhead per run [s]':>20}"
-    print(header)
-    print("-" * len(header))
-    for name in args.learners:
-        cells = " | ".join(f"{np.median(errors[name][:, b - 1]):12.1e} / {errors[name][:, b - 1].max():9.1e}"
-                           for b in budgets)
-        print(f"{name:>12} | {cells} | {np.median(overhead[name]):20.2f}")
-    print(f"\nerror = |theta_hat - theta| (Euclidean) of the learner's estimate after that many trials; "
-          f"median and worst over {len(args.seeds)} seeds; overhead: median over seeds, all {n} trials")
-    print("batch GP-UCB (GP-BUCB, paper settings) on gym.make_vec(num_envs=8), error after each batch of 8: "
-          + ", ".join(f"{e:.3f}" for e in batch_gpucb_errors(6, 8, args, truth)))
+    rows = [[f"`{name}`", *(f"{np.median(errors[name][:, b - 1]):.1e} ({errors[name][:, b - 1].max():.1e})"
+                            for b in budgets), f"{np.median(overhead[name]):.2f}"] for name in args.learners]
+    print(markdown_table(["learner", *(f"{b} trials" for b in budgets), f"overhead per run [s]"], rows))
+    print(f"\nError: |theta_hat - theta| (Euclidean) of the learner's estimate after that many trials, median "
+          f"(worst) over {len(args.seeds)} seeds; overhead: the run's wall time minus the time in the "
+          f"environment, median over seeds, all {n} trials.\n")
+    print("Batch GP-UCB (GP-BUCB, paper settings) on `gym.make_vec(num_envs=8)`, error after each batch of 8: "
+          + ", ".join(f"{e:.3f}" for e in batch_gpucb_errors(6, 8, args, truth)) + ".\n")
     seconds, n_grid, kind = gpucb_iteration_seconds(args, truth)
     print(f"GP-UCB (paper settings, {n_grid} {kind} points) per iteration at {args.gpucb_observations} "
-          f"observations: {seconds * 1e3:.1f} ms (median of 5)")
+          f"observations: {seconds * 1e3:.1f} ms (median of 5).")
+    figure(errors, budgets, f"{env_id}, noise_std = {args.noise_std}: {len(args.seeds)} seeds",
+           plots.parameter_unit(base), out / "errors.png", page)
+
+
+def figure(errors: dict, budgets: list[int], title: str, unit: str, path: Path,
+           page: ResultsPage | None = None) -> Path:
+    """Median (bold) and worst (thin, dotted) estimate error over seeds against trials, per learner;
+    the table's trial counts as vertical lines."""
+    from matplotlib.ticker import MaxNLocator
+
+    fig, axes = plots.new_figure(9.5, 4.2)
+    ax = axes[0, 0]
+    others = iter(plots.MUTED * 2)
+    for name, e in errors.items():
+        bold = name.lower() in plots.HIGHLIGHT
+        color = plots.HIGHLIGHT[name.lower()] if bold else next(others)
+        k = np.arange(1, e.shape[1] + 1)
+        ax.semilogy(k, np.maximum(np.median(e, axis=0), 1e-12), color=color, lw=2.4 if bold else 1.0,
+                    zorder=3 if bold else 2, label=f"{name}: median")
+        ax.semilogy(k, np.maximum(e.max(axis=0), 1e-12), color=color, lw=0.9, ls=":", zorder=1)
+    for b in budgets:
+        ax.axvline(b, color="0.5", lw=0.8, ls="--")
+    ax.plot([], [], color="0.3", lw=0.9, ls=":", label="worst seed (dotted)")
+    ax.set_xlabel("trial")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_ylabel(plots.unit_label("estimate error |theta_hat - theta|", unit))
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
+    ax.set_title(title, fontsize=10)
+    return plots.save(fig, path, page, "estimate error against trials: median (bold) and worst seed (dotted); "
+                                       "dashed: the table's trial counts")
 
 
 def batch_gpucb_errors(n_batches: int, size: int, args: Args, truth: np.ndarray) -> list[float]:

@@ -22,7 +22,8 @@ trials/s at N = 256, in the same run.
     python benchmarks/sim_speed.py            # about a minute
     python benchmarks/sim_speed.py --noise-std 0.01 --batch-sizes 1 256   # the noisy cost's price
 
-The printed report also goes to ``--out``/report.txt. With ``--noise-std`` the environment
+The printed report (Markdown) also goes to ``--out``/report.txt and to the run's results page,
+``--out``/index.md (``--page DIR`` copies it there). With ``--noise-std`` the environment
 computes its cost from noisy measurements (the timings include that) and ``env err`` compares
 its exact ``info["J_noiseless"]`` with Radau.
 """
@@ -39,8 +40,8 @@ import numpy as np
 import scipy.integrate
 
 import iac_gym  # noqa: F401
-from common import (CommonArgs, arg, env_settings, machine_line, make_env, make_vec, median_seconds, parse_args,
-                    tee_stdout)
+from common import (CommonArgs, ResultsPage, arg, env_settings, make_env, make_vec, markdown_row, markdown_table,
+                    median_seconds, page_field, parse_args)
 from iac_gym.paper_model import PAPER, closed_loop, lyapunov_P, radau_cost, uncertainty_matrix
 
 
@@ -66,6 +67,7 @@ class Args(CommonArgs):
                               "difference quotients, one rhs call per column)")
     overhead_rounds: int = arg(30, "alternated rounds (100 calls each) of env.step and the bare kernel call")
     sections: list = arg(["single", "overhead", "cvode", "batched", "suite", "adapting"], "sections to run")
+    page: str = page_field()
 
 
 def lsoda_cost(delta_hat, rtol: float, atol: float = 1e-6) -> float:
@@ -90,11 +92,14 @@ def against_radau(env, text: str):
     return d, J_ref, (lambda J: abs(J - J_ref) / scale), info.get("J_noiseless", info["J"])
 
 
-def main(args: Args) -> None:
-    with tee_stdout(Path(args.out) / "report.txt"):
+def main(args: Args, argv: list[str] | None = None) -> None:
+    out = Path(args.out)
+    page = ResultsPage("Speed and accuracy of a trial", __file__, argv)
+    with page.report(out / "report.txt"):
         for name in args.sections:
             {"single": single, "overhead": overhead, "cvode": cvode, "batched": batched, "suite": suite,
              "adapting": adapting}[name](args)
+    page.write(out, args.page)
 
 
 def single(args: Args) -> None:
@@ -103,14 +108,12 @@ def single(args: Args) -> None:
     env.reset(seed=0)
     t0 = time.perf_counter()
     env.step(np.zeros(2, dtype=np.float32))
-    print(f"machine: {machine_line()}; noise_std = {args.noise_std}")
-    print(f"first step (compiles the kernel, or loads it from the on-disk cache): {time.perf_counter() - t0:.2f} s\n")
-    header = (f"{'estimate':>10} | {'J (Radau)':>9} | {'env [ms]':>8} | {'env err':>8} | {'LSODA [ms]':>10} | "
-              f"{'speed-up':>8} | {'LSODA err':>9} | {'tight [ms]':>10} | {'speed-up':>8} | {'tight err':>9}")
-    print("err: |J - J_Radau| / J_Radau (absolute where J_Radau < 1e-9); tight: LSODA at "
-          f"rtol={args.lsoda_tight_rtol:g}, atol={args.lsoda_tight_rtol / 100:g}\n")
-    print(header)
-    print("-" * len(header))
+    print(f"## One trial against scipy\n\nnoise_std = {args.noise_std}; the first step (compiles the kernel, or "
+          f"loads it from the on-disk cache): {time.perf_counter() - t0:.2f} s. err: |J - J_Radau| / J_Radau "
+          f"(absolute where J_Radau < 1e-9); tight: LSODA at rtol={args.lsoda_tight_rtol:g}, "
+          f"atol={args.lsoda_tight_rtol / 100:g}.\n")
+    print(markdown_table(["estimate", "J (Radau)", "env [ms]", "env err", "LSODA [ms]", "speed-up", "LSODA err",
+                          "tight [ms]", "speed-up", "tight err"]))
     rows = []
     for text in args.estimates:
         d, J_ref, err, J_env = against_radau(env, text)
@@ -120,10 +123,11 @@ def single(args: Args) -> None:
         t_ls = median_seconds(lambda: lsoda_cost(d, args.lsoda_rtol), args.lsoda_repeats)
         t_lt = median_seconds(lambda: lsoda_cost(d, *tight), args.lsoda_repeats)
         rows.append((t_env, t_ls, t_lt))
-        print(f"{text:>10} | {J_ref:9.3e} | {t_env * 1e3:8.3f} | {err(J_env):8.1e} | {t_ls * 1e3:10.1f} | "
-              f"{t_ls / t_env:7.0f}x | {err(J_ls):9.1e} | {t_lt * 1e3:10.1f} | {t_lt / t_env:7.0f}x | {err(J_lt):9.1e}")
+        print(markdown_row([text, f"{J_ref:.3e}", f"{t_env * 1e3:.3f}", f"{err(J_env):.1e}", f"{t_ls * 1e3:.1f}",
+                            f"{t_ls / t_env:.0f}x", f"{err(J_ls):.1e}", f"{t_lt * 1e3:.1f}", f"{t_lt / t_env:.0f}x",
+                            f"{err(J_lt):.1e}"]))
     t_env, t_ls, t_lt = np.median(np.array(rows), axis=0)
-    print(f"\nmedian over estimates: env {t_env * 1e3:.3f} ms per trial; LSODA rtol={args.lsoda_rtol:g}: "
+    print(f"\nMedian over estimates: env {t_env * 1e3:.3f} ms per trial; LSODA rtol={args.lsoda_rtol:g}: "
           f"{t_ls * 1e3:.1f} ms ({t_ls / t_env:.0f}x); LSODA rtol={args.lsoda_tight_rtol:g}: "
           f"{t_lt * 1e3:.1f} ms ({t_lt / t_env:.0f}x)")
 
@@ -136,10 +140,9 @@ def overhead(args: Args) -> None:
     env = make_env(args).unwrapped
     env.reset(seed=0)
     sim, spec = env.core.simulator, env.iss_spec
-    print(f"\n## env.step overhead over the bare kernel call\n\nmachine: {machine_line()}; "
-          f"{args.overhead_rounds} alternated rounds of 100 calls each\n")
-    print("| estimate | kernel [ms] | env.step [ms] | overhead (median of per-round ratios - 1) |")
-    print("| --- | --- | --- | --- |")
+    print(f"\n## env.step overhead over the bare kernel call\n\n{args.overhead_rounds} alternated rounds of 100 "
+          "calls each.\n")
+    print(markdown_table(["estimate", "kernel [ms]", "env.step [ms]", "overhead (median of per-round ratios - 1)"]))
     ratios = []
     for text in args.estimates:
         theta = estimate(text)
@@ -163,7 +166,7 @@ def overhead(args: Args) -> None:
         ratios.append(ratio)
         print(f"| {text} | {np.median(times['kernel']) * 1e3:.3f} | {np.median(times['step']) * 1e3:.3f} | "
               f"{(ratio - 1) * 100:.1f} % |")
-    print(f"\nmedian over estimates: env.step overhead {(np.median(ratios) - 1) * 100:.1f} % of the kernel's time")
+    print(f"\nMedian over estimates: env.step overhead {(np.median(ratios) - 1) * 100:.1f} % of the kernel's time")
 
 
 # The CVODE peer. The closed loop's constants packed in one float vector p, indices below. scikit-sundae
@@ -286,7 +289,7 @@ def cvode(args: Args) -> None:
     try:
         import sksundae  # noqa: F401
     except ImportError:
-        print("\ncvode: scikit-sundae is not installed (pip install scikit-sundae, or the bench extra); skipped")
+        print("\n## CVODE\n\nscikit-sundae is not installed (pip install scikit-sundae, or the bench extra); skipped")
         return
     from importlib.metadata import version
 
@@ -296,17 +299,15 @@ def cvode(args: Args) -> None:
     rtols = sorted((float(r) for r in args.cvode_rtols), reverse=True)
     peers = {r: CvodePeer(r, r / 100, args.cvode_jacobian) for r in rtols}
     peers[rtols[0]].cost((0.0, 0.0))  # compiles the numba rhs and Jacobian
-    print(f"\ncvode: SUNDIALS CVODE (scikit-sundae {version('scikit-sundae')}; "
+    print(f"\n## CVODE at equal accuracy\n\nSUNDIALS CVODE (scikit-sundae {version('scikit-sundae')}; "
           f"BDF, Newton, dense linear solver; rhs compiled by numba, Jacobian: {args.cvode_jacobian}) "
           "on the same closed loop, at equal accuracy on J")
     print(f"rtol: the loosest of {', '.join(f'{r:g}' for r in rtols)} (atol = rtol / 100) at which CVODE's err <= "
           f"target = max(env err, {args.cvode_err_floor:g}), there and at every tighter rtol; err: |J - J_Radau| / "
           f"J_Radau (absolute where J_Radau < 1e-9); ms: medians of {args.cvode_repeats} alternated (env.step, CVODE "
-          "trial) pairs; rhs: CVODE's rhs calls (Jacobian evaluations)\n")
-    header = (f"{'estimate':>10} | {'J (Radau)':>9} | {'env err':>8} | {'target':>8} | {'CVODE rtol':>10} | "
-              f"{'CVODE err':>9} | {'rhs (jac)':>10} | {'env [ms]':>8} | {'CVODE [ms]':>10} | {'CVODE / env':>11}")
-    print(header)
-    print("-" * len(header))
+          "trial) pairs; rhs: CVODE's rhs calls (Jacobian evaluations).\n")
+    print(markdown_table(["estimate", "J (Radau)", "env err", "target", "CVODE rtol", "CVODE err", "rhs (jac)",
+                          "env [ms]", "CVODE [ms]", "CVODE / env"]))
     ratios, missed = [], []
     for text in args.estimates:
         d, J_ref, err, J_env = against_radau(env, text)
@@ -331,10 +332,10 @@ def cvode(args: Args) -> None:
         ratios.append(tc / te)
         if not ok:
             missed.append(text)
-        print(f"{text:>10} | {J_ref:9.3e} | {e_env:8.1e} | {target:8.1e} | {rtol:10.0e} | {errs[rtol]:9.1e} | "
-              f"{calls:>10} | {te * 1e3:8.3f} | {tc * 1e3:10.2f} | {tc / te:10.1f}x"
-              + ("" if ok else " (target missed)"))
-    print(f"\nmedian over estimates: CVODE / env = {np.median(ratios):.1f}x (range {min(ratios):.1f}x-"
+        print(markdown_row([text, f"{J_ref:.3e}", f"{e_env:.1e}", f"{target:.1e}", f"{rtol:.0e}", f"{errs[rtol]:.1e}",
+                            calls, f"{te * 1e3:.3f}", f"{tc * 1e3:.2f}",
+                            f"{tc / te:.1f}x" + ("" if ok else " (target missed)")]))
+    print(f"\nMedian over estimates: CVODE / env = {np.median(ratios):.1f}x (range {min(ratios):.1f}x-"
           f"{max(ratios):.1f}x) at equal accuracy on J" + (f"; target missed at {', '.join(missed)}: CVODE at the "
                                                            "tightest rtol of the sweep" if missed else ""))
 
@@ -342,13 +343,10 @@ def cvode(args: Args) -> None:
 def suite(args: Args) -> None:
     """Per registered id: d, J(theta = 0), ms per trial, and vector trials/s at N = suite_batch."""
     N = int(args.suite_batch)
-    print(f"\nsuite: every registered id with its defaults; ms per trial: median env.step over {args.suite_repeats} "
-          f"uniform random estimates; vector: one make_vec step of N = {N} such estimates (median of "
-          f"{args.batch_repeats})")
-    header = (f"{'id':>20} | {'system':>28} | {'d':>2} | {'J(theta = 0)':>12} | {'ms per trial':>12} | "
-              f"{f'vector N={N} [trials/s]':>24}")
-    print(header)
-    print("-" * len(header))
+    print(f"\n## Every registered id\n\nEach with its defaults; ms per trial: median env.step over "
+          f"{args.suite_repeats} uniform random estimates; vector: one make_vec step of N = {N} such estimates "
+          f"(median of {args.batch_repeats}).\n")
+    print(markdown_table(["id", "system", "d", "J(theta = 0)", "ms per trial", f"vector N={N} [trials/s]"]))
     rng = np.random.default_rng(0)
     for env_id in iac_gym.ENV_IDS:
         env = gym.make(env_id, **env_settings(args))
@@ -367,19 +365,17 @@ def suite(args: Args) -> None:
         vec.reset(seed=0)
         vec.step(actions[:N])
         t_vec = median_seconds(lambda: vec.step(actions[:N]), args.batch_repeats)
-        print(f"{env_id:>20} | {spec.system_name[:28]:>28} | {d:2d} | {J0:12.4g} | {np.median(times) * 1e3:12.3f} | "
-              f"{N / t_vec:24.0f}")
+        print(markdown_row([f"`{env_id}`", spec.system_name, d, f"{J0:.4g}", f"{np.median(times) * 1e3:.3f}",
+                            f"{N / t_vec:.0f}"]))
 
 
 def batched(args: Args) -> None:
     """Trials per second of gym.make_vec steps against N sequential single-env steps, same actions."""
     import tracemalloc
 
-    print("\nbatched: one gym.make_vec('TwoLinkISS-v0', num_envs=N) step vs N env.step calls "
-          "(uniform random estimates in the box, the same for both)")
-    header = f"{'N':>6} | {'vector [trials/s]':>17} | {'sequential [trials/s]':>21} | {'speed-up':>8} | {'peak memory of a step':>22}"
-    print(header)
-    print("-" * len(header))
+    print("\n## Batched trials\n\nOne `gym.make_vec('TwoLinkISS-v0', num_envs=N)` step against N env.step calls "
+          "(uniform random estimates in the box, the same for both).\n")
+    print(markdown_table(["N", "vector [trials/s]", "sequential [trials/s]", "speed-up", "peak memory of a step"]))
     env = make_env(args)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -395,8 +391,8 @@ def batched(args: Args) -> None:
         vec.step(actions)
         peak = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
-        print(f"{N:6d} | {N / t_vec:17.0f} | {1 / t_seq:21.0f} | {t_seq * N / t_vec:7.2f}x | "
-              f"{peak / 1024:15.0f} KiB ({peak / N:.0f} B/trial)")
+        print(markdown_row([N, f"{N / t_vec:.0f}", f"{1 / t_seq:.0f}", f"{t_seq * N / t_vec:.2f}x",
+                            f"{peak / 1024:.0f} KiB ({peak / N:.0f} B/trial)"]))
 
 
 def adapting(args: Args) -> None:
@@ -408,11 +404,9 @@ def adapting(args: Args) -> None:
     """
     from iac_gym.adaptation import XSwapping
 
-    print(f"\nadapting trial: env.step with adaptation=XSwapping(law) against the plain env.step, median of "
-          f"{args.adapt_repeats} alternated steps at uniform random estimates")
-    header = f"{'id':>20} | {'law':>14} | {'plain [ms]':>10} | {'adapting [ms]':>13} | {'ratio':>6} | {'steps plain / adapting':>22}"
-    print(header)
-    print("-" * len(header))
+    print(f"\n## Adapting trials\n\nenv.step with adaptation=XSwapping(law) against the plain env.step, median of "
+          f"{args.adapt_repeats} alternated steps at uniform random estimates.\n")
+    print(markdown_table(["id", "law", "plain [ms]", "adapting [ms]", "ratio", "steps plain / adapting"]))
     rng = np.random.default_rng(0)
     for env_id in ("TwoLinkISS-v0", "TwoLinkISSFull-v0"):
         plain = gym.make(env_id)
@@ -434,8 +428,8 @@ def adapting(args: Args) -> None:
                 t_plain.append(t1 - t0)
                 t_adapt.append(t2 - t1)
             tp, ta = np.median(t_plain), np.median(t_adapt)
-            print(f"{env_id:>20} | {law:>14} | {tp * 1e3:10.3f} | {ta * 1e3:13.3f} | {ta / tp:5.2f}x | "
-                  f"{np.median(s_plain):10.0f} / {np.median(s_adapt):<9.0f}")
+            print(markdown_row([f"`{env_id}`", law, f"{tp * 1e3:.3f}", f"{ta * 1e3:.3f}", f"{ta / tp:.2f}x",
+                                f"{np.median(s_plain):.0f} / {np.median(s_adapt):.0f}"]))
 
 
 if __name__ == "__main__":

@@ -15,6 +15,9 @@ import agents
 import iac_gym  # noqa: F401
 
 BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
+sys.path.insert(0, str(BENCH))
+from common import read_run_id  # noqa: E402
+
 TRUTH = np.array([0.3, 0.6])  # TwoLinkISS-v0's default true_delta
 
 
@@ -152,14 +155,6 @@ def test_compare_agents_writes_everything_and_resumes(tmp_path):
     assert out.returncode != 0 and "holds runs of another configuration" in out.stderr
 
 
-def test_sample_efficiency_prints_the_comparison():
-    stdout = script("sample_efficiency.py", "--seeds", "0", "--budgets", "3", "6", "--learners", "best",
-                    "gp_minimize", "bayes_opt", "--gpucb-observations", "10")
-    for name in ("best", "gp_minimize", "bayes_opt"):
-        assert f"{name:>12} |" in stdout
-    assert "6 trials: median / worst" in stdout and "GP-UCB (paper settings, 10201 grid points)" in stdout
-
-
 SCRIPTS = ["compare_agents.py", "reproduce_paper.py", "sample_efficiency.py", "sim_speed.py", "demo.py"]
 
 
@@ -277,6 +272,9 @@ def test_learner_suite_reports_targets_and_reuses_finished_runs(tmp_path):
     stamps = {p: p.stat().st_mtime_ns for p in runs}
     second = script("learner_suite.py", *args)
     assert {p: p.stat().st_mtime_ns for p in runs} == stamps  # reused, not rerun
-    strip = lambda text: [l for l in text.splitlines() if not l.startswith(("whole run", "- default"))]  # noqa: E731
+    strip = lambda text: [l for l in text.splitlines() if not l.startswith(("Finished runs", "- default"))]  # noqa: E731
     assert strip(second) == strip(first)
     assert_png(tmp_path / "suite.png")
+    page = (tmp_path / "index.md").read_text()
+    assert (tmp_path / "report.txt").read_text().strip() in page and "![" in page
+    assert read_run_id(tmp_path / "suite.png") in page  # the page and its figure: one run

@@ -323,6 +323,7 @@ def test_the_episodic_vector_env_agrees_with_single_envs():
             np.testing.assert_array_equal(out_v[0], [s[0] for s in singles_out])
 
 
+@pytest.mark.e2e
 def test_the_realism_benchmark_runs_and_writes_its_report(tmp_path):
     import subprocess
     import sys
@@ -337,7 +338,14 @@ def test_the_realism_benchmark_runs_and_writes_its_report(tmp_path):
                          capture_output=True, text=True, cwd=bench)
     assert out.returncode == 0, out.stderr[-3000:]
     report = (tmp_path / "report.txt").read_text()
-    assert report == out.stdout
+    assert out.stdout.startswith(report)
+    page = (tmp_path / "index.md").read_text()
+    assert report.strip() in page
+    sys.path.insert(0, str(bench))
+    from common import read_run_id
+
+    assert {read_run_id(tmp_path / name) for name in ("realism_rate.png", "realism_adapt.png")} == {
+        page.split("`")[1]}  # the page's run id, in both figures
     assert "| 1000 | diverged |" in report and "| 3000 | 1.25" in report
     for row in ("| quadgp, window |", "| gpucb, window |", "| mes |", "| 3 | "):
         assert row in report

@@ -1,6 +1,6 @@
 """The benchmark scripts write their results page from one run: tables, figures, command, run id.
 
-Tiny runs of compare_agents.py and reproduce_paper.py (a few trials) with ``--page``: the page's
+Tiny runs of the scripts (a few trials) with ``--page``: the page's
 run id is the one in every figure's PNG metadata, in ``--out`` and in the page folder; the page
 holds the table the script printed; a second run replays or (``--fresh``) recomputes, says
 which, and its page and figures carry the new run's id, with no figure of the old run left.
@@ -90,6 +90,36 @@ def test_model_based_vs_model_free_page_table_and_figure_are_one_run(tmp_path):
     check_one_run(out, page_dir)
     text = (out / "index.md").read_text()
     assert "| claim | holds | evidence |" in text and "| TwoLinkISS-v0 | batch-ls |" in text
+
+
+@pytest.mark.e2e
+def test_sample_efficiency_page_table_and_figure_are_one_run(tmp_path):
+    out, page_dir = tmp_path / "out", tmp_path / "page"
+    stdout = run("sample_efficiency.py", "--out", str(out), "--seeds", "0", "--budgets", "3", "6", "--learners",
+                 "best", "gp_minimize", "bayes_opt", "--gpucb-observations", "10", "--page", str(page_dir))
+    check_one_run(out, page_dir)
+    text = (out / "index.md").read_text()
+    assert "| learner | 3 trials | 6 trials | overhead per run [s] |" in text
+    for name in ("best", "gp_minimize", "bayes_opt"):
+        assert f"| `{name}` | " in text
+    assert "GP-UCB (paper settings, 10201 grid points)" in text
+    assert (out / "report.txt").read_text() in stdout  # the printed report is the page's text
+    assert text.index("| learner |") < text.index("![")
+
+
+@pytest.mark.e2e
+def test_sim_speed_writes_its_tables_as_a_page(tmp_path):
+    out, page_dir = tmp_path / "out", tmp_path / "page"
+    stdout = run("sim_speed.py", "--out", str(out), "--sections", "single", "batched", "--env-repeats", "2",
+                 "--lsoda-repeats", "1", "--estimates", "0,0", "--batch-sizes", "2", "--batch-repeats", "1",
+                 "--page", str(page_dir))
+    text = (out / "index.md").read_text()
+    assert run_id_of(out / "index.md") and (page_dir / "index.md").read_text() == text
+    assert (out / "report.txt").read_text() in stdout and (out / "report.txt").read_text().strip() in text
+    for heading, columns in (("## One trial against scipy", "| estimate | J (Radau) | env [ms] |"),
+                             ("## Batched trials", "| N | vector [trials/s] |")):
+        assert heading in text and columns in text
+    assert re.search(r"^\| 0,0 \| 1\.25\de\+00 \|", text, re.M) and re.search(r"^\| 2 \| \d+ \|", text, re.M)
 
 
 def test_a_figure_saved_by_another_run_is_told_apart(tmp_path):
