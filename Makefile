@@ -1,11 +1,12 @@
 # The two commands of the README: `make demo` (a first comparison of the learners) and `make test`
-# (the test suite); `make docs` builds the documentation site into docs/_build/html.
+# (the whole test suite, on every core); `make test-fast` runs the unit and the fast integration
+# tests (no end-to-end runs), `make docs` builds the documentation site into docs/_build/html.
 # Each creates the virtual environment .venv if it is missing and installs what it needs, once per
 # version of pyproject.toml (a stamp file in .venv keyed on its hash); a second run goes straight
 # to the job.
 #   make demo                            computes the comparison, or replays the runs saved by an earlier demo
 #   make demo ARGS="--fresh"             computes every run again
-#   make test ARGS="-x tests/test_env_api.py"   extra arguments for pytest
+#   make test ARGS="-x tests/integration/test_env_api.py"   extra arguments for pytest
 
 PYTHON ?= python3
 VENV ?= .venv
@@ -18,12 +19,18 @@ TORCH := torch==2.13.0
 # The demo: the recommended learner, the paper's two and random search; 3 seeds x 50 trials.
 DEMO := benchmarks/compare_agents.py --quick --agents best mes gpucb random --out results/demo
 
-.PHONY: demo test docs install install-demo
+# pytest's workers: one per core (pytest-xdist); `make test JOBS=0` runs in one process.
+JOBS ?= auto
+
+.PHONY: demo test test-fast docs install install-demo
 demo: $(DEMO_STAMP)
 	$(PY) $(DEMO) $(ARGS)
 
 test: $(STAMP)
-	$(PY) -m pytest -q $(ARGS)
+	$(PY) -m pytest -q -n $(JOBS) --dist worksteal $(ARGS)
+
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -n $(JOBS) --dist worksteal -m "not e2e and not slow" $(ARGS)
 
 docs: $(STAMP)
 	$(PY) -m sphinx -W --keep-going -q -b html docs docs/_build/html

@@ -195,7 +195,7 @@ def machine_line() -> str:
 def page_field() -> Any:
     """The ``--page DIR`` argument of the scripts that write a results page."""
     return arg("", "also copy this run's results page (index.md) and its figures into this folder, "
-                   "e.g. docs/results/NAME (the documentation's results pages)")
+                   "e.g. docs/measured/NAME (the documentation's results pages)")
 
 
 def new_run_id(script: str) -> str:

@@ -21,7 +21,7 @@ run it once per checkout, one after the other.
     python benchmarks/compile_time.py --source ../old-checkout
 
 The report (Markdown) goes to ``--out``/report.txt and to the run's results page
-``--out``/index.md (``--page DIR`` copies it there, e.g. docs/results/compile-time).
+``--out``/index.md (``--page DIR`` copies it there, e.g. docs/measured/compile-time).
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ reused by a later call only if the configuration, the budget, the learner's code
 version and the environment's costs at two fixed estimates are unchanged (``--no-resume``: run
 everything again). The report (Markdown) goes to ``--out``/report.txt and, with the figure
 (``suite.png``), to the run's results page ``--out``/index.md; ``--page DIR`` copies the page
-there (e.g. docs/results/learner-suite).
+there (e.g. docs/measured/learner-suite).
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ Three experiments on the paper's arm (TwoLinkISS-v0's defaults), each printed as
 
 Writes report.txt (Markdown), realism_rate.png and realism_adapt.png into ``--out``, and the
 run's results page with them, ``--out``/index.md (``--page DIR`` copies it there, e.g.
-docs/results/realism).
+docs/measured/realism).
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ qualitative findings hold; and the run's results page (``index.md``: the summary
 figures, with the command, date, machine and run id; ``--page DIR`` copies it there).
 
     python benchmarks/reproduce_paper.py --out results/paper        # about 15 s
-    python benchmarks/reproduce_paper.py --page docs/results/paper  # and update the documentation's page
+    python benchmarks/reproduce_paper.py --page docs/measured/paper  # and update the documentation's page
 """
 
 from __future__ import annotations

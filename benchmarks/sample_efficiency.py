@@ -14,7 +14,7 @@ wall time of the whole run minus the time spent in the environment).
 
 The printed report (Markdown) also goes to ``--out``/report.txt, and with the figure of the
 median and worst error against trials (``errors.png``) to the run's results page,
-``--out``/index.md (``--page DIR`` copies it there, e.g. docs/results/sample-efficiency);
+``--out``/index.md (``--page DIR`` copies it there, e.g. docs/measured/sample-efficiency);
 ``--noise-std`` runs every learner on the noisy-cost environment.
 """
 

@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -17,13 +19,9 @@ def delta_matrix(d) -> np.ndarray:
     return np.array([[d[0], d[1]], [0.0, 0.0]])
 
 
-# End-to-end test files written before the ``e2e`` marker existed: their tests run the benchmark
-# scripts as the command line does (subprocesses, joblib workers). New end-to-end tests mark
-# themselves with ``@pytest.mark.e2e``.
-E2E_FILES = {"test_benchmarks.py", "test_benchmark_faults.py"}
-
-
 def pytest_collection_modifyitems(config, items):
+    """Every test under tests/e2e/ is an end-to-end run (``-m "not e2e"`` skips them)."""
+    e2e = Path(__file__).parent / "e2e"
     for item in items:
-        if item.path.name in E2E_FILES:
+        if item.path.is_relative_to(e2e):
             item.add_marker(pytest.mark.e2e)

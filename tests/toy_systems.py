@@ -1,5 +1,11 @@
-"""Scalar systems of the paper's class whose closed loop is known in closed form (for the
-integrator's unit tests).
+"""Small systems of the paper's class for the tests.
+
+``ToySystem`` (with ``E_TRUE``, ``GAINS``, ``REF``, ``W`` and ``make_sim``): two outputs with
+relative degrees (1, 2) and a full 2x2 uncertainty E, the second system the controller and the
+simulator serve unchanged.
+
+The scalar systems below it have a closed loop known in closed form (for the integrator's unit
+tests).
 
 Both have one output of relative degree 1, b = 0 and A = 1, and are run with the zero
 reference, so xi = z and the ISS closed loop is exactly
@@ -15,9 +21,54 @@ import numba
 import numpy as np
 
 from iac_gym.control import ISSDesign
-from iac_gym.reference import PolynomialReference
+from iac_gym.reference import PolynomialReference, quintic_coefficients
 from iac_gym.simulate import TrialSimulator
 from iac_gym.systems import ControlAffineSystem
+
+
+@numba.njit
+def toy_affine_terms(xi, t, p, b, A, Q):
+    y1, y2, y2d = xi[0], xi[1], xi[2]
+    b[0] = -p[0] * y1 + math.sin(y2)
+    b[1] = -0.5 * y2d - math.sin(y2)
+    A[0, 0] = 2.0 + math.cos(y1)
+    A[0, 1] = 0.3
+    A[1, 0] = 0.1
+    A[1, 1] = 1.5
+    Q[0] = math.cos(y2) + 1.5
+    Q[1] = math.sin(y1) * math.cos(t)
+
+
+class ToySystem(ControlAffineSystem):
+    """Two outputs with relative degrees (1, 2) and a full 2x2 uncertainty E."""
+
+    relative_degrees = (1, 2)
+    affine_terms = toy_affine_terms
+
+    def __init__(self):
+        self.params = np.array([1.0])
+
+
+E_TRUE = np.array([[0.4, -0.2], [0.1, 0.3]])
+GAINS = [(3.0,), (4.0, 4.0)]
+REF = np.stack([np.array([0.0, 0.5, 0.0, 0.0, 0.0, 0.0]), quintic_coefficients(0.0, 1.0, 2.0)])
+W = np.diag([10.0, 10.0, 1.0])
+
+
+def make_sim():
+    return TrialSimulator(ToySystem(), ISSDesign((1, 2), GAINS), PolynomialReference(REF), W, 2.0)
+
+
+def toy_spec(**changes):
+    """An ``ISSBanditSpec`` of ``ToySystem`` with all four entries of E unknown, in [-1, 1]^4."""
+    from iac_gym.envs import ISSBanditSpec, entry_basis
+
+    kwargs = dict(system=ToySystem(), basis=entry_basis((2, 2), [(0, 0), (0, 1), (1, 0), (1, 1)]), low=-np.ones(4),
+                  high=np.ones(4), true_theta=E_TRUE.ravel(), reference=PolynomialReference(REF), gains=GAINS,
+                  cost_weight=W, t_final=2.0, output_names=("y1", "y2"), output_units=("m", "rad"))
+    kwargs.update(changes)
+    return ISSBanditSpec(**kwargs)
+
 
 
 @numba.njit

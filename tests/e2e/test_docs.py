@@ -10,7 +10,7 @@
   marked ``# long-running`` or ``# install`` are parsed, not run).
 - The user-facing text tells no development history, and refers to nothing outside the
   repository.
-- The generated results pages (docs/results/*/index.md) carry, in each of their figures, the
+- The generated results pages (docs/measured/*/index.md) carry, in each of their figures, the
   run id stamped in the page: a page's table and its figures come from one run.
 """
 
@@ -26,7 +26,7 @@ import pytest
 
 from test_readme import FENCE, MARKERS, check_benchmark_command, check_marked_command, commands
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
 PAGES = sorted(p for p in DOCS.rglob("*.md") if "_build" not in p.parts)
 USER_TEXT = [ROOT / "README.md", *PAGES]
@@ -102,7 +102,7 @@ def test_history_check_can_fail():
 
 
 def generated_pages() -> list[Path]:
-    return sorted(p for p in (DOCS / "results").glob("*/index.md"))
+    return sorted(p for p in (DOCS / "measured").glob("*/index.md"))
 
 
 def page_run_id(text: str) -> str:
@@ -140,5 +140,5 @@ def test_the_site_builds_without_warnings(tmp_path):
     api = (tmp_path / "html" / "api.html").read_text()
     for name in ("ISSBanditSpec", "TwoLinkISSEnv", "QuadGP", "TrialSimulator", "XSwapping"):
         assert f'id="{name}' in api or f".{name}\"" in api, f"{name} is missing from the API reference"
-    for page in ("guide/learners.html", "results/compare/index.html", "results/paper/index.html"):
+    for page in ("guide/learners.html", "measured/compare/index.html", "measured/paper/index.html"):
         assert (tmp_path / "html" / page).exists(), page

@@ -5,19 +5,12 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
-from iac_gym.envs import ISSBanditEnv, ISSBanditSpec, ISSBanditVectorEnv, entry_basis
+from iac_gym.envs import ISSBanditEnv, ISSBanditVectorEnv, entry_basis
 from iac_gym.reference import PolynomialReference
-from test_second_system import E_TRUE, GAINS, REF, W, ToySystem, make_sim
+from toy_systems import E_TRUE, REF, make_sim, toy_spec
 
+make_spec = toy_spec
 BASIS = entry_basis((2, 2), [(0, 0), (0, 1), (1, 0), (1, 1)])
-
-
-def make_spec(**changes) -> ISSBanditSpec:
-    kwargs = dict(system=ToySystem(), basis=BASIS, low=-np.ones(4), high=np.ones(4), true_theta=E_TRUE.ravel(),
-                  reference=PolynomialReference(REF), gains=GAINS, cost_weight=W, t_final=2.0,
-                  output_names=("y1", "y2"), output_units=("m", "rad"))
-    kwargs.update(changes)
-    return ISSBanditSpec(**kwargs)
 
 
 def test_the_env_runs_the_simulators_trial_with_E_of_theta():

@@ -14,7 +14,7 @@ import pytest
 import agents
 import iac_gym  # noqa: F401
 
-BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
+BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
 sys.path.insert(0, str(BENCH))
 from common import read_run_id  # noqa: E402
 

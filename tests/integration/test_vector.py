@@ -200,7 +200,7 @@ def test_batch_gpucb_finds_the_truth_in_six_batches_of_eight():
 
 def test_compare_agents_runs_on_a_dask_cluster(tmp_path):
     distributed = pytest.importorskip("dask.distributed")
-    bench = Path(__file__).resolve().parent.parent / "benchmarks"
+    bench = Path(__file__).resolve().parents[2] / "benchmarks"
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
             distributed.Client(cluster) as client:
         worker_pids = set(client.run(os.getpid).values())

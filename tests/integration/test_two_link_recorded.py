@@ -16,7 +16,7 @@ import pytest
 
 import iac_gym  # noqa: F401
 
-ROWS = json.loads((Path(__file__).parent / "data" / "two_link_v0_recorded.json").read_text())
+ROWS = json.loads((Path(__file__).parents[1] / "data" / "two_link_v0_recorded.json").read_text())
 CONFIGS = list(dict.fromkeys(json.dumps(r["config"], sort_keys=True) for r in ROWS))
 
 

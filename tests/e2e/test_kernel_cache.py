@@ -1,5 +1,6 @@
-"""The compiled engine's on-disk cache: compiled once and shared by every system, per user,
-trusted only when only this user can write it, repaired when damaged, usable when read-only.
+"""The compiled engine's on-disk cache at work: compiled once and shared by every system, per
+user, trusted only when only this user can write it, repaired when damaged, usable when
+read-only (the folder and trust checks alone: unit/test_engine_cache.py).
 
 End-to-end checks run in fresh processes (numba's caches are per process); "loaded from the
 cache" and "compiled" are read from the dispatchers' cache-hit and cache-miss statistics, not
@@ -17,10 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from iac_gym.engine import cache as engine_cache
-from iac_gym.engine.cache import UntrustedCache, check_own_file, check_private_dir
-
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 J_ZERO = 1.2520349949  # J of the paper's arm at the estimate (0, 0)
 OTHER_UID = 65534  # nobody
 
@@ -40,7 +38,7 @@ with warnings.catch_warnings(record=True) as caught:
         z_dot = env.core.simulator.error_derivative(0.3, np.full(4, 0.1), np.eye(2), np.zeros((2, 2)))[0]
         out["field"] = z_dot.tolist()
     if "second" in sys.argv:  # another system through the same kernel
-        import test_second_system as t2
+        import toy_systems as t2
         out["second"] = t2.make_sim().run(t2.E_TRUE, np.zeros((2, 2))).J
 for name, function in (("trial", "trial"), ("field", "field_at")):
     stats = getattr(entry, function).dispatcher.stats
@@ -56,7 +54,7 @@ print(json.dumps(out))
 
 def run(code: str, *args: str, prefix: tuple = (), cwd=None, **env) -> str:
     """stdout of ``code`` in a fresh interpreter with ``env`` added (a None value unsets a variable)."""
-    environ = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests")]))
+    environ = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests"), str(ROOT / "tests" / "e2e")]))
     for key, value in env.items():
         environ.pop(key, None) if value is None else environ.__setitem__(key, value)
     out = subprocess.run([*prefix, sys.executable, "-c", code, *args], capture_output=True, text=True,
@@ -118,7 +116,7 @@ def test_a_second_system_does_not_recompile_the_kernel(warm):
     code = textwrap.dedent("""
         import json, numpy as np
         from iac_gym.engine.kernel import entry
-        import test_second_system as t2
+        import toy_systems as t2
         J = t2.make_sim().run(t2.E_TRUE, np.zeros((2, 2))).J
         stats = entry.trial.dispatcher.stats
         print(json.dumps([J, sum(stats.cache_hits.values()), sum(stats.cache_misses.values()),
@@ -133,19 +131,6 @@ def test_default_folder_is_per_user_and_an_empty_variable_is_unset(cache, tmp_pa
     home.mkdir()
     out = probe(cache, IAC_GYM_KERNEL_DIR="", HOME=str(home), XDG_CACHE_HOME=None)
     assert out["folder"].startswith(str(home / ".cache" / "iac_gym" / "kernels"))
-
-
-def test_kernel_folder_resolution(monkeypatch, tmp_path):
-    monkeypatch.setenv("IAC_GYM_KERNEL_DIR", str(tmp_path / "k"))
-    assert engine_cache.kernel_folder() == tmp_path / "k"
-    monkeypatch.setenv("IAC_GYM_KERNEL_DIR", "")
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
-    assert engine_cache.kernel_folder() == tmp_path / "xdg" / "iac_gym" / "kernels"
-    monkeypatch.setenv("XDG_CACHE_HOME", "relative/ignored")
-    monkeypatch.setenv("HOME", str(tmp_path / "home"))
-    assert engine_cache.kernel_folder() == tmp_path / "home" / ".cache" / "iac_gym" / "kernels"
-    monkeypatch.delenv("XDG_CACHE_HOME")
-    assert engine_cache.kernel_folder() == tmp_path / "home" / ".cache" / "iac_gym" / "kernels"
 
 
 def test_unusable_kernel_folder_warns_and_compiles_in_memory(tmp_path):
@@ -258,58 +243,6 @@ def test_an_edit_to_the_engine_sources_gives_a_new_folder(tmp_path):
 needs_root = pytest.mark.skipif(os.geteuid() != 0, reason="giving a file to another user needs root")
 
 
-def test_private_dir_checks(tmp_path):
-    folder = tmp_path / "k"
-    folder.mkdir(mode=0o700)
-    check_private_dir(folder)
-    for mode in (0o777, 0o770, 0o702):
-        folder.chmod(mode)
-        with pytest.raises(UntrustedCache, match="writable by group or others"):
-            check_private_dir(folder)
-    folder.chmod(0o755)
-    check_private_dir(folder)
-    (tmp_path / "file").write_text("")
-    with pytest.raises(UntrustedCache, match="not a directory"):
-        check_private_dir(tmp_path / "file")
-    loose = tmp_path / "loose"
-    (loose / "a" / "b" / "k").mkdir(parents=True, mode=0o700)
-    loose.chmod(0o777)  # three levels up: every ancestor is checked, not only the parent
-    with pytest.raises(UntrustedCache, match="world-writable without the sticky bit"):
-        check_private_dir(loose / "a" / "b" / "k")
-    loose.chmod(0o1777)  # like /tmp
-    check_private_dir(loose / "a" / "b" / "k")
-
-
-@needs_root
-def test_private_dir_checks_owners(tmp_path):
-    folder = tmp_path / "grand" / "parent" / "k"
-    folder.mkdir(parents=True, mode=0o700)
-    os.chown(folder, OTHER_UID, OTHER_UID)
-    with pytest.raises(UntrustedCache, match=f"owned by uid {OTHER_UID}"):
-        check_private_dir(folder)
-    os.chown(folder, 0, 0)
-    os.chown(folder.parent.parent, OTHER_UID, OTHER_UID)  # its owner could swap the folder's parent
-    with pytest.raises(UntrustedCache, match="a parent of"):
-        check_private_dir(folder)
-
-
-def test_own_file_checks(tmp_path):
-    path = tmp_path / "f"
-    path.write_text("")
-    path.chmod(0o644)
-    check_own_file(path, folder_private=False)
-    path.chmod(0o664)
-    with pytest.raises(UntrustedCache, match="writable by group or others"):
-        check_own_file(path, folder_private=False)
-    check_own_file(path, folder_private=True)  # nobody else can reach it
-    with pytest.raises(UntrustedCache, match="not a regular file"):
-        check_own_file(tmp_path, folder_private=True)
-    if os.geteuid() == 0:
-        os.chown(path, OTHER_UID, OTHER_UID)
-        with pytest.raises(UntrustedCache, match=f"owned by uid {OTHER_UID}"):
-            check_own_file(path, folder_private=True)
-
-
 class _Trap:
     """Unpickling this creates ``marker``: proof that a file was deserialized."""
 
@@ -377,7 +310,7 @@ import pickle, sys
 from numba.core.caching import FunctionCache
 import iac_gym.systems.two_link as arm
 from iac_gym import _linalg, control
-from test_engine_cache import _Trap
+from test_kernel_cache import _Trap
 for f in (arm.two_link_affine_terms, arm._inertia, arm._gravity, control.iss_control, _linalg.lu_factor):
     path = FunctionCache(f.py_func)._cache_file._index_path  # where numba alone would look
     with open(path, "wb") as out:
@@ -432,7 +365,7 @@ def test_concurrent_first_compiles_leave_a_working_cache(tmp_path):
     folder they leave loads in a third process without compiling."""
     folder = tmp_path / "kernels"
     environ = dict(os.environ, IAC_GYM_KERNEL_DIR=str(folder),
-                   PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests")]))
+                   PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests"), str(ROOT / "tests" / "e2e")]))
     procs = [subprocess.Popen([sys.executable, "-c", PROBE, "trial"], stdout=subprocess.PIPE, text=True,
                               env=environ) for _ in range(2)]
     outs = [json.loads(p.communicate()[0].splitlines()[-1]) for p in procs]

@@ -27,7 +27,7 @@ def sim_speed(monkeypatch):
     """benchmarks/sim_speed.py as a module (it imports its sibling ``common`` by name)."""
     import importlib
 
-    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[2] / "benchmarks"))
     return importlib.import_module("sim_speed")
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 CODE = """
 import numpy as np
 from iac_gym.envs import TwoLinkISSEnv
-import test_second_system as t2
+import toy_systems as t2
 env = TwoLinkISSEnv(record_trajectory=True)
 for a in [(0.0, 0.0), (1.0, -1.0), (0.3, 0.6)]:
     assert env.step(np.array(a))[4]["status"] == "ok"
@@ -28,5 +28,5 @@ def test_kernel_is_in_bounds():
     # The engine's cache folder is keyed on NUMBA_BOUNDSCHECK: a bounds-checked build never meets a plain one.
     env = dict(os.environ, NUMBA_BOUNDSCHECK="1")
     out = subprocess.run([sys.executable, "-c", CODE], capture_output=True, text=True, env=env,
-                         cwd=Path(__file__).parent)
+                         cwd=Path(__file__).parents[1])  # tests/: toy_systems
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]

@@ -331,7 +331,7 @@ def test_the_realism_benchmark_runs_and_writes_its_report(tmp_path):
 
     import matplotlib.image
 
-    bench = Path(__file__).resolve().parent.parent / "benchmarks"
+    bench = Path(__file__).resolve().parents[2] / "benchmarks"
     out = subprocess.run([sys.executable, str(bench / "realism.py"), "--out", str(tmp_path), "--rates", "1000",
                           "3000", "--n-estimates", "2", "--seeds", "0", "--change-at", "3", "--trials", "6",
                           "--timesteps", "512", "--curve-points", "1", "--eval-truths", "1", "--episode-trials", "3"],

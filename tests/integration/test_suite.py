@@ -16,7 +16,7 @@ import agents
 import iac_gym
 
 IDS = list(iac_gym.ENV_IDS)
-BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
+BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
 
 
 def test_every_id_is_registered_once_with_a_vector_entry_point():

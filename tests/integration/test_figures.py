@@ -13,7 +13,7 @@ import pytest
 import iac_gym  # noqa: F401
 from iac_gym.envs.rendering import render_trial
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 import compare_agents  # noqa: E402
 import plots  # noqa: E402

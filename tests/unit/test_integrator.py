@@ -130,7 +130,7 @@ def central_differences(sim, t, z, E_true, E_hat, step=1e-6):
 
 
 def second_system():
-    import test_second_system as t2
+    import toy_systems as t2
 
     return t2.make_sim(), t2.E_TRUE
 

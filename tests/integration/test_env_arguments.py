@@ -19,7 +19,7 @@ from iac_gym.envs.drift import StepChange
 from iac_gym.paper_model import radau_cost, state_to_z
 from test_accuracy import reference_kwargs
 
-ARGUMENTS_PAGE = Path(__file__).resolve().parent.parent / "docs" / "guide" / "environments.md"
+ARGUMENTS_PAGE = Path(__file__).resolve().parents[2] / "docs" / "guide" / "environments.md"
 ACTION = np.zeros(2, dtype=np.float32)
 
 

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 README = (ROOT / "README.md").read_text()
 FENCE = re.compile(r"^```(\w*)\n(.*?)^```", re.M | re.S)
 MARKERS = ("# long-running", "# install")
@@ -147,7 +147,7 @@ def glance_rows() -> list[tuple[str, str]]:
     rows = [line for line in section.splitlines() if line.startswith("| ") and "---" not in line][1:]
     out = []
     for row in rows:
-        links = re.findall(r"\]\((docs/results/[^)#]+)\)", row)
+        links = re.findall(r"\]\((docs/measured/[^)#]+)\)", row)
         assert len(links) == 1, f"a row of the table links to one results page: {row}"
         out.append((row, links[0]))
     return out

@@ -8,42 +8,10 @@ import pytest
 import scipy.integrate
 
 from iac_gym.control import ISSDesign
-from iac_gym.reference import PolynomialReference, quintic_coefficients
+from iac_gym.reference import PolynomialReference
 from iac_gym.simulate import TrialSimulator
 from iac_gym.systems import ControlAffineSystem
-
-
-@numba.njit
-def toy_affine_terms(xi, t, p, b, A, Q):
-    y1, y2, y2d = xi[0], xi[1], xi[2]
-    b[0] = -p[0] * y1 + math.sin(y2)
-    b[1] = -0.5 * y2d - math.sin(y2)
-    A[0, 0] = 2.0 + math.cos(y1)
-    A[0, 1] = 0.3
-    A[1, 0] = 0.1
-    A[1, 1] = 1.5
-    Q[0] = math.cos(y2) + 1.5
-    Q[1] = math.sin(y1) * math.cos(t)
-
-
-class ToySystem(ControlAffineSystem):
-    """Two outputs with relative degrees (1, 2) and a full 2x2 uncertainty E."""
-
-    relative_degrees = (1, 2)
-    affine_terms = toy_affine_terms
-
-    def __init__(self):
-        self.params = np.array([1.0])
-
-
-E_TRUE = np.array([[0.4, -0.2], [0.1, 0.3]])
-GAINS = [(3.0,), (4.0, 4.0)]
-REF = np.stack([np.array([0.0, 0.5, 0.0, 0.0, 0.0, 0.0]), quintic_coefficients(0.0, 1.0, 2.0)])
-W = np.diag([10.0, 10.0, 1.0])
-
-
-def make_sim():
-    return TrialSimulator(ToySystem(), ISSDesign((1, 2), GAINS), PolynomialReference(REF), W, 2.0)
+from toy_systems import E_TRUE, GAINS, REF, W, make_sim, toy_affine_terms
 
 
 def generic_closed_loop(E_hat):
