@@ -21,7 +21,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from common import machine_line, parse_args
+from common import arg, checkout, machine_line, parse_args
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -55,8 +55,8 @@ print(json.dumps({"plain": median_time(lambda: sim.run(E, np.zeros((2, 2)))),
 
 @dataclasses.dataclass
 class Args:
-    other: str = dataclasses.field(default="", metadata={"help": "the other checkout of iac-gym (required)"})
-    rounds: int = dataclasses.field(default=8, metadata={"help": "alternated pairs of fresh processes"})
+    other: str = arg("", "the other checkout of iac-gym (required)", parse=checkout)
+    rounds: int = arg(8, "alternated pairs of fresh processes", low=1)
 
 
 def probe(source: Path, folder: Path) -> dict[str, float]:
@@ -67,11 +67,7 @@ def probe(source: Path, folder: Path) -> dict[str, float]:
 
 
 def main(args: Args) -> None:
-    other = Path(args.other).resolve() if args.other else None
-    if other is None or not (other / "iac_gym").is_dir():
-        raise SystemExit(f"--other must be a checkout holding an iac_gym package, got {args.other!r}")
-    if args.rounds < 1:
-        raise SystemExit(f"--rounds must be >= 1, got {args.rounds}")
+    other = Path(args.other).resolve()
     print(f"machine: {machine_line()}\nthis: {ROOT}\nother: {other}\n")
     runs: dict[str, list[dict]] = {"this": [], "other": []}
     with tempfile.TemporaryDirectory() as tmp:

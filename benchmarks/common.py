@@ -3,7 +3,13 @@
 Every script's ``Args`` dataclass derives from ``CommonArgs`` (``--out``, ``--noise-std``), or
 from ``EnvArgs`` (those and ``--env ID``) for the scripts that run on any registered id, and
 builds its environments with ``make_env`` / ``make_vec``, so an argument added here reaches
-every script. A script redeclares a field to change its default (e.g. its own ``--out``).
+every script. A script redeclares a field to change its default (e.g. its own ``--out``), with
+the constraints it keeps.
+
+Each field declares, with ``arg``, the values it accepts (a lower bound, > 0, names to choose
+from, a parse function, a check against the other options or the environment); ``parse_args``
+refuses any other value before the script does any work, in argparse's format (the usage line,
+``error: argument --name: ...``, exit status 2).
 """
 
 from __future__ import annotations
@@ -11,12 +17,15 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import json
+import math
 import os
 import platform
+import re
 import sys
 import time
 from pathlib import Path
-from typing import Any, Iterator, TypeVar
+from typing import Any, Callable, Iterable, Iterator, Mapping, TypeVar
 
 import gymnasium as gym
 import numpy as np
@@ -29,8 +38,8 @@ def env_field():
     """The shared ``--env ID`` argument: any environment id that iac_gym registers."""
     import iac_gym
 
-    return dataclasses.field(default=DEFAULT_ENV, metadata={
-        "help": f"registered environment id, one of {', '.join(iac_gym.ENV_IDS)}"})
+    return arg(DEFAULT_ENV, f"registered environment id, one of {', '.join(iac_gym.ENV_IDS)}",
+               choices=iac_gym.ENV_IDS)
 
 
 def check_env_id(env_id: str) -> str:
@@ -42,16 +51,128 @@ def check_env_id(env_id: str) -> str:
     return env_id
 
 
-def arg(default: Any, help: str) -> Any:
-    """A dataclass field that ``parse_args`` turns into ``--name`` with this default and help."""
-    if isinstance(default, list):
-        return dataclasses.field(default_factory=lambda: list(default), metadata={"help": help})
-    return dataclasses.field(default=default, metadata={"help": help})
+def arg(default: Any, help: str, *, low: float | None = None, positive: bool = False,
+        choices: Iterable[str] | None = None, parse: Callable[[str], Any] | None = None,
+        check: Callable[[Any, Any], None] | None = None, nargs: int | None = None) -> Any:
+    """A dataclass field that ``parse_args`` turns into ``--name`` with this default and help.
+
+    The keywords declare which values the option takes; the parser refuses any other value
+    before the script starts, with argparse's usage line and ``error: argument --name: ...``
+    (exit status 2). For a list option they apply to each item.
+
+    - ``low``: the smallest value (inclusive); ``positive``: the value must be > 0. A float is
+      always finite (``nan`` and ``inf`` are refused).
+    - ``choices``: the accepted names.
+    - ``parse``: the function that makes the value from its text, in place of the field's type;
+      it raises ``ValueError`` with the reason to refuse a text.
+    - ``check``: ``check(value, args)`` runs once every option is parsed (and ``--quick``
+      applied), for what depends on other options or on building the environment; it raises
+      ``ValueError`` with the reason.
+    - ``nargs``: a list option takes exactly this many values (else one or more).
+    """
+    metadata = {"help": help, "low": low, "positive": positive,
+                "choices": None if choices is None else tuple(choices), "parse": parse,
+                "check": check, "nargs": nargs}
+    if isinstance(default, (list, range)):
+        return dataclasses.field(default_factory=lambda: list(default), metadata=metadata)
+    return dataclasses.field(default=default, metadata=metadata)
 
 
 def seeds_arg(default: list[int]) -> Any:
     """The ``--seeds`` option of the scripts that repeat a run over seeds."""
-    return arg(list(default), "seeds, one run per seed")
+    return arg(list(default), "seeds, one run per seed", low=0)
+
+
+def seed_arg(help: str) -> Any:
+    """The ``--seed`` option (one seed, >= 0) of the scripts that run once."""
+    return arg(0, help, low=0)
+
+
+class _Value:
+    """The argparse ``type=`` of an option (of each item of a list option): the text converted by
+    the field's type or ``parse``, then checked against the field's declared bounds and choices."""
+
+    def __init__(self, base: type, metadata: Mapping):
+        self.base = base
+        self.parse = metadata.get("parse")
+        self.low = metadata.get("low")
+        self.positive = metadata.get("positive", False)
+        self.choices = metadata.get("choices")
+        self.__name__ = getattr(self.parse, "__name__", base.__name__)  # argparse: "invalid int value: 'x'"
+
+    def __call__(self, text: str) -> Any:
+        if self.parse is not None:
+            try:
+                value = self.parse(text)
+            except ValueError as exc:
+                raise argparse.ArgumentTypeError(str(exc)) from None
+        else:
+            value = self.base(text)  # a ValueError: argparse's "invalid int value: 'x'"
+        if isinstance(value, float) and not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+        if self.low is not None and value < self.low:
+            raise argparse.ArgumentTypeError(f"must be >= {self.low}, got {text}")
+        if self.positive and not value > 0:
+            raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+        if self.choices is not None and value not in self.choices:
+            raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from {', '.join(self.choices)})")
+        return value
+
+
+def vector_text(d: int, low: float = -np.inf, high: float = np.inf) -> Callable[[str], str]:
+    """A ``parse`` for ``arg``: text ``'a,b,...'`` of ``d`` finite numbers in [low, high], kept as text."""
+
+    def vector(text: str) -> str:
+        try:
+            values = [float(v) for v in text.split(",")]
+        except ValueError:
+            raise ValueError(f"expected {d} comma-separated numbers like {','.join(['0.5'] * d)}, "
+                             f"got {text!r}") from None
+        if len(values) != d:
+            raise ValueError(f"expected {d} comma-separated numbers, got {len(values)} in {text!r}")
+        if not all(low <= v <= high for v in values):
+            raise ValueError(f"expected {d} finite numbers in [{low:g}, {high:g}], got {text!r}")
+        return text
+
+    return vector
+
+
+def json_object(text: str) -> str:
+    """A ``parse`` for ``arg``: the text of a JSON object (kept as text)."""
+    try:
+        value = json.loads(text)
+    except ValueError as exc:
+        raise ValueError(f"not valid JSON ({exc}): {text!r}") from None
+    if not isinstance(value, dict):
+        raise ValueError(f"must be a JSON object ({{...}}), got {text!r}")
+    return text
+
+
+def checkout(text: str) -> str:
+    """A ``parse`` for ``arg``: a folder holding an ``iac_gym`` package (a checkout of iac-gym)."""
+    if not text or not (Path(text).resolve() / "iac_gym").is_dir():
+        raise ValueError(f"must be a checkout holding an iac_gym package, got {text!r}")
+    return text
+
+
+def env_accepts(kwargs_of: Callable[[Any, Any], dict], env_id: str | None = None) -> Callable[[Any, Any], None]:
+    """A ``check`` for ``arg``: the value is refused unless ``gym.make(env_id, **kwargs_of(value, args))``
+    builds (no trial runs), so the environment's own validation names what is wrong. ``env_id``:
+    the script's ``--env`` (the paper's id where it has none) unless given."""
+
+    def check(value: Any, args: Any) -> None:
+        import iac_gym  # noqa: F401  (registers the environments)
+
+        target = env_id or getattr(args, "env", DEFAULT_ENV)
+        try:
+            gym.make(target, **kwargs_of(value, args)).close()
+        except TypeError as exc:
+            unknown = re.search(r"unexpected keyword argument '(\w+)'", str(exc))
+            raise ValueError(f"{target} takes no argument {unknown.group(1)!r}" if unknown else str(exc)) from None
+        except Exception as exc:  # the environment's refusal, whatever its type
+            raise ValueError(f"{target} refuses it: {exc}") from None
+
+    return check
 
 
 @dataclasses.dataclass
@@ -59,7 +180,7 @@ class CommonArgs:
     """The arguments every benchmark script takes."""
 
     out: str = arg("results", "output folder (results/ is git-ignored)")
-    noise_std: float = arg(0.0, "the environment's measurement noise on the cost (rad, rad/s); 0: the exact J")
+    noise_std: float = arg(0.0, "the environment's measurement noise on the cost (rad, rad/s); 0: the exact J", low=0)
 
 
 @dataclasses.dataclass
@@ -103,25 +224,44 @@ def _parser(cls: type, description: str, suppress: bool = False) -> argparse.Arg
         if isinstance(default, bool):
             kwargs["action"] = argparse.BooleanOptionalAction
         elif isinstance(default, (list, tuple)):
-            kwargs.update(nargs="+", type=type(default[0]) if default else str)
+            kwargs.update(nargs=f.metadata.get("nargs") or "+",
+                          type=_Value(type(default[0]) if default else str, f.metadata))
         else:
-            kwargs["type"] = type(default)
-        parser.add_argument("--" + f.name.replace("_", "-"), **kwargs)
+            kwargs["type"] = _Value(type(default), f.metadata)
+        parser.add_argument(option(f.name), **kwargs)
     return parser
 
 
+def option(name: str) -> str:
+    """The command-line option of the field ``name``: ``--name-with-dashes``."""
+    return "--" + name.replace("_", "-")
+
+
 def parse_args(cls: type[T], description: str, argv: list[str] | None = None) -> T:
-    """Build an argparse CLI from a dataclass whose fields carry ``metadata={"help": ...}``.
+    """Build an argparse CLI from a dataclass whose fields are declared with ``arg``.
 
     A class with a ``quick`` field and a ``QUICK`` dict of presets gets them with ``--quick``,
-    for the options not given on the command line: explicit options win.
+    for the options not given on the command line: explicit options win. Then each field's
+    ``check`` runs; a value it refuses exits as argparse does (usage, ``error: argument --name:
+    ...``, status 2). Parsing runs no trial and writes nothing.
     """
-    args = cls(**vars(_parser(cls, description).parse_args(argv)))
+    parser = _parser(cls, description)
+    args = cls(**vars(parser.parse_args(argv)))
     if getattr(args, "quick", False):
         explicit = vars(_parser(cls, description, suppress=True).parse_args(argv))
         for name, value in getattr(cls, "QUICK", {}).items():
             if name not in explicit:
                 setattr(args, name, value)
+    for f in dataclasses.fields(cls):
+        check = f.metadata.get("check")
+        if check is None:
+            continue
+        value = getattr(args, f.name)
+        try:
+            for item in (value if isinstance(value, list) else [value]):
+                check(item, args)
+        except ValueError as exc:
+            parser.error(f"argument {option(f.name)}: {exc}")
     return args
 
 

@@ -43,8 +43,8 @@ import agents
 import iac_gym  # noqa: F401
 import plots
 from agents.sb3 import default_hyperparameters
-from common import (DEFAULT_ENV, EnvArgs, ResultsPage, arg, check_env_id, env_settings, machine_line, page_field,
-                    parse_args, seeds_arg)
+from common import (DEFAULT_ENV, EnvArgs, ResultsPage, arg, check_env_id, env_accepts, env_settings, json_object,
+                    machine_line, page_field, parse_args, seeds_arg)
 from external import EXTERNAL, run_external
 
 ALL_AGENTS = ["mes", "gpucb", "best", "random", "ppo", "a2c", "sac", "td3", "gp_minimize"]
@@ -67,12 +67,15 @@ class Args(EnvArgs):
     QUICK: ClassVar[dict] = dict(seeds=[0, 1, 2], budget=50)
 
     out: str = arg("results/compare", "output folder (results/ is git-ignored)")
-    agents: list = arg(ALL_AGENTS, f"learners: agents.make names or {', '.join(EXTERNAL)}")
+    agents: list = arg(ALL_AGENTS, f"learners: agents.make names or {', '.join(EXTERNAL)}",
+                       choices=[*agents.names(), *EXTERNAL])
     seeds: list = seeds_arg(range(10))
-    budget: int = arg(100, "trials per run")
-    env_kwargs: str = arg("{}", "JSON dict of the environment's keyword arguments")
-    n_jobs: int = arg(2, "parallel workers (joblib); 1 runs in-process")
-    backend: str = arg("loky", f"joblib backend: {', '.join(BACKENDS)} (dask, ray: a cluster, see --scheduler)")
+    budget: int = arg(100, "trials per run", low=1)
+    env_kwargs: str = arg("{}", "JSON object of the environment's keyword arguments (the environment checks them)",
+                          parse=json_object, check=env_accepts(lambda text, args: env_config(args)))
+    n_jobs: int = arg(2, "parallel workers (joblib); 1 runs in-process", low=1)
+    backend: str = arg("loky", f"joblib backend: {', '.join(BACKENDS)} (dask, ray: a cluster, see --scheduler)",
+                       choices=BACKENDS)
     scheduler: str = arg("", "dask scheduler / ray cluster address; empty: start a local one")
     quick: bool = arg(False, "3 seeds x 50 trials; --seeds and --budget given explicitly win")
     fresh: bool = arg(False, "delete the finished runs in --out and compute every run again")

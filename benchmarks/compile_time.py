@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common import machine_line, parse_args
+from common import arg, checkout, machine_line, parse_args
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -93,8 +93,8 @@ print(time.perf_counter() - t0)
 
 @dataclasses.dataclass
 class Args:
-    repeats: int = dataclasses.field(default=1, metadata={"help": "cache folders, each measured in order (median)"})
-    source: str = dataclasses.field(default=str(ROOT), metadata={"help": "the checkout of iac-gym to measure"})
+    repeats: int = arg(1, "cache folders, each measured in order (median)", low=1)
+    source: str = arg(str(ROOT), "the checkout of iac-gym to measure", parse=checkout)
 
 
 def timed(code: str, folder: Path, source: Path, *argv: str, path: str | None = None) -> tuple[float, float]:
@@ -128,8 +128,6 @@ def rows(folder: Path, source: Path) -> dict[str, tuple[float, float]]:
 
 def main(args: Args) -> None:
     source = Path(args.source).resolve()
-    if not (source / "iac_gym").is_dir():
-        raise SystemExit(f"--source: {source} holds no iac_gym package")
     print(f"machine: {machine_line()}; source: {source}; medians over {args.repeats} cache folder(s)\n")
     runs = []
     with tempfile.TemporaryDirectory() as tmp:

@@ -17,15 +17,16 @@ from pathlib import Path
 
 import numpy as np
 
-from common import DEFAULT_ENV, CommonArgs, arg, make_env, parse_args, tee_stdout
+from common import DEFAULT_ENV, CommonArgs, arg, make_env, parse_args, seed_arg, tee_stdout, vector_text
 
 
 @dataclasses.dataclass
 class Args(CommonArgs):
     out: str = arg("results/demo", "output folder for report.txt (results/ is git-ignored)")
     estimates: list = arg(["0,0", "0.15,0.3", "0.25,0.55", "0.3,0.6", "1,1", "-1,-1"],
-                          "estimates (D_hat1,D_hat2) to try, each as 'a,b'")
-    seed: int = arg(0, "seed passed to env.reset (the measurement noise)")
+                          "estimates (D_hat1,D_hat2) to try, each as 'a,b' in the box [-1, 1]^2",
+                          parse=vector_text(2, -1.0, 1.0))
+    seed: int = seed_arg("seed passed to env.reset (the measurement noise)")
 
 
 def main(args: Args) -> None:

@@ -93,9 +93,10 @@ CONFIGS = {
 class Args:
     out: str = arg("results/learner_suite", "output folder (results/ is git-ignored)")
     seeds: list = seeds_arg(range(10))
-    learners: list = arg(["best", *EXTERNAL], f"'best' and any of {', '.join(EXTERNAL)}")
-    configs: list = arg(list(CONFIGS), "configurations to run, by name")
-    n_jobs: int = arg(2, "runs in parallel (joblib processes)")
+    learners: list = arg(["best", *EXTERNAL], f"'best' and any of {', '.join(EXTERNAL)}",
+                         choices=["best", *EXTERNAL])
+    configs: list = arg(list(CONFIGS), "configurations to run, by name", choices=CONFIGS)
+    n_jobs: int = arg(2, "runs in parallel (joblib processes)", low=1)
     resume: bool = arg(True, "reuse finished runs in --out/runs whose settings and code are unchanged")
 
 

@@ -37,26 +37,35 @@ import numpy as np
 import agents
 import iac_gym  # noqa: F401
 import plots
-from common import ResultsPage, page_field, CommonArgs, arg, machine_line, parse_args, seeds_arg
+from common import CommonArgs, ResultsPage, arg, env_accepts, machine_line, page_field, parse_args, seeds_arg
 from iac_gym.adaptation import ModelError, XSwapping
 
 METHODS = ("xswap-gradient", "xswap-ls", "batch-ls", "mes", "gpucb", "best")
 MODEL_BASED = METHODS[:3]
 
 
+def model_error_accepted(name: str):
+    """The check of a model-error option: TwoLinkISS-v0 builds with ``ModelError(name=value)``."""
+    return env_accepts(lambda value, args: {"model_error": ModelError(**{name: value})}, "TwoLinkISS-v0")
+
+
 @dataclasses.dataclass
 class Args(CommonArgs):
     out: str = arg("results/model_based_vs_model_free", "output folder (results/ is git-ignored)")
-    trials: int = arg(60, "trials (learning iterations) per run")
+    trials: int = arg(60, "trials (learning iterations) per run", low=1)
     seeds: list = seeds_arg([0, 1, 2])
-    noise_std: float = arg(0.01, "measurement noise on the cost in the model-error scenario (rad, rad/s)")
-    viscous: float = arg(2.0, "model error: viscous friction on each joint, N m s/rad")
-    coulomb: float = arg(1.0, "model error: Coulomb friction on each joint, N m")
-    payload: float = arg(1.0, "model error: point mass at the tip of link 2, kg")
-    gradient_gain: float = arg(50.0, "X-swapping gradient law: Gamma = gain I")
-    ls_gain: float = arg(100.0, "X-swapping least squares: Gamma(0) = gain I")
-    methods: list = arg(list(METHODS), "methods to run")
-    floor_points: int = arg(41, "grid points per parameter for the J floor over the box (model-error scenario)")
+    noise_std: float = arg(0.01, "measurement noise on the cost in the model-error scenario (rad, rad/s)", low=0)
+    viscous: float = arg(2.0, "model error: viscous friction on each joint, N m s/rad", low=0,
+                         check=model_error_accepted("viscous"))
+    coulomb: float = arg(1.0, "model error: Coulomb friction on each joint, N m", low=0,
+                         check=model_error_accepted("coulomb"))
+    payload: float = arg(1.0, "model error: point mass at the tip of link 2, kg", low=0,
+                         check=model_error_accepted("payload"))
+    gradient_gain: float = arg(50.0, "X-swapping gradient law: Gamma = gain I", positive=True)
+    ls_gain: float = arg(100.0, "X-swapping least squares: Gamma(0) = gain I", positive=True)
+    methods: list = arg(list(METHODS), f"methods to run: {', '.join(METHODS)}", choices=METHODS)
+    floor_points: int = arg(41, "grid points per parameter for the J floor over the box (model-error scenario)",
+                            low=2)
     page: str = page_field()
 
 

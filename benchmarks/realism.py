@@ -31,25 +31,38 @@ import numpy as np
 
 import agents
 import iac_gym  # noqa: F401
-from common import CommonArgs, arg, env_settings, machine_line, parse_args, seeds_arg, tee_stdout
+from common import CommonArgs, arg, env_accepts, env_settings, machine_line, parse_args, seeds_arg, tee_stdout
 from iac_gym.envs.drift import StepChange
+
+
+MAX_STEPS = 2_000_000
+"""The step budget of the rate sweep's trials (a fast hold restarts the integrator often)."""
+
+
+def before_the_end(change_at: int, args) -> None:
+    """``--change-at``'s check: the truth must jump before the last trial."""
+    if change_at >= args.trials:
+        raise ValueError(f"must be below --trials ({args.trials}), got {change_at}")
 
 
 @dataclasses.dataclass
 class Args(CommonArgs):
     out: str = arg("results/realism", "output folder (results/ is git-ignored)")
-    rates: list = arg([200.0, 500.0, 1000.0, 1500.0, 2000.0, 5000.0, 10000.0, 20000.0], "control rates, Hz")
-    n_estimates: int = arg(16, "estimates per rate: D_hat = 0 and uniform draws in the box")
-    loop_noise: float = arg(1e-3, "noise in the loop: standard deviation on q (rad) and q' (rad/s)")
-    tau_max: list = arg([1000.0, 300.0], "torque limits, N m (the unsaturated peak at D_hat = 0 is 1428, 366)")
+    rates: list = arg([200.0, 500.0, 1000.0, 1500.0, 2000.0, 5000.0, 10000.0, 20000.0], "control rates, Hz",
+                      positive=True, check=env_accepts(lambda rate, args: dict(control_rate=rate, max_steps=MAX_STEPS),
+                                                       "TwoLinkISS-v0"))
+    n_estimates: int = arg(16, "estimates per rate: D_hat = 0 and uniform draws in the box", low=1)
+    loop_noise: float = arg(1e-3, "noise in the loop: standard deviation on q (rad) and q' (rad/s)", low=0)
+    tau_max: list = arg([1000.0, 300.0], "torque limits of the two joints, N m (the unsaturated peak at D_hat = 0 is "
+                        "1428, 366)", positive=True, nargs=2)
     seeds: list = seeds_arg(range(3))
-    change_at: int = arg(30, "trial at which the truth jumps")
-    trials: int = arg(90, "trials per tracking run")
-    window: int = arg(15, "sliding window of the GP learners with forgetting")
-    episode_trials: int = arg(10, "K, trials per episode of the adaptation task")
-    timesteps: int = arg(30_000, "training trials of each SB3 baseline (8 envs)")
-    curve_points: int = arg(10, "evaluations along training (learning curve)")
-    eval_truths: int = arg(20, "held-out truths of the per-trial comparison")
+    change_at: int = arg(30, "trial at which the truth jumps (before --trials)", low=1, check=before_the_end)
+    trials: int = arg(90, "trials per tracking run", low=2)
+    window: int = arg(15, "sliding window of the GP learners with forgetting", low=1)
+    episode_trials: int = arg(10, "K, trials per episode of the adaptation task", low=1)
+    timesteps: int = arg(30_000, "training trials of each SB3 baseline (8 envs)", low=1)
+    curve_points: int = arg(10, "evaluations along training (learning curve)", low=1)
+    eval_truths: int = arg(20, "held-out truths of the per-trial comparison", low=1)
     quick: bool = arg(False, "a smoke run: 3 rates, 2 seeds, short runs, 2048 training trials")
 
     QUICK = dict(rates=[1000.0, 2000.0, 20000.0], n_estimates=4, seeds=[0, 1], change_at=12, trials=30,
@@ -65,7 +78,7 @@ def estimates(n: int) -> np.ndarray:
 
 def batch(thetas: np.ndarray, noise: float = 0.0, **kwargs):
     """The trials of every estimate under the env options ``kwargs`` (one compiled parallel pass)."""
-    env = gym.make("TwoLinkISS-v0", max_steps=2_000_000, **kwargs).unwrapped
+    env = gym.make("TwoLinkISS-v0", max_steps=MAX_STEPS, **kwargs).unwrapped
     return env.core.simulator.run_batch(env.iss_spec.E(env.true_parameters), env.iss_spec.E(thetas), noise_std=noise,
                                    noise_seeds=np.arange(len(thetas)))
 

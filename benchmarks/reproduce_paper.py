@@ -23,15 +23,15 @@ import numpy as np
 import agents
 import iac_gym  # noqa: F401
 import plots
-from common import CommonArgs, ResultsPage, arg, machine_line, make_env, page_field, parse_args
+from common import CommonArgs, ResultsPage, arg, machine_line, make_env, page_field, parse_args, seed_arg
 
 
 @dataclasses.dataclass
 class Args(CommonArgs):
     out: str = arg("results/paper", "output folder (results/ is git-ignored)")
-    mes_iterations: int = arg(300, "MES learning iterations")
-    gpucb_iterations: int = arg(60, "GP-UCB learning iterations")
-    seed: int = arg(0, "seed of env.reset (the measurement noise; both learners are deterministic)")
+    mes_iterations: int = arg(300, "MES learning iterations", low=1)
+    gpucb_iterations: int = arg(60, "GP-UCB learning iterations", low=1)
+    seed: int = seed_arg("seed of env.reset (the measurement noise; both learners are deterministic)")
     page: str = page_field()
 
 

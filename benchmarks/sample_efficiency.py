@@ -35,10 +35,11 @@ from external import EXTERNAL, run_external
 class Args(EnvArgs):
     out: str = arg("results/sample_efficiency", "output folder for report.txt (results/ is git-ignored)")
     seeds: list = seeds_arg(range(10))
-    budgets: list = arg([10, 15, 20], "trial counts at which estimates are compared")
+    budgets: list = arg([10, 15, 20], "trial counts at which estimates are compared", low=1)
     learners: list = arg(["best", "gpucb", "mes", "random", "gp_minimize", "bayes_opt"],
-                         "learners: agents.make names, 'gp_minimize' (scikit-optimize), 'bayes_opt'")
-    gpucb_observations: int = arg(100, "observations before timing one GP-UCB iteration")
+                         f"learners: agents.make names or {', '.join(EXTERNAL)}",
+                         choices=[*agents.names(), *EXTERNAL])
+    gpucb_observations: int = arg(100, "observations before timing one GP-UCB iteration", low=0)
 
 
 def run_agent(name: str, seed: int, n: int, args: Args) -> tuple[np.ndarray, float]:

@@ -40,32 +40,38 @@ import scipy.integrate
 
 import iac_gym  # noqa: F401
 from common import (CommonArgs, arg, env_settings, machine_line, make_env, make_vec, median_seconds, parse_args,
-                    tee_stdout)
+                    tee_stdout, vector_text)
 from iac_gym.paper_model import PAPER, closed_loop, lyapunov_P, radau_cost, uncertainty_matrix
+
+
+SECTIONS = ("single", "overhead", "cvode", "batched", "suite", "adapting")
 
 
 @dataclasses.dataclass
 class Args(CommonArgs):
     out: str = arg("results/sim_speed", "output folder for report.txt (results/ is git-ignored)")
-    env_repeats: int = arg(200, "timed env.step calls per estimate")
-    lsoda_repeats: int = arg(5, "timed LSODA trials per estimate")
-    lsoda_rtol: float = arg(1e-6, "LSODA relative tolerance (the baseline)")
-    lsoda_tight_rtol: float = arg(1e-8, "a tighter LSODA rtol (atol = rtol / 100), closer to the env's accuracy")
-    estimates: list = arg(["0,0", "1,-1", "0.25,0.65", "0.3,0.6"], "estimates (D_hat1,D_hat2) to time, each as 'a,b'")
-    batch_sizes: list = arg([1, 16, 256, 4096], "vector-env sizes N for the batched section")
-    batch_repeats: int = arg(5, "timed vector steps per N")
-    suite_repeats: int = arg(100, "timed env.step calls per id (suite)")
-    suite_batch: int = arg(256, "vector-env size N for the suite's trials/s")
-    adapt_repeats: int = arg(100, "timed env.step calls per estimate and mode in the adapting-trial section")
+    env_repeats: int = arg(200, "timed env.step calls per estimate", low=1)
+    lsoda_repeats: int = arg(5, "timed LSODA trials per estimate", low=1)
+    lsoda_rtol: float = arg(1e-6, "LSODA relative tolerance (the baseline)", positive=True)
+    lsoda_tight_rtol: float = arg(1e-8, "a tighter LSODA rtol (atol = rtol / 100), closer to the env's accuracy",
+                                  positive=True)
+    estimates: list = arg(["0,0", "1,-1", "0.25,0.65", "0.3,0.6"],
+                          "estimates (D_hat1,D_hat2) to time, each as 'a,b' in the box [-1, 1]^2",
+                          parse=vector_text(2, -1.0, 1.0))
+    batch_sizes: list = arg([1, 16, 256, 4096], "vector-env sizes N for the batched section", low=1)
+    batch_repeats: int = arg(5, "timed vector steps per N", low=1)
+    suite_repeats: int = arg(100, "timed env.step calls per id (suite)", low=1)
+    suite_batch: int = arg(256, "vector-env size N for the suite's trials/s", low=1)
+    adapt_repeats: int = arg(100, "timed env.step calls per estimate and mode in the adapting-trial section", low=1)
     cvode_rtols: list = arg([float(f"{10.0 ** (-k / 2):.1g}") for k in range(8, 21)],
-                            "CVODE rtols swept for equal accuracy (atol = rtol / 100), loosest first")
+                            "CVODE rtols swept for equal accuracy (atol = rtol / 100), loosest first", positive=True)
     cvode_err_floor: float = arg(1e-12, "CVODE's error target is max(env err, this): at the true estimate J is "
-                                 "~1e-19 and both errors are rounding")
-    cvode_repeats: int = arg(100, "timed alternated (env.step, CVODE trial) pairs per estimate")
+                                 "~1e-19 and both errors are rounding", low=0)
+    cvode_repeats: int = arg(100, "timed alternated (env.step, CVODE trial) pairs per estimate", low=1)
     cvode_jacobian: str = arg("numba-fd", "CVODE's Jacobian: numba-fd (cvode_jac) or sundials-dq (CVODE's own "
-                              "difference quotients, one rhs call per column)")
-    overhead_rounds: int = arg(30, "alternated rounds (100 calls each) of env.step and the bare kernel call")
-    sections: list = arg(["single", "overhead", "cvode", "batched", "suite", "adapting"], "sections to run")
+                              "difference quotients, one rhs call per column)", choices=("numba-fd", "sundials-dq"))
+    overhead_rounds: int = arg(30, "alternated rounds (100 calls each) of env.step and the bare kernel call", low=1)
+    sections: list = arg(list(SECTIONS), f"sections to run: {', '.join(SECTIONS)}", choices=SECTIONS)
 
 
 def lsoda_cost(delta_hat, rtol: float, atol: float = 1e-6) -> float:

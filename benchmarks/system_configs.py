@@ -15,7 +15,7 @@ import dataclasses
 
 import numpy as np
 
-from common import machine_line, median_seconds, parse_args
+from common import arg, machine_line, median_seconds, parse_args
 from iac_gym.control import ISSDesign
 from iac_gym.reference import PolynomialReference
 from iac_gym.simulate import TrialSimulator
@@ -25,9 +25,9 @@ from iac_gym.systems.three_link import three_link_defaults
 
 @dataclasses.dataclass
 class Args:
-    repeats: int = dataclasses.field(default=100, metadata={"help": "timed trials per configuration"})
-    samples: int = dataclasses.field(default=200, metadata={"help": "random points of the box checked"})
-    step: float = dataclasses.field(default=0.01, metadata={"help": "finite-difference step of the Hessian"})
+    repeats: int = arg(100, "timed trials per configuration", low=1)
+    samples: int = arg(200, "random points of the box checked", low=0)
+    step: float = arg(0.01, "finite-difference step of the Hessian", positive=True)
 
 
 CONFIGS = {

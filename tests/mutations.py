@@ -216,6 +216,15 @@ MUTATIONS = [
              'if "true_delta" in spec_fields:',
              'if False:',
              ("tests/test_vocabulary.py::test_true_delta_elsewhere_is_a_value_error_that_says_to_use_true_theta",)),
+    # The benchmarks' command lines and workers.
+    Mutation("cli-lower-bound-ignored", "benchmarks/common.py",
+             "if self.low is not None and value < self.low:",
+             "if False:",
+             ("tests/test_benchmark_cli.py",)),
+    Mutation("cli-check-ignored", "benchmarks/common.py",
+             "check = f.metadata.get(\"check\")",
+             "check = None",
+             ("tests/test_benchmark_cli.py",)),
 ]
 
 

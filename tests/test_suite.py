@@ -100,7 +100,8 @@ def test_compare_agents_runs_on_every_id(env_id, tmp_path, monkeypatch, capsys):
 def test_compare_agents_refuses_an_unknown_id(tmp_path):
     out = subprocess.run([sys.executable, str(BENCH / "compare_agents.py"), "--env", "Nope-v0", "--out", str(tmp_path)],
                          capture_output=True, text=True, cwd=BENCH)
-    assert out.returncode != 0 and "--env must be one of" in out.stderr
+    assert out.returncode == 2 and "error: argument --env: invalid choice: 'Nope-v0'" in out.stderr
+    assert all(env_id in out.stderr for env_id in iac_gym.ENV_IDS)  # the message lists the ids
 
 
 @pytest.mark.parametrize("env_id, config", [("ThreeLinkISS-v0", ("three_link", "row")),
