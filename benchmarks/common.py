@@ -23,6 +23,7 @@ import os
 import platform
 import re
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Mapping, TypeVar
@@ -263,6 +264,43 @@ def parse_args(cls: type[T], description: str, argv: list[str] | None = None) ->
         except ValueError as exc:
             parser.error(f"argument {option(f.name)}: {exc}")
     return args
+
+
+def owner_alive(owner_pid: int | None) -> bool:
+    """Whether the benchmark process that queued a run still runs: True in that process or in one
+    of its local workers (joblib's loky workers are its children), or when not tracked (None:
+    cluster workers)."""
+    return owner_pid is None or owner_pid in (os.getpid(), os.getppid())
+
+
+_GUARDED: set[int] = set()
+
+
+def guard_worker(owner_pid: int | None, poll: float = 0.5) -> None:
+    """The parent-alive guard: the first call of every run a benchmark queues with joblib.
+
+    ``owner_pid`` is the benchmark's process (its ``os.getpid()`` where it queues the runs on local
+    workers), None where it is not tracked (cluster workers). In a local worker process whose
+    benchmark is gone, the worker ends at once (``os._exit``: nothing waits for its result) and the
+    run never starts; otherwise the worker gets, once, a daemon thread that ends it within ``poll``
+    seconds of the benchmark's end, in the middle of a run or waiting for the next. So a killed
+    benchmark leaves no worker running its queue. In the benchmark's own process (``n_jobs=1``)
+    it does nothing.
+    """
+    if owner_pid is None or owner_pid == os.getpid():
+        return
+    if not owner_alive(owner_pid):
+        os._exit(1)
+    if owner_pid not in _GUARDED:
+        _GUARDED.add(owner_pid)
+        threading.Thread(target=_end_without, args=(owner_pid, poll), daemon=True, name="benchmark-guard").start()
+
+
+def _end_without(owner_pid: int, poll: float) -> None:
+    """End this worker process as soon as the benchmark ``owner_pid`` is gone."""
+    while owner_alive(owner_pid):
+        time.sleep(poll)
+    os._exit(1)
 
 
 class _Tee:

@@ -43,8 +43,8 @@ import agents
 import iac_gym  # noqa: F401
 import plots
 from agents.sb3 import default_hyperparameters
-from common import (DEFAULT_ENV, EnvArgs, ResultsPage, arg, check_env_id, env_accepts, env_settings, json_object,
-                    machine_line, page_field, parse_args, seeds_arg)
+from common import (DEFAULT_ENV, EnvArgs, ResultsPage, arg, check_env_id, env_accepts, env_settings, guard_worker,
+                    json_object, machine_line, page_field, parse_args, seeds_arg)
 from external import EXTERNAL, run_external
 
 ALL_AGENTS = ["mes", "gpucb", "best", "random", "ppo", "a2c", "sac", "td3", "gp_minimize"]
@@ -104,19 +104,11 @@ def agent_settings(name: str, budget: int) -> dict:
     return {}
 
 
-def owner_alive(owner_pid: int | None) -> bool:
-    """Whether the benchmark process that queued this run still runs: True in that process or in
-    one of its local workers (joblib's loky workers are its children), or when not tracked (None:
-    cluster workers). A worker orphaned by a killed benchmark must not start queued runs."""
-    return owner_pid is None or owner_pid in (os.getpid(), os.getppid())
-
-
 def run_one(name: str, seed: int, budget: int, env_id: str, env_kwargs: dict, truth: list, path: str,
             owner_pid: int | None = None) -> str:
-    """One (learner, seed) run; writes its per-trial CSV atomically and returns the path, or
-    returns "" without running when the benchmark that queued it is gone (``owner_alive``)."""
-    if not owner_alive(owner_pid):
-        return ""
+    """One (learner, seed) run; writes its per-trial CSV atomically and returns the path. In a
+    local worker whose benchmark (``owner_pid``) is gone it never starts (``guard_worker``)."""
+    guard_worker(owner_pid)
     try:
         import torch  # only with the learn extra (the SB3 learners)
     except ImportError:

@@ -28,6 +28,7 @@ import dataclasses
 import functools
 import hashlib
 import json
+import os
 import time
 from importlib import metadata
 from pathlib import Path
@@ -35,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 import agents
-from common import TimedEnv, arg, machine_line, parse_args, seeds_arg, tee_stdout
+from common import TimedEnv, arg, guard_worker, machine_line, parse_args, seeds_arg, tee_stdout
 from external import EXTERNAL, NO_MODEL, run_external
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -163,8 +164,11 @@ def run_once(config: SuiteConfig, learner: str, seed: int) -> dict:
     return out
 
 
-def cached_run(config_name: str, learner: str, seed: int, out: Path, resume: bool) -> dict:
-    """``run_once``, or its stored result if the settings, code and environment are unchanged."""
+def cached_run(config_name: str, learner: str, seed: int, out: Path, resume: bool,
+               owner_pid: int | None = None) -> dict:
+    """``run_once``, or its stored result if the settings, code and environment are unchanged. In a
+    local worker whose benchmark (``owner_pid``) is gone it never starts (``guard_worker``)."""
+    guard_worker(owner_pid)
     config = CONFIGS[config_name]
     key = {"config": config.key(), "learner": learner, "seed": seed, "code": code_version(learner),
            "env": env_fingerprint(config)}
@@ -208,7 +212,7 @@ def run_all(args: Args, out: Path) -> dict:
 
     jobs.sort(key=work, reverse=True)
     done = Parallel(n_jobs=args.n_jobs, return_as="generator")(
-        delayed(cached_run)(c, l, s, out, args.resume) for c, l, s in jobs)
+        delayed(cached_run)(c, l, s, out, args.resume, os.getpid()) for c, l, s in jobs)
     results: dict = {}
     for (c, l, s), result in zip(jobs, tqdm(done, total=len(jobs), desc="runs")):
         results.setdefault((c, l), {})[s] = result

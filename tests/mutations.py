@@ -80,10 +80,12 @@ MUTATIONS = [
              "self.x_ = np.clip(self.x_ + step, self._low, self._high)",
              "self.x_ = self.x_ + step",
              ("tests/test_agents_unit.py::test_mes_integrator_is_projected_onto_the_box_and_recovers_from_a_divergence_penalty",)),
-    Mutation("orphaned-worker-keeps-running", "benchmarks/compare_agents.py",
+    Mutation("orphaned-worker-keeps-running", "benchmarks/common.py",
              "return owner_pid is None or owner_pid in (os.getpid(), os.getppid())",
              "return True",
-             ("tests/test_benchmark_faults.py",)),
+             ("tests/test_benchmark_faults.py::test_owner_alive_only_in_the_benchmark_and_its_children",
+              "tests/test_benchmark_faults.py::test_an_orphaned_worker_starts_no_queued_run",
+              "tests/test_benchmark_faults.py::test_a_guarded_worker_ends_when_its_benchmark_is_killed")),
     # Already caught when issue 13 was filed.
     Mutation("robust-term-sign", "iac_gym/control.py",
              "u[i] = v_s[i] - b[i] - bpz * q_sq - eq",
@@ -225,6 +227,10 @@ MUTATIONS = [
              "check = f.metadata.get(\"check\")",
              "check = None",
              ("tests/test_benchmark_cli.py",)),
+    Mutation("worker-outlives-its-benchmark", "benchmarks/common.py",
+             "threading.Thread(target=_end_without, args=(owner_pid, poll), daemon=True",
+             "threading.Thread(target=lambda *a: None, args=(owner_pid, poll), daemon=True",
+             ("tests/test_benchmark_faults.py::test_a_guarded_worker_ends_when_its_benchmark_is_killed",)),
 ]
 
 
