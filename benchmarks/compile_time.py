@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common import ResultsPage, arg, markdown_row, markdown_table, page_field, parse_args
+from common import ResultsPage, arg, checkout, markdown_row, markdown_table, page_field, parse_args
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -97,8 +97,8 @@ print(time.perf_counter() - t0)
 @dataclasses.dataclass
 class Args:
     out: str = arg("results/compile_time", "output folder for report.txt and the page (results/ is git-ignored)")
-    repeats: int = arg(1, "cache folders, each measured in order (median)")
-    source: str = arg(str(ROOT), "the checkout of iac-gym to measure")
+    repeats: int = arg(1, "cache folders, each measured in order (median)", low=1)
+    source: str = arg(str(ROOT), "the checkout of iac-gym to measure", parse=checkout)
     page: str = page_field()
 
 
@@ -133,8 +133,6 @@ def rows(folder: Path, source: Path) -> dict[str, tuple[float, float]]:
 
 def main(args: Args, argv: list[str] | None = None) -> None:
     source = Path(args.source).resolve()
-    if not (source / "iac_gym").is_dir():
-        raise SystemExit(f"--source: {source} holds no iac_gym package")
     out = Path(args.out)
     page = ResultsPage("Compile times", __file__, argv)
     with page.report(out / "report.txt"):

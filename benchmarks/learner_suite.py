@@ -30,6 +30,7 @@ import dataclasses
 import functools
 import hashlib
 import json
+import os
 import time
 from importlib import metadata
 from pathlib import Path
@@ -38,7 +39,7 @@ import numpy as np
 
 import agents
 import plots
-from common import ResultsPage, TimedEnv, arg, page_field, parse_args, seeds_arg
+from common import ResultsPage, TimedEnv, arg, guard_worker, page_field, parse_args, seeds_arg
 from external import EXTERNAL, NO_MODEL, run_external
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -96,9 +97,10 @@ CONFIGS = {
 class Args:
     out: str = arg("results/learner_suite", "output folder (results/ is git-ignored)")
     seeds: list = seeds_arg(range(10))
-    learners: list = arg(["best", *EXTERNAL], f"'best' and any of {', '.join(EXTERNAL)}")
-    configs: list = arg(list(CONFIGS), "configurations to run, by name")
-    n_jobs: int = arg(2, "runs in parallel (joblib processes)")
+    learners: list = arg(["best", *EXTERNAL], f"'best' and any of {', '.join(EXTERNAL)}",
+                         choices=["best", *EXTERNAL])
+    configs: list = arg(list(CONFIGS), "configurations to run, by name", choices=CONFIGS)
+    n_jobs: int = arg(2, "runs in parallel (joblib processes)", low=1)
     resume: bool = arg(True, "reuse finished runs in --out/runs whose settings and code are unchanged")
     page: str = page_field()
 
@@ -166,8 +168,11 @@ def run_once(config: SuiteConfig, learner: str, seed: int) -> dict:
     return out
 
 
-def cached_run(config_name: str, learner: str, seed: int, out: Path, resume: bool) -> dict:
-    """``run_once``, or its stored result if the settings, code and environment are unchanged."""
+def cached_run(config_name: str, learner: str, seed: int, out: Path, resume: bool,
+               owner_pid: int | None = None) -> dict:
+    """``run_once``, or its stored result if the settings, code and environment are unchanged. In a
+    local worker whose benchmark (``owner_pid``) is gone it never starts (``guard_worker``)."""
+    guard_worker(owner_pid)
     config = CONFIGS[config_name]
     key = {"config": config.key(), "learner": learner, "seed": seed, "code": code_version(learner),
            "env": env_fingerprint(config)}
@@ -212,7 +217,7 @@ def run_all(args: Args, out: Path) -> dict:
 
     jobs.sort(key=work, reverse=True)
     done = Parallel(n_jobs=args.n_jobs, return_as="generator")(
-        delayed(cached_run)(c, l, s, out, args.resume) for c, l, s in jobs)
+        delayed(cached_run)(c, l, s, out, args.resume, os.getpid()) for c, l, s in jobs)
     results: dict = {}
     for (c, l, s), result in zip(jobs, tqdm(done, total=len(jobs), desc="runs")):
         results.setdefault((c, l), {})[s] = result

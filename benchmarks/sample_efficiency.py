@@ -37,10 +37,11 @@ from external import EXTERNAL, run_external
 class Args(EnvArgs):
     out: str = arg("results/sample_efficiency", "output folder for report.txt (results/ is git-ignored)")
     seeds: list = seeds_arg(range(10))
-    budgets: list = arg([10, 15, 20], "trial counts at which estimates are compared")
+    budgets: list = arg([10, 15, 20], "trial counts at which estimates are compared", low=1)
     learners: list = arg(["best", "gpucb", "mes", "random", "gp_minimize", "bayes_opt"],
-                         "learners: agents.make names, 'gp_minimize' (scikit-optimize), 'bayes_opt'")
-    gpucb_observations: int = arg(100, "observations before timing one GP-UCB iteration")
+                         f"learners: agents.make names or {', '.join(EXTERNAL)}",
+                         choices=[*agents.names(), *EXTERNAL])
+    gpucb_observations: int = arg(100, "observations before timing one GP-UCB iteration", low=0)
     page: str = page_field()
 
 
@@ -85,7 +86,7 @@ def report(args: Args, out: Path, page: ResultsPage | None = None) -> None:
         overhead[name].append(t)
     rows = [[f"`{name}`", *(f"{np.median(errors[name][:, b - 1]):.1e} ({errors[name][:, b - 1].max():.1e})"
                             for b in budgets), f"{np.median(overhead[name]):.2f}"] for name in args.learners]
-    print(markdown_table(["learner", *(f"{b} trials" for b in budgets), f"overhead per run [s]"], rows))
+    print(markdown_table(["learner", *(f"{b} trials" for b in budgets), "overhead per run [s]"], rows))
     print(f"\nError: |theta_hat - theta| (Euclidean) of the learner's estimate after that many trials, median "
           f"(worst) over {len(args.seeds)} seeds; overhead: the run's wall time minus the time in the "
           f"environment, median over seeds, all {n} trials.\n")

@@ -80,10 +80,12 @@ MUTATIONS = [
              "self.x_ = np.clip(self.x_ + step, self._low, self._high)",
              "self.x_ = self.x_ + step",
              ("tests/unit/test_agents_unit.py::test_mes_integrator_is_projected_onto_the_box_and_recovers_from_a_divergence_penalty",)),
-    Mutation("orphaned-worker-keeps-running", "benchmarks/compare_agents.py",
+    Mutation("orphaned-worker-keeps-running", "benchmarks/common.py",
              "return owner_pid is None or owner_pid in (os.getpid(), os.getppid())",
              "return True",
-             ("tests/e2e/test_benchmark_faults.py",)),
+             ("tests/e2e/test_benchmark_faults.py::test_owner_alive_only_in_the_benchmark_and_its_children",
+              "tests/e2e/test_benchmark_faults.py::test_an_orphaned_worker_starts_no_queued_run",
+              "tests/e2e/test_benchmark_faults.py::test_a_guarded_worker_ends_when_its_benchmark_is_killed")),
     # Already caught when issue 13 was filed.
     Mutation("robust-term-sign", "iac_gym/control.py",
              "u[i] = v_s[i] - b[i] - bpz * q_sq - eq",
@@ -216,6 +218,19 @@ MUTATIONS = [
              'if "true_delta" in spec_fields:',
              'if False:',
              ("tests/integration/test_vocabulary.py::test_true_delta_elsewhere_is_a_value_error_that_says_to_use_true_theta",)),
+    # The benchmarks' command lines and workers.
+    Mutation("cli-lower-bound-ignored", "benchmarks/common.py",
+             "if self.low is not None and value < self.low:",
+             "if False:",
+             ("tests/unit/test_benchmark_cli.py",)),
+    Mutation("cli-check-ignored", "benchmarks/common.py",
+             "check = f.metadata.get(\"check\")",
+             "check = None",
+             ("tests/unit/test_benchmark_cli.py",)),
+    Mutation("worker-outlives-its-benchmark", "benchmarks/common.py",
+             "threading.Thread(target=_end_without, args=(owner_pid, poll), daemon=True",
+             "threading.Thread(target=lambda *a: None, args=(owner_pid, poll), daemon=True",
+             ("tests/e2e/test_benchmark_faults.py::test_a_guarded_worker_ends_when_its_benchmark_is_killed",)),
 ]
 
 
