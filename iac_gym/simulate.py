@@ -32,10 +32,22 @@ from .validate import (check_array, check_finite, check_integer, check_nonnegati
                        check_psd_matrix, real_array, real_number)
 
 MAX_STEPS_LIMIT = 10**7
-"""Largest step budget of a trial (``max_steps``), and largest ``t_final / max_step``: about a
-minute of compiled work at most (a step of the paper's arm takes about 5 microseconds)."""
+"""Largest step budget of a trial (``max_steps``), and largest ``t_final / max_step``. A trial
+makes at most ``max_steps`` accepted steps and ``ATTEMPTS_PER_STEP * max_steps`` attempts."""
+ATTEMPTS_PER_STEP = layout.ATTEMPTS_PER_STEP
+"""Step attempts (accepted and rejected) a trial may make per step of its ``max_steps`` budget."""
+DEFAULT_MAX_STEPS = 100_000
+"""The step budget of a continuous trial when ``max_steps`` is None; a sampled-data trial adds
+one step per hold interval (every interval is integrated on its own)."""
+DEFAULT_TIME_LIMIT = 60.0
+"""The wall-clock budget of a trial, s, when ``time_limit`` is not given: whatever the system,
+the state's size or the step budget, a trial stops after this long (status "time_limit")."""
 MAX_SAMPLES = 10**7
 """Largest number of measurement samples per trial, ``t_final * measurement_rate`` (about 1 s)."""
+MAX_RECORD_BYTES = 2**30
+"""Largest size of a recorded trial's time series (room for ``max_steps + 1`` rows of t, the
+integrated vector and its derivative, the input): a recorded trial needs
+``(max_steps + 1) * 8 * (1 + 2 N + m)`` bytes at most, N the length of its integrated vector."""
 
 
 class TrialStatus(IntEnum):
@@ -43,12 +55,15 @@ class TrialStatus(IntEnum):
 
     OK: reached t_final. DIVERGED: some |z_j| above ``divergence_threshold``, or the state or the
     closed loop's vector field not finite (e.g. a singular A(xi)). MAX_STEPS: ``max_steps``
-    steps before t_final. RECORD_FULL: internal (the simulator retries with more room).
+    accepted steps, or ``ATTEMPTS_PER_STEP * max_steps`` step attempts (accepted and rejected),
+    before t_final. RECORD_FULL: internal, never returned (records have room for every step).
     STEP_UNDERFLOW: steps rejected below 1e-12 t_final with finite error estimates (``rtol``/
     ``atol`` out of reach of double precision for the scale of z or J). COST_OVERFLOW: the cost J
     overflowed while z stayed finite (huge ``cost_weight``). MEASUREMENT_OVERFLOW: the measured
     (noisy) cost is not finite (huge ``noise_std``). MODEL_ERROR: the system's compiled
-    functions raised an exception.
+    functions raised an exception. TIME_LIMIT: the trial ran longer than its ``time_limit`` s of
+    wall-clock time (a guard against pathological settings; unlike the others it depends on the
+    machine).
     """
 
     OK = 0
@@ -59,6 +74,7 @@ class TrialStatus(IntEnum):
     COST_OVERFLOW = 5
     MEASUREMENT_OVERFLOW = 6
     MODEL_ERROR = 7
+    TIME_LIMIT = 8
 
 
 STATUS_NAMES = tuple(s.name.lower() for s in TrialStatus)  # TrialResult.status: STATUS_NAMES[code]
@@ -129,8 +145,8 @@ class TrialResult:
         theta_final: (d,) an adapting trial's estimate at t_final (on the box). gamma_final:
             (d, d) its least-squares gain Gamma at t_final, else the gain used. Both are their
             initial values if the trial failed with a non-finite state. None for a plain trial.
-        estimates: an adapting trial's estimate at every step, ``{"t": (T,) s, "theta_hat":
-            (T, d)}`` (one trial only), else None.
+        estimates: a recorded adapting trial's estimate at every step, ``{"t": (T,) s,
+            "theta_hat": (T, d)}`` (one trial, ``record=True``), else None.
     """
 
     J: float | np.ndarray
@@ -188,14 +204,44 @@ def check_measurement(noise_std, measurement_rate, t_final=None) -> tuple[float,
     return noise_std, rate
 
 
+def check_max_steps(max_steps) -> int | None:
+    """None (the default budget) or an integer in [1, ``MAX_STEPS_LIMIT``]."""
+    return None if max_steps is None else check_integer("max_steps", max_steps, 1, MAX_STEPS_LIMIT)
+
+
+def check_time_limit(time_limit) -> float:
+    """None (``DEFAULT_TIME_LIMIT``) or a positive number of seconds (inf: no limit), as a float."""
+    if time_limit is None:
+        return DEFAULT_TIME_LIMIT
+    v = real_number("time_limit", time_limit, "a positive number of s (inf: no limit)")
+    if not v > 0:  # also refuses NaN
+        raise ValueError(f"time_limit must be a positive number of s (inf: no limit), got {time_limit!r}")
+    return v
+
+
+def step_budget(max_steps, hold_intervals: int) -> int:
+    """The step budget of a trial with ``hold_intervals`` hold intervals (0: continuous control):
+    ``max_steps``, or by default ``DEFAULT_MAX_STEPS`` plus one step per interval (at most
+    ``MAX_STEPS_LIMIT``). An explicit ``max_steps`` below the number of intervals, which no trial
+    could complete, is refused."""
+    if max_steps is None:
+        return min(MAX_STEPS_LIMIT, DEFAULT_MAX_STEPS + hold_intervals)
+    if max_steps < hold_intervals:
+        raise ValueError(f"max_steps={max_steps} is below the {hold_intervals} hold intervals of control_rate * "
+                         f"t_final (each is integrated on its own, in one step at least): raise max_steps or leave it "
+                         f"None (the default covers the intervals), or lower control_rate")
+    return max_steps
+
+
 def check_integrator_options(t_final, rtol, atol, first_step, max_step, max_steps, divergence_threshold) -> dict:
     """Validate a trial's length and integrator settings (see ``TrialSimulator``); returns them
-    as floats (``max_steps`` as an int). ``t_final / max_step`` may not exceed ``MAX_STEPS_LIMIT``."""
+    as floats (``max_steps`` as an int, or None for the default budget). ``t_final / max_step``
+    may not exceed ``MAX_STEPS_LIMIT``."""
     opts = dict(t_final=check_positive_finite("t_final", t_final, "s"),
                 rtol=check_positive_finite("rtol", rtol), atol=check_positive_finite("atol", atol),
                 first_step=check_positive_finite("first_step", first_step, "s"),
                 max_step=check_positive_finite("max_step", max_step, "s"),
-                max_steps=check_integer("max_steps", max_steps, 1, MAX_STEPS_LIMIT),
+                max_steps=check_max_steps(max_steps),
                 divergence_threshold=check_positive_finite("divergence_threshold", divergence_threshold))
     if opts["t_final"] / opts["max_step"] > MAX_STEPS_LIMIT:
         raise ValueError(f"t_final / max_step must be at most {MAX_STEPS_LIMIT:.0e} (steps per trial), got "
@@ -215,7 +261,8 @@ def check_realism(control_rate, noise_in_loop, input_limit, m: int, t_final: flo
     control_dt = 0.0
     if control_rate is not None:
         rate = check_positive_finite("control_rate", control_rate, "Hz")
-        intervals = int(round(t_final * rate))
+        product = t_final * rate  # inf when beyond a float: refused below, never rounded to an int
+        intervals = int(round(product)) if product <= MAX_SAMPLES else MAX_SAMPLES + 1
         if not 1 <= intervals <= MAX_SAMPLES:
             raise ValueError(f"control_rate * t_final must be between 1 and {MAX_SAMPLES:.0e} hold intervals, "
                              f"got control_rate={control_rate!r} Hz for t_final={t_final!r} s")
@@ -264,8 +311,11 @@ class TrialSimulator:
             tight Radau solution on the paper's arm.
         first_step: initial step, s (the controller adapts it from there).
         max_step: largest step, s; ``t_final / max_step`` at most ``MAX_STEPS_LIMIT``.
-        max_steps: a trial needing more steps stops with status "max_steps"; an integer in
-            [1, ``MAX_STEPS_LIMIT``].
+        max_steps: a trial needing more steps (or more than ``ATTEMPTS_PER_STEP`` times as many
+            attempts, rejected ones included) stops with status "max_steps"; an integer in
+            [1, ``MAX_STEPS_LIMIT``], or None (the default): ``DEFAULT_MAX_STEPS`` plus one step per
+            hold interval of ``control_rate``. An explicit budget below the number of hold
+            intervals is refused.
         divergence_threshold: a trial with any |z_j| above it (or a non-finite state) stops
             with status "diverged".
         control_rate: None (the default: continuous control, the paper's), or the rate, Hz, of
@@ -277,18 +327,22 @@ class TrialSimulator:
         input_limit: None (default) or the plant's limits on |u_i| (units of u: N m for the
             arm's torques), a number or (m,): the input is clipped to them; results report the
             fraction of time some input is at its limit.
+        time_limit: the wall-clock budget of each trial, s (None: ``DEFAULT_TIME_LIMIT``; inf:
+            none): a trial running longer stops with status "time_limit".
 
     Raises:
         ValueError: naming the argument, for any invalid value or type. The work of a trial is
-        bounded up front: at most ``MAX_STEPS_LIMIT`` steps and ``MAX_SAMPLES`` measurement samples.
+        bounded up front: at most ``max_steps`` accepted steps and ``ATTEMPTS_PER_STEP *
+        max_steps`` attempts, ``MAX_SAMPLES`` measurement samples, ``MAX_RECORD_BYTES`` of
+        records, and ``time_limit`` seconds.
     """
 
     def __init__(self, system: ControlAffineSystem, design: ISSDesign, reference: PolynomialReference,
                  cost_weight: np.ndarray, t_final: float, xi0: np.ndarray | None = None,
                  rtol: float = 1e-6, atol: float = 1e-8, first_step: float = 1e-4,
-                 max_step: float = 0.1, max_steps: int = 100_000,
+                 max_step: float = 0.1, max_steps: int | None = None,
                  divergence_threshold: float = 1e3, control_rate: float | None = None,
-                 noise_in_loop: bool = False, input_limit=None):
+                 noise_in_loop: bool = False, input_limit=None, time_limit: float | None = None):
         for name, value, cls in (("system", system, ControlAffineSystem), ("design", design, ISSDesign),
                                  ("reference", reference, PolynomialReference)):
             if not isinstance(value, cls):
@@ -305,15 +359,16 @@ class TrialSimulator:
         self.xi0 = np.zeros(n) if xi0 is None else check_array("xi0", xi0, (n,))
         self.rtol, self.atol = opts["rtol"], opts["atol"]
         self.first_step, self.max_step = opts["first_step"], opts["max_step"]
-        self.max_steps, self.divergence_threshold = opts["max_steps"], opts["divergence_threshold"]
+        self.divergence_threshold = opts["divergence_threshold"]
+        self.time_limit = check_time_limit(time_limit)
         self._rdeg = np.asarray(system.relative_degrees, dtype=np.int64)
         self._dref = reference.derivative_table(int(self._rdeg.max()))
         self._terms = system_terms(type(system).affine_terms)
         self._constants = None
         self._tableau = layout.Tableau(a=_A, C=_C, c=_CT, d=_D, gamma=_GAMMA)
-        self._record_capacity = 1024
         self.control_rate, self.noise_in_loop, self.input_limit = control_rate, noise_in_loop, input_limit
         control_dt, in_loop, limit = check_realism(control_rate, noise_in_loop, input_limit, m, self.t_final)
+        self.max_steps = step_budget(opts["max_steps"], int(round(self.t_final / control_dt)) if control_dt else 0)
         self._limited = control_rate is not None or input_limit is not None
         self._sopts = np.zeros(layout.N_SOPTS)
         self._sopts[layout.CONTROL_DT], self._sopts[layout.NOISE_IN_LOOP] = control_dt, float(in_loop)
@@ -342,6 +397,7 @@ class TrialSimulator:
             opts[layout.FIRST_STEP], opts[layout.MAX_STEP] = self.first_step, self.max_step
             opts[layout.Z_LIMIT] = self.divergence_threshold
             opts[layout.NOISE_STD], opts[layout.SAMPLE_DT] = noise_std, self.t_final / (n_samples - 1)
+            opts[layout.TIME_LIMIT] = self.time_limit
             iopts = np.zeros(layout.N_IOPTS, dtype=np.int64)
             iopts[layout.MAX_STEPS], iopts[layout.N_SAMPLES] = self.max_steps, n_samples
             if len(self._option_arrays) >= 64:
@@ -416,27 +472,44 @@ class TrialSimulator:
         return self._result(J, STATUS_NAMES[status], steps, max_abs_z, y[:n], J_meas, saturated, opts,
                             trajectory=trajectory)
 
+    def record_bytes(self, adaptation: Adaptation | None = None) -> int:
+        """The room a recorded trial reserves, bytes: ``max_steps + 1`` rows (one per accepted step
+        and the start) of t, the integrated vector (of an adapting trial with ``adaptation``) and
+        its derivative, the input."""
+        return self._record_bytes(self.system.n_states + 1 if adaptation is None else adaptation.slots[-1])
+
+    def _record_bytes(self, N: int) -> int:
+        return (self.max_steps + 1) * 8 * (1 + 2 * N + self.system.n_outputs)
+
+    def check_record(self, adaptation: Adaptation | None = None) -> None:
+        """Raise ValueError, naming max_steps, if a recorded trial's room exceeds ``MAX_RECORD_BYTES``."""
+        self._check_record(self.record_bytes(adaptation))
+
+    def _check_record(self, size: int) -> None:
+        if size > MAX_RECORD_BYTES:
+            raise ValueError(f"a recorded trial keeps every step: with max_steps={self.max_steps} it needs up to "
+                             f"{size / 2**30:.3g} GiB, more than the {MAX_RECORD_BYTES / 2**30:g} GiB allowed; "
+                             f"lower max_steps or do not record")
+
     def _integrate(self, y0, opts, iopts, sopts, u_max, model, E_hat, ident, plant, record: bool):
-        """One kernel trial from y0, with records if asked (retried with four times the room while
-        they overflow): returns the kernel's outputs, the ``Records`` and max |z| (n,)."""
+        """One kernel trial from y0, with records if asked (room for every step the budget allows,
+        reserved once: the memory is touched only as steps are written): returns the kernel's
+        outputs, the ``Records`` and max |z| (n,)."""
         m, N = self.system.n_outputs, y0.shape[0]
         iopts[layout.RECORD] = int(record)
-        cap = self._record_capacity if record else 0
-        while True:
-            if cap:
-                rec = layout.Records(t=np.empty(cap), x=np.empty((cap, N)), f=np.empty((cap, N)), u=np.empty((cap, m)))
-            else:  # never written: one empty set serves every unrecorded trial
-                rec = self._no_records.get(N)
-                if rec is None:
-                    rec = self._no_records[N] = layout.Records(t=np.empty(0), x=np.empty((0, N)), f=np.empty((0, N)),
-                                                               u=np.empty((0, m)))
-            max_abs_z = np.zeros(self.system.n_states)
-            out = entry.trial(self._terms, y0, opts, iopts, sopts, u_max, model, E_hat, ident, plant, self._tableau,
-                              rec, max_abs_z)
-            if out[1] != TrialStatus.RECORD_FULL:
-                return out, rec, max_abs_z
-            cap *= 4
-            self._record_capacity = max(self._record_capacity, cap)
+        if record:
+            self._check_record(self._record_bytes(N))
+            cap = self.max_steps + 1
+            rec = layout.Records(t=np.empty(cap), x=np.empty((cap, N)), f=np.empty((cap, N)), u=np.empty((cap, m)))
+        else:  # never written: one empty set serves every unrecorded trial
+            rec = self._no_records.get(N)
+            if rec is None:
+                rec = self._no_records[N] = layout.Records(t=np.empty(0), x=np.empty((0, N)), f=np.empty((0, N)),
+                                                           u=np.empty((0, m)))
+        max_abs_z = np.zeros(self.system.n_states)
+        out = entry.trial(self._terms, y0, opts, iopts, sopts, u_max, model, E_hat, ident, plant, self._tableau,
+                          rec, max_abs_z)
+        return out, rec, max_abs_z
 
     def _result(self, J, status, steps, max_abs_z, final_z, J_meas, saturated, opts, **extra) -> TrialResult:
         """A ``TrialResult`` of one trial (kernel scalars) or of a batch (arrays over B)."""
@@ -614,8 +687,9 @@ class TrialSimulator:
         box) and, for least squares, ``Gamma(0) = gamma0`` (d, d) symmetric positive definite
         (default the identifier's gain times I).
 
-        Returns a ``TrialResult`` with ``theta_final``, ``gamma_final`` and ``estimates``; a
-        recorded ``trajectory`` also carries the filtered signals. ``record``, ``noise_std``,
+        Returns a ``TrialResult`` with ``theta_final`` and ``gamma_final``; recorded
+        (``record=True``), also ``estimates`` and a ``trajectory`` with the filtered signals
+        (nothing is kept of the steps otherwise). ``record``, ``noise_std``,
         ``measurement_rate``, ``noise_seed``: as for ``run``.
         """
         if not isinstance(adaptation, Adaptation):
@@ -628,12 +702,13 @@ class TrialSimulator:
         opts, iopts = self._options(noise_std, measurement_rate)
         iopts[layout.NOISE_SEED] = noise_seed
         out, rec, max_abs_z = self._integrate(y0, opts, iopts, self._continuous, self._no_limit, self._model(E_true),
-                                              np.zeros((m, p)), adaptation.ident, adaptation.plant, True)
+                                              np.zeros((m, p)), adaptation.ident, adaptation.plant, record)
         J, status, steps, y, nrec, J_meas, _ = out
         d, (i_theta, i_omega0, i_omega, _, _) = adaptation.d, adaptation.slots
         x, t = rec.x[:nrec], rec.t[:nrec]
-        trajectory = None
+        trajectory = estimates = None
         if record:
+            estimates = {"t": t.copy(), "theta_hat": x[:, i_theta:i_theta + d].copy()}
             trajectory = self._trajectory(rec, nrec)
             if adaptation.law >= layout.LAW_FILTERS:
                 x_top = np.stack([self.reference.evaluate(t, r - 1)[:, i] + x[:, off + r - 1]
@@ -642,8 +717,7 @@ class TrialSimulator:
                 trajectory.filtered_lhs = x_top - x[:, i_omega0:i_omega0 + m]
                 trajectory.filtered_regressor = x[:, i_omega:i_omega + m * d].reshape(-1, m, d)
         return self._result(J, STATUS_NAMES[status], steps, max_abs_z, y[:n].copy(), J_meas, None, opts,
-                            trajectory=trajectory, estimates={"t": t.copy(), "theta_hat": x[:, i_theta:i_theta + d].copy()},
-                            **self._identifier_final(y, adaptation, y0))
+                            trajectory=trajectory, estimates=estimates, **self._identifier_final(y, adaptation, y0))
 
     def run_adaptive_batch(self, E_true: np.ndarray, adaptation: Adaptation, theta0s: np.ndarray,
                            gamma0s: np.ndarray | None = None, noise_std: float = 0.0,

@@ -9,7 +9,8 @@ Numbers too large for a float (``10**400``) are refused the same way, never with
 
 Scalars: ``real_number``, ``check_finite``, ``check_positive_finite``,
 ``check_nonnegative_finite``, ``check_integer``. Arrays: ``real_array`` (any shape),
-``check_array`` (a finite array of one shape), ``check_psd_matrix``. Labels: ``check_names``.
+``check_array`` (a finite array of one shape), ``check_psd_matrix``, ``check_box`` (two bounds).
+Labels: ``check_names``.
 """
 
 from __future__ import annotations
@@ -127,6 +128,29 @@ def check_array(name: str, value, shape: tuple[int, ...], what: str = "") -> np.
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {_repr(arr.tolist())}")
     return arr
+
+
+def check_box(low_name: str, low, high_name: str, high, d: int, float32: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Two bounds (d,) each, finite, ``low < high`` entry by entry, with a finite width
+    ``high - low`` (a uniform draw in the box needs it); with ``float32`` also within float32's
+    range (the box of a ``gymnasium.spaces.Box`` of float32, which would otherwise be infinite)."""
+    lo = check_array(low_name, low, (d,), " (one per parameter)")
+    hi = check_array(high_name, high, (d,), " (one per parameter)")
+    if float32:
+        limit = float(np.finfo(np.float32).max)
+        for name, arr in ((low_name, lo), (high_name, hi)):
+            if np.any(np.abs(arr) > limit):
+                raise ValueError(f"{name} must lie within float32's range (|{name}| <= {limit:.6g}, the action "
+                                 f"space is float32), got {_repr(arr.tolist())}")
+    if not np.all(lo < hi):
+        raise ValueError(f"{low_name} must be below {high_name} in every entry, got {low_name}={_repr(lo.tolist())}, "
+                         f"{high_name}={_repr(hi.tolist())}")
+    with np.errstate(over="ignore"):
+        width = hi - lo
+    if not np.all(np.isfinite(width)):
+        raise ValueError(f"{high_name} - {low_name} must be finite (the box's width is beyond a float), got "
+                         f"{low_name}={_repr(lo.tolist())}, {high_name}={_repr(hi.tolist())}")
+    return lo, hi
 
 
 def check_psd_matrix(name: str, value, shape: tuple[int, int]) -> np.ndarray:

@@ -120,8 +120,8 @@ MUTATIONS = [
              ("tests/test_bounds_check.py",)),
     # The tests tightened by issue 13.
     Mutation("env-rtol-10x-looser", "iac_gym/envs/two_link_iss.py",
-             "rtol: float = 1e-6, atol: float = 1e-8, max_steps: int = 100_000,",
-             "rtol: float = 1e-5, atol: float = 1e-8, max_steps: int = 100_000,",
+             "rtol: float = 1e-6, atol: float = 1e-8, max_steps=None,",
+             "rtol: float = 1e-5, atol: float = 1e-8, max_steps=None,",
              ("tests/test_accuracy.py::test_cost_matches_radau",)),
     Mutation("noise-std-times-1.1", "iac_gym/engine/kernel.py",
              "+ sd * np.random.standard_normal())",

@@ -98,7 +98,7 @@ def test_no_identifier_no_model_error_is_the_plain_trial():
     for theta in ([0.0, 0.0], [1.0, -1.0], [0.25, 0.65]):
         plain = sim.run(env.iss_spec.E(env.true_parameters), spec.E(np.array(theta)))
         held = sim.adaptation(spec.basis, spec.low, spec.high)
-        adaptive = sim.run_adaptive(env.iss_spec.E(env.true_parameters), held, np.array(theta))
+        adaptive = sim.run_adaptive(env.iss_spec.E(env.true_parameters), held, np.array(theta), record=True)
         assert abs(adaptive.J - plain.J) <= 1e-6 * plain.J
         estimates = adaptive.estimates["theta_hat"]
         np.testing.assert_array_equal(estimates, np.broadcast_to(theta, estimates.shape))
@@ -139,7 +139,7 @@ def test_projection_keeps_the_estimate_in_the_box():
     # The truth lies outside the box and the gain is high: the estimate runs into the bound.
     env = gym.make("TwoLinkISS-v0", true_delta=(1.6, -0.2), adaptation=XSwapping(law="gradient", gain=100.0))
     env.reset(seed=0)
-    info = env.unwrapped.simulate([0.0, 0.0])
+    info = env.unwrapped.simulate([0.0, 0.0], record=True)
     est = info["estimates"]["theta_hat"]
     assert info["status"] == "ok"
     assert np.all(est >= -1.0) and np.all(est <= 1.0)
@@ -147,7 +147,7 @@ def test_projection_keeps_the_estimate_in_the_box():
     inner = env.unwrapped  # the same trial in a box 5 times wider: the estimate would leave [-1, 1]
     sim = inner.core.simulator
     wide_box = sim.adaptation(inner.iss_spec.basis, -5 * np.ones(2), 5 * np.ones(2), XSwapping(law="gradient", gain=100.0))
-    wide = sim.run_adaptive(inner.iss_spec.E(inner.true_parameters), wide_box, np.zeros(2))
+    wide = sim.run_adaptive(inner.iss_spec.E(inner.true_parameters), wide_box, np.zeros(2), record=True)
     assert wide.estimates["theta_hat"][:, 0].max() > 1.05  # without the bound the estimate would leave the box
 
 
@@ -231,7 +231,7 @@ def test_vector_env_adapts_exactly_as_single_envs_step_for_step(kwargs):
                 _, reward, *_, info = env.step(actions[i])
                 env.reset()  # the vector env's same-step autoreset
                 assert rewards[i] == reward
-                info.pop("estimates")  # a time series: the vector env records none
+                assert "estimates" not in info  # a time series: neither records one unless asked
                 assert sorted(info) == sorted(k for k in final if not k.startswith("_") and final["_" + k][i])
                 for key, value in info.items():
                     np.testing.assert_array_equal(final[key][i], value, err_msg=key)

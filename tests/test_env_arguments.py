@@ -105,6 +105,12 @@ def stops_at_max_steps(kwargs, base, changed):
     assert changed["n_steps"] == kwargs["max_steps"]
 
 
+def stops_on_time(kwargs, base, changed):
+    """A 200 s trial takes thousands of steps, some milliseconds: a budget of 1 ms stops it."""
+    assert base["status"] == "ok" and changed["status"] == "time_limit" and changed["diverged"]
+    assert changed["n_steps"] < base["n_steps"]
+
+
 def holds_the_torque(kwargs, base, changed):
     """A 5 kHz zero-order hold: at least one step per hold interval, J within the hold's first-order
     error of the continuous J (about 1e-3 relative, test_realism measures the order)."""
@@ -164,6 +170,7 @@ CASES = {
     "rtol": ({}, 1e-4, fewer_steps_same_J),
     "atol": ({}, 1e-5, fewer_steps_same_J),
     "max_steps": ({}, 10, stops_at_max_steps),
+    "time_limit": ({"t_final": 200.0, "measurement_rate": 10.0}, 1e-3, stops_on_time),
     "control_rate": ({}, 5000.0, holds_the_torque),
     "noise_in_loop": ({"control_rate": 5000.0, "noise_std": 0.01}, True, feeds_noise_back),
     "tau_max": ({}, (1000.0, 300.0), saturates),

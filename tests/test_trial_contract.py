@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from iac_gym.engine import layout
@@ -44,10 +44,11 @@ def test_status_enum_mirrors_the_kernel_constants():
 
 def test_options_are_written_at_their_named_indices():
     sim = arm_simulator(rtol=1e-5, atol=1e-7, first_step=2e-4, max_step=0.05, max_steps=1234,
-                        divergence_threshold=7.0)
+                        divergence_threshold=7.0, time_limit=12.5)
     opts, iopts = sim._options(0.25, 10.0)
     named = {layout.T_FINAL: 2.0, layout.RTOL: 1e-5, layout.ATOL: 1e-7, layout.FIRST_STEP: 2e-4,
-             layout.MAX_STEP: 0.05, layout.Z_LIMIT: 7.0, layout.NOISE_STD: 0.25, layout.SAMPLE_DT: 0.1}
+             layout.MAX_STEP: 0.05, layout.Z_LIMIT: 7.0, layout.NOISE_STD: 0.25, layout.SAMPLE_DT: 0.1,
+             layout.TIME_LIMIT: 12.5}
     assert sorted(named) == list(range(layout.N_OPTS)) and opts.shape == (layout.N_OPTS,)
     assert {i: opts[i] for i in named} == named
     assert iopts[layout.MAX_STEPS] == 1234 and iopts[layout.N_SAMPLES] == 21 and iopts.shape == (layout.N_IOPTS,)
@@ -153,6 +154,7 @@ SCALARS = ["t_final", "rtol", "atol", "first_step", "max_step", "max_steps", "di
 @settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(name=st.sampled_from(SCALARS), value=INVALID_POSITIVE)
 def test_invalid_scalar_options_raise_value_error_naming_them(name, value):
+    assume(not (name == "max_steps" and value is None))  # None is max_steps' default: the default budget
     with pytest.raises(ValueError, match=name):
         arm_simulator(**{name: value})
 

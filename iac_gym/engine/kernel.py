@@ -38,11 +38,15 @@ parallel), ``field`` and ``field_jacobian`` (the vector field and the integrator
 one point, for inspection and tests).
 """
 
+import time
 from collections import namedtuple
 from types import SimpleNamespace
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from iac_gym._linalg import lu_factor, lu_solve, quadratic_form
 from iac_gym.control import iss_control
@@ -62,6 +66,26 @@ JacobianWork = namedtuple("JacobianWork", "jac ft q0 dQ dQt y1 f1 dz")
 StepWork = namedtuple("StepWork", "f0 fp ys yn yo fo ks Wm wpiv cidx Sm spiv dF xc")
 HeldWork = namedtuple("HeldWork", "uh zm")
 AdaptiveWork = namedtuple("AdaptiveWork", "E_hat bp Ap Qp fk phi xv th tf g gw")
+
+
+_CLOCK_MONOTONIC = time.CLOCK_MONOTONIC  # the platform's constant, baked into the compiled code
+
+
+@intrinsic
+def monotonic(typingctx):
+    """Seconds of the monotonic wall clock (C's ``clock_gettime(CLOCK_MONOTONIC)``, about 40 ns a
+    call): the time budget of a trial. A call by the symbol's name, so the compiled code caches."""
+    def codegen(context, builder, signature, args):
+        i32, i64, f64 = ir.IntType(32), ir.IntType(64), ir.DoubleType()
+        timespec = ir.LiteralStructType([i64, i64])
+        ts = cgutils.alloca_once(builder, timespec)
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(i32, [i32, timespec.as_pointer()]),
+                                            "clock_gettime")
+        builder.call(fn, [ir.Constant(i32, _CLOCK_MONOTONIC), ts])
+        sec = builder.sitofp(builder.load(cgutils.gep(builder, ts, 0, 0)), f64)
+        nsec = builder.sitofp(builder.load(cgutils.gep(builder, ts, 0, 1)), f64)
+        return builder.fadd(sec, builder.fmul(nsec, ir.Constant(f64, 1e-9)))
+    return numba.types.float64(), codegen
 
 
 # --- scratch ----------------------------------------------------------------------------------
@@ -904,7 +928,10 @@ def integrate(terms, y, opts, iopts, sopts, mode, model, E_hat, u_max, ident, pl
 
     ``opts``/``iopts``/``sopts`` are indexed by the layout's option constants; ``mode`` a ``Mode``;
     ``tab`` a ``Tableau``, ``rec`` the ``Records`` (written when iopts[RECORD] != 0, every
-    accepted step), ``max_abs_z`` (n,) updated with max_t |z_j|; w, jw, sw, hw, aw the scratch. With
+    accepted step), ``max_abs_z`` (n,) updated with max_t |z_j|; w, jw, sw, hw, aw the scratch. The
+    work is bounded: at most MAX_STEPS accepted steps and ATTEMPTS_PER_STEP * MAX_STEPS attempts
+    (STATUS_MAX_STEPS), and opts[TIME_LIMIT] s of wall-clock time, read every TIME_CHECK_EVERY
+    attempts (STATUS_TIME_LIMIT). With
     opts[NOISE_STD] > 0 the errors are sampled every opts[SAMPLE_DT] s (cubic Hermite between
     steps), each sample gets N(0, NOISE_STD^2) noise from numba's generator seeded with
     iopts[NOISE_SEED], and the trapezoid sum of the noisy samples' z^T W z is returned as the
@@ -917,6 +944,9 @@ def integrate(terms, y, opts, iopts, sopts, mode, model, E_hat, u_max, ident, pl
     h0, max_step, z_limit = opts[FIRST_STEP], opts[MAX_STEP], opts[Z_LIMIT]
     noise_std = opts[NOISE_STD]
     max_steps, record, n_samples = iopts[MAX_STEPS], iopts[RECORD] != 0, iopts[N_SAMPLES]
+    max_attempts, time_limit = ATTEMPTS_PER_STEP * max_steps, opts[TIME_LIMIT]
+    t_start = monotonic()
+    attempts = 0
     TA, TC, TCT, TD, gam = tab.a, tab.C, tab.c, tab.d, tab.gamma
     f0, fp, ys, yn, yo, fo, ks = sw.f0, sw.fp, sw.ys, sw.yn, sw.yo, sw.fo, sw.ks
     ft, jac = jw.ft, jw.jac
@@ -974,6 +1004,13 @@ def integrate(terms, y, opts, iopts, sopts, mode, model, E_hat, u_max, ident, pl
             if h < STEP_FLOOR * t_final:  # rejected down to nothing
                 status = underflow_status(ks[S - 1], n)
                 break
+            if attempts >= max_attempts:  # the work budget, rejected attempts included
+                status = STATUS_MAX_STEPS
+                break
+            if attempts % TIME_CHECK_EVERY == 0 and monotonic() - t_start > time_limit:
+                status = STATUS_TIME_LIMIT
+                break
+            attempts += 1
             last = h >= t_next - t
             if last:
                 h = t_next - t

@@ -18,10 +18,12 @@ MAX_STEP = 4     # largest step, s
 Z_LIMIT = 5      # divergence threshold: a trial with any |z_j| above it stops (units of z)
 NOISE_STD = 6    # standard deviation of the measurement noise on z; 0: no measured cost
 SAMPLE_DT = 7    # measurement sampling interval, s (used when NOISE_STD > 0)
-N_OPTS = 8
+TIME_LIMIT = 8   # wall-clock budget of the trial, s (STATUS_TIME_LIMIT when exceeded; inf: none)
+N_OPTS = 9
 
 # iopts (int64, length N_IOPTS): the trial's integer options.
-MAX_STEPS = 0    # step budget: a trial needing more accepted steps stops (STATUS_MAX_STEPS)
+MAX_STEPS = 0    # step budget: a trial needing more accepted steps, or more than ATTEMPTS_PER_STEP
+                 # times as many step attempts (accepted and rejected), stops (STATUS_MAX_STEPS)
 RECORD = 1       # 1: write every accepted step into Records (STATUS_RECORD_FULL when full), 0: no
 N_SAMPLES = 2    # measurement samples, at k * SAMPLE_DT for k < N_SAMPLES - 1 and at t_f (>= 2)
 NOISE_SEED = 3   # seed of numba's generator for the measurement noise, in [0, 2^32)
@@ -30,12 +32,16 @@ N_IOPTS = 4
 # Trial statuses (mirrored by iac_gym.simulate.TrialStatus; a test checks that they agree).
 STATUS_OK = 0               # reached t_f
 STATUS_DIVERGED = 1         # some |z_j| above Z_LIMIT, or the state or the vector field not finite
-STATUS_MAX_STEPS = 2        # MAX_STEPS accepted steps before t_f
-STATUS_RECORD_FULL = 3      # Records full (the caller retries with more room)
+STATUS_MAX_STEPS = 2        # MAX_STEPS accepted steps, or ATTEMPTS_PER_STEP * MAX_STEPS attempts, before t_f
+STATUS_RECORD_FULL = 3      # Records full (the simulator sizes them for MAX_STEPS + 1 rows: never returned)
 STATUS_STEP_UNDERFLOW = 4   # steps rejected below STEP_FLOOR * t_f with finite error estimates
 STATUS_COST_OVERFLOW = 5    # the running cost J not finite while z is
 STATUS_MEASUREMENT_OVERFLOW = 6  # the measured (noisy) cost not finite
 STATUS_MODEL_ERROR = 7      # the system's compiled functions raised an exception
+STATUS_TIME_LIMIT = 8       # the trial ran longer than TIME_LIMIT s of wall-clock time
+
+ATTEMPTS_PER_STEP = 4  # step attempts (accepted and rejected) allowed per step of the MAX_STEPS budget
+TIME_CHECK_EVERY = 16  # the wall clock is read every this many step attempts (and at the first)
 
 STEP_FLOOR = 1e-12  # smallest step, as a fraction of t_f
 

@@ -17,7 +17,8 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
-from ..validate import check_array, check_integer, check_positive_finite
+from ..validate import check_array, check_box, check_integer, check_positive_finite
+from .core import MAX_NUM_ENVS
 from .iss_bandit import ISSBanditEnv
 from .spec import ISSBanditSpec
 
@@ -72,7 +73,8 @@ class ISSAdaptEnv(gym.Env):
 
     - ``spec``: an ``ISSBanditSpec`` without ``truth_schedule``.
     - ``n_trials``: K, trials per episode (integer >= 1, default 10).
-    - ``truth_low``, ``truth_high``: the box of the truth's draw (d,), default the action box.
+    - ``truth_low``, ``truth_high``: the box of the truth's draw (d,), default the action box
+      (finite, ``truth_low < truth_high``, with a finite width).
     - ``error_scale``: the output error (units of y) that maps to tanh(1) in the observation
       (> 0, default 0.1).
 
@@ -94,11 +96,8 @@ class ISSAdaptEnv(gym.Env):
         self.n_trials = check_integer("n_trials", n_trials, 1, 10**6)
         self.error_scale = check_positive_finite("error_scale", error_scale)
         d, m = spec.n_parameters, spec.system.n_outputs
-        self.truth_low = spec.low.copy() if truth_low is None else check_array("truth_low", truth_low, (d,))
-        self.truth_high = spec.high.copy() if truth_high is None else check_array("truth_high", truth_high, (d,))
-        if not np.all(self.truth_low < self.truth_high):
-            raise ValueError(f"truth_low must be below truth_high, got {self.truth_low.tolist()}, "
-                             f"{self.truth_high.tolist()}")
+        self.truth_low, self.truth_high = check_box("truth_low", spec.low if truth_low is None else truth_low,
+                                                    "truth_high", spec.high if truth_high is None else truth_high, d)
         self.action_space = self.trials.action_space
         self.observation_space = spaces.Box(-1.0, 1.0, (summary_size(m, d),), np.float32)
         self.render_mode = None
@@ -152,6 +151,6 @@ class ISSAdaptVectorEnv(SyncVectorEnv):
     def __init__(self, num_envs: int, render_mode: str | None = None, **kwargs):
         if render_mode is not None:
             raise ValueError("the episodic env does not render")
-        num_envs = check_integer("num_envs", num_envs, 1, 4096)
+        num_envs = check_integer("num_envs", num_envs, 1, MAX_NUM_ENVS)
         super().__init__([partial(self.env_class, **kwargs) for _ in range(num_envs)],
                          autoreset_mode=AutoresetMode.SAME_STEP)

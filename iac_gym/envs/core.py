@@ -18,6 +18,11 @@ from ..simulate import TrialResult, Trajectory
 from ..validate import real_array
 from .spec import ISSBanditSpec
 
+MAX_NUM_ENVS = 4096
+"""The most envs a vector environment holds (``gym.make_vec(..., num_envs=N)`` for every id, the
+episodic vector env, the SB3 vector env): a step's work and memory are bounded up front, at
+N trials of a single env's bounds each."""
+
 Views = dict[str, tuple[str, slice]]
 """Extra info (or trajectory) keys, each a copy of a generic key's entries along its last axis:
 ``{"delta_hat": ("theta_hat", slice(None))}``. A preset's own names for generic quantities."""

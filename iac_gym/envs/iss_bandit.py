@@ -69,13 +69,15 @@ class ISSBanditEnv(gym.Env):
 
     With ``spec.input_limit``: ``saturated_fraction``, the fraction of the trial with some input
     at its limit. ``J``, ``theta_hat`` (d,) (the estimate applied, after clipping), ``clipped``, ``diverged``,
-    ``status`` ("ok", "diverged" or "max_steps"), ``max_abs_e`` and ``final_e`` (m,): the output
+    ``status`` ("ok" or why the trial stopped: a name of ``iac_gym.simulate.STATUS_NAMES``, e.g.
+    "diverged", "max_steps", "time_limit"), ``max_abs_e`` and ``final_e`` (m,): the output
     errors y_i - y_i,d; ``max_abs_z`` and ``final_z`` (n,): all errors z; ``n_steps``; with noise
     ``J_noiseless``; with ``record_trajectory=True`` or ``render_mode="rgb_array"``,
     ``trajectory``: ``t`` (T,) s, ``xi``, ``xi_ref`` (T, n), ``y``, ``y_ref`` (T, m), ``u``
-    (T, m), ``cost`` (T,). With ``spec.adaptation`` or ``spec.model_error``: ``theta_final`` (d,)
-    and ``estimates`` (``t`` (T,), ``theta_hat`` (T, d)): the identifier's estimate at the end and at
-    every step of the trial; a recorded trajectory adds ``filtered_lhs`` and ``filtered_regressor``.
+    (T, m), ``cost`` (T,). With ``spec.adaptation`` or ``spec.model_error``: ``theta_final`` (d,),
+    the identifier's estimate at the end of the trial, and, when recorded, ``estimates`` (``t``
+    (T,), ``theta_hat`` (T, d)), the estimate at every step, with ``filtered_lhs`` and
+    ``filtered_regressor`` in the trajectory. An unrecorded trial keeps nothing of its steps.
 
     ## Arguments
 
@@ -108,6 +110,8 @@ class ISSBanditEnv(gym.Env):
         if not isinstance(record_trajectory, (bool, np.bool_)):
             raise ValueError(f"record_trajectory must be True or False, got {record_trajectory!r}")
         self.core = TrialCore(spec, self.info_views, self.trajectory_views)
+        if record_trajectory or render_mode is not None:  # every trial records: its room, up front
+            self.core.simulator.check_record(self.core.adaptation)
         self.iss_spec = spec
         self._true_E = spec.E(spec.true_theta)  # the spec is frozen: once, not every trial
         self._truth = spec.true_theta.copy()
@@ -205,7 +209,7 @@ class ISSBanditEnv(gym.Env):
     def _trial_info(self, theta: np.ndarray, clipped: bool, record: bool) -> dict[str, Any]:
         """One trial of the checked estimate at the current truth; its info. With an identifier,
         the info has ``theta_final`` (d,) (the next trial's start for an online identifier) and
-        ``estimates`` (``t`` (T,) s, ``theta_hat`` (T, d)); a recorded ``trajectory`` has the
+        when recorded ``estimates`` (``t`` (T,) s, ``theta_hat`` (T, d)); a recorded ``trajectory`` has the
         filtered signals ``filtered_lhs`` (T, m) = x - Omega_0 and ``filtered_regressor``
         (T, m, d) = Omega^T. The least-squares gain carries to the next trial when this one is ok."""
         result = self.core.run(theta, self._true_E, self.core.noise_seed(self.np_random), self._gamma, record)

@@ -14,6 +14,7 @@ The same map gives the controller's estimate ``E_hat = E(theta_hat)`` and the pl
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,9 +22,10 @@ import numpy as np
 
 from ..control import ISSDesign
 from ..reference import PolynomialReference
-from ..simulate import MAX_SAMPLES, MAX_STEPS_LIMIT, TrialSimulator, check_measurement, check_realism
+from ..simulate import (MAX_SAMPLES, TrialSimulator, check_max_steps, check_measurement, check_realism,
+                        check_time_limit, step_budget)
 from ..systems.base import ControlAffineSystem
-from ..validate import (check_array, check_integer, check_names, check_positive_finite, check_psd_matrix, real_array,
+from ..validate import (check_array, check_box, check_names, check_positive_finite, check_psd_matrix, real_array,
                         real_number)
 from .drift import TruthSchedule
 
@@ -46,16 +48,21 @@ class ISSBanditSpec:
             independent, so that every theta is a different E). Scale them so that the box is
             ``[-1, 1]^d``: Stable-Baselines3 recommends (and its checker warns otherwise) a
             normalised box, and all registered ids use one.
-        low, high: (d,) bounds of theta (the action box), ``low < high``.
-        true_theta: (d,) the plant's parameters (may lie outside the box). Plant and reporting
-            side only: the controller and the learners never receive it.
+        low, high: (d,) bounds of theta (the action box), ``low < high``, within float32's range
+            (the action space is float32) and with a finite width ``high - low``.
+        true_theta: (d,) the plant's parameters. It may lie outside the box (a ``UserWarning``
+            says so when the spec is made: no action reaches it). Plant and reporting side only:
+            the controller and the learners never receive it.
         reference: ``PolynomialReference`` with one polynomial per output (units of y_i).
         gains: one sequence of r_i gains per output, ``K^i_1`` (on the error) first; they must make
             the companion matrix At Hurwitz (for r_i = 2: ``(Kp, Kd)`` in 1/s^2, 1/s).
         cost_weight: (n, n) symmetric PSD W of ``J = int_0^tf z^T W z dt``, z the errors in the
             state order ``[y_1 - y_1d, ..., y_1^(r_1-1) - ..., y_2 - y_2d, ...]``.
         t_final: trial length, s (> 0).
-        rtol, atol, max_steps: the integrator's tolerances and step budget (``TrialSimulator``).
+        rtol, atol, max_steps: the integrator's tolerances and step budget (``TrialSimulator``;
+            None, the default: 100 000 steps plus one per hold interval of ``control_rate``).
+        time_limit: the wall-clock budget of a trial, s (None: 60 s; inf: none); a trial
+            running longer stops with status "time_limit" and is reported as diverged.
         divergence_threshold: a trial with any |z_j| above it stops as diverged (units of z).
         divergence_penalty: the cost J reported for a diverged trial (> 0).
         noise_std, measurement_rate: Gaussian noise (units of z) on the errors sampled at that
@@ -89,7 +96,7 @@ class ISSBanditSpec:
     t_final: float
     rtol: float = 1e-6
     atol: float = 1e-8
-    max_steps: int = 100_000
+    max_steps: Any = None
     divergence_threshold: float = 1e3
     divergence_penalty: float = 1e6
     noise_std: float = 0.0
@@ -105,6 +112,7 @@ class ISSBanditSpec:
     truth_schedule: Any = None
     adaptation: Any = None
     model_error: Any = None
+    time_limit: Any = None
 
     def __post_init__(self):
         if not isinstance(self.system, ControlAffineSystem):
@@ -114,18 +122,21 @@ class ISSBanditSpec:
         m, n, p = self.system.n_outputs, self.system.n_states, self.system.n_regressors
         basis = real_array("basis", self.basis)
         if basis.ndim != 3 or basis.shape[0] < 1 or basis.shape[1:] != (m, p):
-            raise ValueError(f"basis must have shape (d, {m}, {p}) with d >= 1, got {basis.shape}")
+            hint = ""
+            if basis.ndim == 3 and basis.shape[1] == m and basis.shape[2] != p:
+                hint = (f": the system's regressor Q has p = {p} entries (its regressor_dim"
+                        f"{', None: p = m' if self.system.regressor_dim is None else ''}); a basis for Q of "
+                        f"{basis.shape[2]} entries needs regressor_dim = {basis.shape[2]} in the system's class")
+            raise ValueError(f"basis must have shape (d, {m}, {p}) with d >= 1, got {basis.shape}{hint}")
         if not np.all(np.isfinite(basis)):
             raise ValueError("basis must be finite")
         d = basis.shape[0]
         if np.linalg.matrix_rank(basis.reshape(d, -1)) < d:
             raise ValueError("basis matrices must be linearly independent (else two actions give the same E)")
-        low = check_array("low", self.low, (d,), " (one per parameter)")
-        high = check_array("high", self.high, (d,), " (one per parameter)")
-        if not np.all(low < high):
-            raise ValueError(f"low must be below high in every entry, got low={low.tolist()}, high={high.tolist()}")
+        low, high = check_box("low", self.low, "high", self.high, d, float32=True)
         if self.reference.coeffs.shape[0] != m:
             raise ValueError(f"reference must have {m} polynomials, got {self.reference.coeffs.shape[0]}")
+        self.reference.derivative_table(max(self.system.relative_degrees))  # finite derivatives, or ValueError
         if not isinstance(self.gains, (list, tuple)) or len(self.gains) != m:
             raise ValueError(f"gains must be {m} sequences (one per output), got {self.gains!r}")
         gains = tuple(tuple(check_array(f"gains[{i}]", k, (r,), f" (relative degree {r})").tolist())
@@ -135,7 +146,8 @@ class ISSBanditSpec:
             true_theta=check_array("true_theta", self.true_theta, (d,), " (one per parameter)"),
             cost_weight=check_psd_matrix("cost_weight", self.cost_weight, (n, n)),
             t_final=check_positive_finite("t_final", self.t_final, "s"),
-            max_steps=check_integer("max_steps", self.max_steps, 1, MAX_STEPS_LIMIT),
+            max_steps=check_max_steps(self.max_steps),
+            time_limit=check_time_limit(self.time_limit),
             noise_std=real_number("noise_std", self.noise_std),
             measurement_rate=real_number("measurement_rate", self.measurement_rate),
             parameter_names=check_names("parameter_names", self.parameter_names, d, "theta_{}"),
@@ -150,7 +162,9 @@ class ISSBanditSpec:
         if not 1.0 <= samples <= MAX_SAMPLES:  # the simulator's bound, and at least one sampling interval
             raise ValueError(f"t_final * measurement_rate must be between 1 and {MAX_SAMPLES:g} cost samples, "
                              f"got {samples:g}")
-        _, _, limit = check_realism(self.control_rate, self.noise_in_loop, self.input_limit, m, values["t_final"])
+        control_dt, _, limit = check_realism(self.control_rate, self.noise_in_loop, self.input_limit, m,
+                                             values["t_final"])
+        step_budget(values["max_steps"], int(round(values["t_final"] / control_dt)) if control_dt else 0)
         values["input_limit"] = limit
         if limit is not None:
             limit.setflags(write=False)
@@ -158,7 +172,7 @@ class ISSBanditSpec:
             if not isinstance(self.truth_schedule, TruthSchedule):
                 raise ValueError(f"truth_schedule must be None or a TruthSchedule (StepChange, RandomWalk, "
                                  f"RandomDraw), got {self.truth_schedule!r}")
-            self.truth_schedule.check(d)
+            self.truth_schedule.check(d, low, high)
         if not isinstance(self.system_name, str):
             raise ValueError(f"system_name must be a string, got {self.system_name!r}")
         for name, value in values.items():
@@ -167,6 +181,10 @@ class ISSBanditSpec:
             getattr(self, name).setflags(write=False)
         self.design()  # the gains must make At Hurwitz
         self._check_adaptation()
+        if not np.all((self.low <= self.true_theta) & (self.true_theta <= self.high)):
+            warnings.warn(f"true_theta {self.true_theta.tolist()} lies outside the box [low, high] = "
+                          f"[{self.low.tolist()}, {self.high.tolist()}]: no action reaches it (allowed; the best "
+                          f"estimate is then on the box's boundary)", UserWarning, stacklevel=3)
 
     def _check_adaptation(self) -> None:
         """adaptation and model_error: None or the classes of ``iac_gym.adaptation``."""
@@ -207,7 +225,7 @@ class ISSBanditSpec:
                               self.cost_weight, self.t_final, rtol=self.rtol, atol=self.atol,
                               max_steps=self.max_steps, divergence_threshold=self.divergence_threshold,
                               control_rate=self.control_rate, noise_in_loop=self.noise_in_loop,
-                              input_limit=self.input_limit)
+                              input_limit=self.input_limit, time_limit=self.time_limit)
 
     def replace(self, **changes) -> "ISSBanditSpec":
         """A copy with some fields changed (validated again)."""

@@ -48,9 +48,9 @@ def two_link_truth(entries, true_theta=UNSET, true_delta=UNSET) -> np.ndarray:
 def two_link_spec(entries, true_theta=UNSET, Kp=(10.0, 10.0), Kd=(5.0, 5.0), Q1=None, Q2=None,
                   t_final: float = 2.0, q_final: float = 1.5, gravity: str = "paper",
                   divergence_threshold: float = 1e3, divergence_penalty: float = 1e6, rtol: float = 1e-6,
-                  atol: float = 1e-8, max_steps: int = 100_000, noise_std: float = 0.0,
+                  atol: float = 1e-8, max_steps: int | None = None, noise_std: float = 0.0,
                   measurement_rate: float = 1000.0, control_rate=None, noise_in_loop: bool = False, tau_max=None,
-                  truth_schedule=None, adaptation=None, model_error=None, true_delta=UNSET,
+                  truth_schedule=None, adaptation=None, model_error=None, true_delta=UNSET, time_limit=None,
                   **arm) -> ISSBanditSpec:
     """The spec of the paper's arm with the entries ``entries`` ((i, j) of E, row-major) unknown.
 
@@ -83,7 +83,8 @@ def two_link_spec(entries, true_theta=UNSET, Kp=(10.0, 10.0), Kd=(5.0, 5.0), Q1=
         measurement_rate=measurement_rate, parameter_names=[f"D{k + 1}" for k in range(d)],
         parameter_units="1/(kg m^2)", output_names=("q1", "q2"), output_units="rad",
         system_name="two-link planar arm (paper)", control_rate=control_rate, noise_in_loop=noise_in_loop,
-        input_limit=tau_max, truth_schedule=truth_schedule, adaptation=adaptation, model_error=model_error)
+        input_limit=tau_max, truth_schedule=truth_schedule, adaptation=adaptation, model_error=model_error,
+        time_limit=time_limit)
 
 
 class TwoLinkISSEnv(ConfiguredISSEnv):
@@ -153,11 +154,12 @@ class TwoLinkISSEnv(ConfiguredISSEnv):
 
     ``J`` (float, the cost; the penalty if diverged), ``theta_hat`` and ``delta_hat`` (2,) (the
     estimate applied, after clipping, under both names), ``clipped``, ``diverged``, ``status``
-    ("ok", "diverged" or "max_steps"), ``max_abs_e`` and ``final_e`` (rad, per joint),
+    ("ok" or why the trial stopped: "diverged", "max_steps", "time_limit", ...; see
+    ``iac_gym.simulate.TrialStatus``), ``max_abs_e`` and ``final_e`` (rad, per joint),
     ``max_abs_e_dot`` and ``final_e_dot`` (rad/s, per joint), ``max_abs_z`` and ``final_z`` (4,)
     (all errors, ``z = [e1, e1', e2, e2']``), ``n_steps`` (integrator steps); with noise
     ``J_noiseless``, with ``tau_max`` ``saturated_fraction``, with ``adaptation`` or
-    ``model_error`` ``theta_final`` and ``estimates`` (see ``ISSBanditEnv``). When
+    ``model_error`` ``theta_final`` (and, recorded, ``estimates``; see ``ISSBanditEnv``). When
     ``record_trajectory=True`` or ``render_mode="rgb_array"``, ``trajectory``: a dict of arrays
     ``t`` (T,) s, ``q``, ``q_dot``, ``q_ref``, ``q_dot_ref`` (T, 2) rad and rad/s, ``tau`` (T, 2)
     N m, ``cost`` (T,), and the generic ``xi``, ``xi_ref`` (T, 4), ``y``, ``y_ref``, ``u`` (T, 2).
@@ -186,7 +188,10 @@ class TwoLinkISSEnv(ConfiguredISSEnv):
     - ``divergence_threshold``: bound on every |error| (rad, rad/s), default 1e3.
     - ``divergence_penalty``: cost reported for a diverged trial, default 1e6.
     - ``rtol``, ``atol``, ``max_steps``: integrator tolerances and step budget (see
-      ``iac_gym.simulate.TrialSimulator``); defaults 1e-6, 1e-8, 100000.
+      ``iac_gym.simulate.TrialSimulator``); defaults 1e-6, 1e-8 and None: 100000 steps, plus one
+      per hold interval with a ``control_rate``.
+    - ``time_limit``: the wall-clock budget of a trial, s; default None (60 s), inf for none. A
+      trial running longer stops with status "time_limit" (a diverged trial).
     - ``noise_std``: standard deviation of the measurement noise on q (rad) and q' (rad/s)
       used for the cost; default 0 (exact J). ``measurement_rate``: its sampling rate, Hz,
       default 1000.
@@ -202,7 +207,7 @@ class TwoLinkISSEnv(ConfiguredISSEnv):
       from trial to trial; ``reset(options={"true_theta": ...})`` sets it explicitly.
     - ``adaptation``: None (default, the paper's bandit) or an ``iac_gym.adaptation.XSwapping``:
       the classical X-swapping identifier adapts E_hat during the trial from the action; the
-      info adds ``theta_final`` and ``estimates`` (see ``ISSBanditEnv``).
+      info adds ``theta_final``, and ``estimates`` when recorded (see ``ISSBanditEnv``).
     - ``model_error``: None (default) or an ``iac_gym.adaptation.ModelError``: joint friction
       (viscous, Coulomb) and a payload at the tip of link 2 that the controller's model lacks.
 
@@ -227,10 +232,10 @@ class TwoLinkISSEnv(ConfiguredISSEnv):
                    q_final: float = 1.5, m1: float = 10.5, m2: float = 5.5, l1: float = 1.1, l2: float = 1.1,
                    lc1: float = 0.5, lc2: float = 0.5, I1: float = 11.0 / 12.0, I2: float = 5.5 / 12.0,
                    g: float = 9.8, gravity: str = "paper", divergence_threshold: float = 1e3,
-                   divergence_penalty: float = 1e6, rtol: float = 1e-6, atol: float = 1e-8, max_steps: int = 100_000,
+                   divergence_penalty: float = 1e6, rtol: float = 1e-6, atol: float = 1e-8, max_steps=None,
                    noise_std: float = 0.0, measurement_rate: float = 1000.0, control_rate=None,
                    noise_in_loop: bool = False, tau_max=None, truth_schedule=None, adaptation=None, model_error=None,
-                   true_delta=UNSET) -> ISSBanditSpec:
+                   true_delta=UNSET, time_limit=None) -> ISSBanditSpec:
         """The spec of these arguments (see the class docstring), for the entries ``UNKNOWN_ENTRIES``."""
         return two_link_spec(cls.UNKNOWN_ENTRIES, true_theta, Kp=Kp, Kd=Kd, Q1=Q1, Q2=Q2, t_final=t_final,
                              q_final=q_final, gravity=gravity, divergence_threshold=divergence_threshold,
@@ -238,7 +243,8 @@ class TwoLinkISSEnv(ConfiguredISSEnv):
                              noise_std=noise_std, measurement_rate=measurement_rate, m1=m1, m2=m2, l1=l1, l2=l2,
                              lc1=lc1, lc2=lc2, I1=I1, I2=I2, g=g, control_rate=control_rate,
                              noise_in_loop=noise_in_loop, tau_max=tau_max, truth_schedule=truth_schedule,
-                             adaptation=adaptation, model_error=model_error, true_delta=true_delta)
+                             adaptation=adaptation, model_error=model_error, true_delta=true_delta,
+                             time_limit=time_limit)
 
 
 class TwoLinkISSFullEnv(TwoLinkISSEnv):

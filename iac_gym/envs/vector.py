@@ -11,13 +11,13 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .core import TrialCore
+from .core import MAX_NUM_ENVS, TrialCore
 from .iss_bandit import ISSBanditEnv
 
 
 def _num_envs(value) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral) or value < 1:
-        raise ValueError(f"num_envs must be an integer >= 1, got {value!r}")
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral) or not 1 <= value <= MAX_NUM_ENVS:
+        raise ValueError(f"num_envs must be an integer in [1, {MAX_NUM_ENVS}], got {value!r}")
     return int(value)
 
 
@@ -48,7 +48,7 @@ class ISSBanditVectorEnv(VectorEnv):
     not supported: use the single environment. The truth is the spec's for every trial (a
     ``truth_schedule`` orders trials in time: use the single environment).
 
-    Args: ``num_envs`` (an integer >= 1) and the keyword arguments of ``env_class``
+    Args: ``num_envs`` (an integer in [1, ``MAX_NUM_ENVS``] = [1, 4096]) and the keyword arguments of ``env_class``
     (``ISSBanditVectorEnv(N, spec=...)`` for a spec of your own).
     """
 
