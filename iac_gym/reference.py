@@ -6,6 +6,8 @@ from math import factorial
 
 import numpy as np
 
+from .validate import real_array
+
 
 def quintic_coefficients(y0: float, yf: float, t_final: float) -> np.ndarray:
     """Coefficients (powers of t, ascending, length 6) of the rest-to-rest quintic.
@@ -18,26 +20,51 @@ def quintic_coefficients(y0: float, yf: float, t_final: float) -> np.ndarray:
     return np.array([y0, 0.0, 0.0, 10.0 * d / t_final**3, -15.0 * d / t_final**4, 6.0 * d / t_final**5])
 
 
+MAX_COEFFICIENTS = 64
+"""Most coefficients per polynomial (degree 63): every evaluation of the closed loop evaluates
+each output's polynomial and its derivatives, so their length bounds the work of a trial."""
+
+
 class PolynomialReference:
     """One polynomial per output: ``y_d,i(t) = sum_k coeffs[i, k] t^k``.
 
     Args:
-        coeffs: (m, K) array, powers of t ascending (units of the output per s^k).
+        coeffs: (m, K) array of real numbers, powers of t ascending (units of the output per
+            s^k), m >= 1 and 1 <= K <= ``MAX_COEFFICIENTS``; a flat sequence is one polynomial.
+
+    Raises:
+        ValueError: naming the reference, for anything but a finite (m, K) array of real numbers
+            (bools, strings, complex numbers are refused), or one whose derivatives up to the
+            order a simulator asks for (``derivative_table``) are not finite.
     """
 
-    def __init__(self, coeffs: np.ndarray):
-        coeffs = np.atleast_2d(np.asarray(coeffs, dtype=np.float64))
-        if coeffs.ndim != 2 or not np.all(np.isfinite(coeffs)):
-            raise ValueError(f"reference coefficients must be a finite (m, K) array, got shape {coeffs.shape}")
-        self.coeffs = coeffs
+    def __init__(self, coeffs):
+        arr = real_array("reference coefficients", coeffs)
+        if arr.ndim == 1:
+            arr = arr[None, :]
+        if arr.ndim != 2 or arr.shape[0] < 1 or not 1 <= arr.shape[1] <= MAX_COEFFICIENTS:
+            raise ValueError(f"reference coefficients must be an (m, K) array with m >= 1 and 1 <= K <= "
+                             f"{MAX_COEFFICIENTS}, got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"reference coefficients must be finite, got {arr.tolist()}")
+        arr.setflags(write=False)
+        self.coeffs = arr
 
     def derivative_table(self, max_order: int) -> np.ndarray:
-        """(m, max_order + 1, K) table: ``[i, d, k]`` is the coefficient of t^k in y_d,i^(d)."""
+        """(m, max_order + 1, K) table: ``[i, d, k]`` is the coefficient of t^k in y_d,i^(d).
+
+        Raises:
+            ValueError: naming the reference, if a derivative's coefficient is not finite.
+        """
         m, K = self.coeffs.shape
         table = np.zeros((m, max_order + 1, K))
-        for d in range(max_order + 1):
-            for k in range(d, K):
-                table[:, d, k - d] = self.coeffs[:, k] * factorial(k) / factorial(k - d)
+        with np.errstate(over="ignore"):  # an overflow is refused below
+            for d in range(max_order + 1):
+                for k in range(d, K):
+                    table[:, d, k - d] = self.coeffs[:, k] * factorial(k) / factorial(k - d)  # K <= 64: finite factors
+        if not np.all(np.isfinite(table)):
+            raise ValueError(f"reference coefficients too large: a derivative up to order {max_order} of the "
+                             f"reference is not finite")
         return table
 
     def evaluate(self, t: np.ndarray, order: int = 0) -> np.ndarray:

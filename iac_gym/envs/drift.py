@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from ..validate import check_integer, check_positive_finite, real_array
+from ..validate import check_box, check_integer, check_positive_finite, real_array
 
 TRUTH_STREAM = 24301
 """Second entry of the truth generator's seed: ``default_rng((seed, TRUTH_STREAM))``."""
@@ -32,8 +32,8 @@ class TruthSchedule:
               low: np.ndarray, high: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
-    def check(self, d: int) -> None:
-        """Raise ValueError unless the schedule fits d parameters."""
+    def check(self, d: int, low: np.ndarray | None = None, high: np.ndarray | None = None) -> None:
+        """Raise ValueError unless the schedule fits d parameters (and the action box low, high)."""
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,7 @@ class StepChange(TruthSchedule):
             raise ValueError(f"to must be a vector of finite numbers, got {self.to!r}")
         object.__setattr__(self, "to", to)
 
-    def check(self, d: int) -> None:
+    def check(self, d: int, low: np.ndarray | None = None, high: np.ndarray | None = None) -> None:
         if self.to.shape != (d,):
             raise ValueError(f"StepChange.to must have {d} entries (one per parameter), got {self.to.shape[0]}")
 
@@ -77,7 +77,8 @@ class RandomWalk(TruthSchedule):
 @dataclass(frozen=True)
 class RandomDraw(TruthSchedule):
     """A fresh truth uniform in [low, high] (default: the action box) at every trial of a bandit
-    env, or at every ``reset`` of the episodic env."""
+    env, or at every ``reset`` of the episodic env. The bounds are finite, low < high, with a finite
+    width ``high - low``."""
 
     low: Any = None
     high: Any = None
@@ -90,15 +91,23 @@ class RandomDraw(TruthSchedule):
                 if arr.ndim != 1 or not np.all(np.isfinite(arr)):
                     raise ValueError(f"{name} must be None or a vector of finite numbers, got {value!r}")
                 object.__setattr__(self, name, arr)
-        if self.low is not None and self.high is not None and not (
-                self.low.shape == self.high.shape and np.all(self.low < self.high)):
-            raise ValueError(f"low must be below high in every entry, got {self.low!r}, {self.high!r}")
+        if self.low is not None and self.high is not None:
+            if self.low.shape != self.high.shape:
+                raise ValueError(f"low and high must have the same length, got {self.low.shape[0]} and "
+                                 f"{self.high.shape[0]}")
+            check_box("low", self.low, "high", self.high, self.low.shape[0])
 
-    def check(self, d: int) -> None:
+    def check(self, d: int, low: np.ndarray | None = None, high: np.ndarray | None = None) -> None:
+        """Raise ValueError unless the schedule fits d parameters and, with the action box
+        ``low``/``high``, its draw's box (one given bound with the box's other) is a valid box."""
         for name in ("low", "high"):
             value = getattr(self, name)
             if value is not None and value.shape != (d,):
                 raise ValueError(f"RandomDraw.{name} must have {d} entries, got {value.shape[0]}")
+        if low is not None and high is not None:
+            lo, hi = self.bounds(low, high)
+            check_box("RandomDraw.low" if self.low is not None else "low", lo,
+                      "RandomDraw.high" if self.high is not None else "high", hi, d)
 
     def bounds(self, low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The draw's box: its own bounds where given, else the action box."""
