@@ -216,6 +216,27 @@ MUTATIONS = [
              'if "true_delta" in spec_fields:',
              'if False:',
              ("tests/test_vocabulary.py::test_true_delta_elsewhere_is_a_value_error_that_says_to_use_true_theta",)),
+    # Bounded work per trial and per step.
+    Mutation("default-budget-ignores-hold-intervals", "iac_gym/simulate.py",
+             "return min(MAX_STEPS_LIMIT, DEFAULT_MAX_STEPS + hold_intervals)",
+             "return DEFAULT_MAX_STEPS",
+             ("tests/test_bounded_work.py",)),
+    Mutation("adapting-trial-always-records", "iac_gym/simulate.py",
+             "np.zeros((m, p)), adaptation.ident, adaptation.plant, record)",
+             "np.zeros((m, p)), adaptation.ident, adaptation.plant, True)",
+             ("tests/test_bounded_work.py",)),
+    Mutation("record-room-unchecked", "iac_gym/simulate.py",
+             "        if size > MAX_RECORD_BYTES:",
+             "        if size > 1000 * MAX_RECORD_BYTES:",
+             ("tests/test_bounded_work.py",)),
+    Mutation("truth-box-width-unchecked", "iac_gym/validate.py",
+             "    if not np.all(np.isfinite(width)):",
+             "    if False:",
+             ("tests/test_error_contract.py",)),
+    Mutation("reference-accepts-strings", "iac_gym/reference.py",
+             'arr = real_array("reference coefficients", coeffs)',
+             'arr = np.asarray(coeffs, dtype=np.float64)',
+             ("tests/test_error_contract.py",)),
 ]
 
 
