@@ -33,7 +33,10 @@ from .validate import (check_array, check_finite, check_integer, check_nonnegati
 
 MAX_STEPS_LIMIT = 10**7
 """Largest step budget of a trial (``max_steps``), and largest ``t_final / max_step``. A trial
-makes at most ``max_steps`` accepted steps and ``ATTEMPTS_PER_STEP * max_steps`` attempts."""
+makes at most ``max_steps`` accepted steps and ``ATTEMPTS_PER_STEP * max_steps`` attempts. A step
+of the paper's arm takes 6 to 11 microseconds (idle to loaded 2-core machine), one of an adapting
+or model-error trial 100 to 200: 10^7 steps can be minutes of work, so every trial also stops
+after its ``time_limit`` (``DEFAULT_TIME_LIMIT``, 60 s) of wall-clock time."""
 ATTEMPTS_PER_STEP = layout.ATTEMPTS_PER_STEP
 """Step attempts (accepted and rejected) a trial may make per step of its ``max_steps`` budget."""
 DEFAULT_MAX_STEPS = 100_000

@@ -166,9 +166,9 @@ def test_vector_reset_accepts_integer_seeds(vec, seed):
 
 @pytest.mark.parametrize("num_envs", [None, 1.5, 2.0, 0, -1, "2", True, [2], 1j])
 def test_vector_env_refuses_a_bad_num_envs(num_envs):
-    with pytest.raises(ValueError, match="num_envs must be an integer >= 1"):
+    with pytest.raises(ValueError, match=r"num_envs must be an integer in \[1, 4096\]"):
         TwoLinkISSVectorEnv(num_envs)
-    with pytest.raises(ValueError, match="num_envs must be an integer >= 1"):
+    with pytest.raises(ValueError, match=r"num_envs must be an integer in \[1, 4096\]"):
         gym.make_vec("TwoLinkISS-v0", num_envs=num_envs)
 
 
