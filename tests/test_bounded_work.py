@@ -185,7 +185,7 @@ def test_a_changed_spec_recomputes_the_default_budget():
 
 
 @FAST
-@given(st.integers(MAX_NUM_ENVS + 1, 10**12))
+@given(st.integers(MAX_NUM_ENVS + 1, 3 * MAX_NUM_ENVS))  # above the cap, yet cheap to build if it were accepted
 def test_every_vector_env_caps_num_envs_at_one_bound(num_envs):
     with pytest.raises(ValueError, match="num_envs"):
         gym.make_vec("TwoLinkISS-v0", num_envs=num_envs)

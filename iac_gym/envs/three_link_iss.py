@@ -43,7 +43,7 @@ class ThreeLinkISSEnv(ConfiguredISSEnv):
 
     ``system_kwargs`` (``m1, m2, m3`` kg; ``l1, l2, l3, lc1, lc2, lc3`` m; ``I1, I2, I3`` kg m^2;
     ``g`` m/s^2), and any ``ISSBanditSpec`` field: ``true_theta``, ``noise_std`` (rad, rad/s),
-    ``measurement_rate`` (Hz), ``rtol``, ``atol``, ``max_steps``, ``divergence_threshold``,
+    ``measurement_rate`` (Hz), ``rtol``, ``atol``, ``max_steps``, ``time_limit`` (s), ``divergence_threshold``,
     ``divergence_penalty``, ``t_final`` (s), ``gains``, ``cost_weight``; ``render_mode``,
     ``record_trajectory``. Info keys: those of ``ISSBanditEnv`` (``theta_hat``, ``max_abs_e``, ...).
 
