@@ -335,9 +335,9 @@ class TrialSimulator:
 
     Raises:
         ValueError: naming the argument, for any invalid value or type. The work of a trial is
-        bounded up front: at most ``max_steps`` accepted steps and ``ATTEMPTS_PER_STEP *
-        max_steps`` attempts, ``MAX_SAMPLES`` measurement samples, ``MAX_RECORD_BYTES`` of
-        records, and ``time_limit`` seconds.
+        bounded up front: at most ``max_steps`` accepted steps and ``ATTEMPTS_PER_STEP`` times
+        as many attempts, ``MAX_SAMPLES`` measurement samples, ``MAX_RECORD_BYTES`` of records,
+        and ``time_limit`` seconds.
     """
 
     def __init__(self, system: ControlAffineSystem, design: ISSDesign, reference: PolynomialReference,
