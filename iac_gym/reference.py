@@ -61,7 +61,10 @@ class PolynomialReference:
         with np.errstate(over="ignore"):  # an overflow is refused below
             for d in range(max_order + 1):
                 for k in range(d, K):
-                    table[:, d, k - d] = self.coeffs[:, k] * factorial(k) / factorial(k - d)  # K <= 64: finite factors
+                    column = self.coeffs[:, k] * factorial(k) / factorial(k - d)  # K <= 64: finite factors
+                    if not np.all(np.isfinite(column)):  # c k! beyond a float, c k! / (k - d)! perhaps not
+                        column = self.coeffs[:, k] * float(factorial(k) // factorial(k - d))
+                    table[:, d, k - d] = column
         if not np.all(np.isfinite(table)):
             raise ValueError(f"reference coefficients too large: a derivative up to order {max_order} of the "
                              f"reference is not finite")

@@ -67,7 +67,13 @@ def test_a_valid_reference_gives_a_finite_derivative_table_or_a_named_error(coef
     except ValueError as exc:  # only when its derivatives overflow
         assert "reference" in str(exc)
         return
-    table = ref.derivative_table(order)
+    # the largest coefficient of the table, exactly: |c_k| k! / (k - d)! for d <= order
+    largest = max(abs(c) * math.perm(k, d) for k, c in enumerate(coeffs) for d in range(min(order, k) + 1))
+    try:
+        table = ref.derivative_table(order)
+    except ValueError as exc:  # only if a derivative's coefficient is beyond a float
+        assert "reference" in str(exc) and largest > np.finfo(np.float64).max
+        return
     assert table.shape == (1, order + 1, len(coeffs)) and np.all(np.isfinite(table))
 
 
