@@ -122,8 +122,8 @@ MUTATIONS = [
              ("tests/e2e/test_bounds_check.py",)),
     # The tests tightened by issue 13.
     Mutation("env-rtol-10x-looser", "iac_gym/envs/two_link_iss.py",
-             "rtol: float = 1e-6, atol: float = 1e-8, max_steps: int = 100_000,",
-             "rtol: float = 1e-5, atol: float = 1e-8, max_steps: int = 100_000,",
+             "rtol: float = 1e-6, atol: float = 1e-8, max_steps=None,",
+             "rtol: float = 1e-5, atol: float = 1e-8, max_steps=None,",
              ("tests/integration/test_accuracy.py::test_cost_matches_radau",)),
     Mutation("noise-std-times-1.1", "iac_gym/engine/kernel.py",
              "+ sd * np.random.standard_normal())",
@@ -231,6 +231,27 @@ MUTATIONS = [
              "threading.Thread(target=_end_without, args=(owner_pid, poll), daemon=True",
              "threading.Thread(target=lambda *a: None, args=(owner_pid, poll), daemon=True",
              ("tests/e2e/test_benchmark_faults.py::test_a_guarded_worker_ends_when_its_benchmark_is_killed",)),
+    # Bounded work per trial and per step.
+    Mutation("default-budget-ignores-hold-intervals", "iac_gym/simulate.py",
+             "return min(MAX_STEPS_LIMIT, DEFAULT_MAX_STEPS + hold_intervals)",
+             "return DEFAULT_MAX_STEPS",
+             ("tests/integration/test_bounded_work.py",)),
+    Mutation("adapting-trial-always-records", "iac_gym/simulate.py",
+             "np.zeros((m, p)), adaptation.ident, adaptation.plant, record)",
+             "np.zeros((m, p)), adaptation.ident, adaptation.plant, True)",
+             ("tests/integration/test_bounded_work.py",)),
+    Mutation("record-room-unchecked", "iac_gym/simulate.py",
+             "        if size > MAX_RECORD_BYTES:",
+             "        if size > 1000 * MAX_RECORD_BYTES:",
+             ("tests/integration/test_bounded_work.py",)),
+    Mutation("truth-box-width-unchecked", "iac_gym/validate.py",
+             "    if not np.all(np.isfinite(width)):",
+             "    if False:",
+             ("tests/integration/test_error_contract.py",)),
+    Mutation("reference-accepts-strings", "iac_gym/reference.py",
+             'arr = real_array("reference coefficients", coeffs)',
+             'arr = np.asarray(coeffs, dtype=np.float64)',
+             ("tests/integration/test_error_contract.py",)),
 ]
 
 
