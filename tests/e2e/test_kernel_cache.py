@@ -261,11 +261,11 @@ def plant_traps(folder: Path, function: str) -> Path:
     return marker
 
 
-def test_group_or_world_writable_folder_is_refused(cache):
-    marker = plant_traps(cache, "trial")
+def test_group_or_world_writable_folder_is_refused(cache, warm):
+    marker = plant_traps(cache, "field_at")
     cache.chmod(0o777)
-    out = probe(cache, "trial")
-    assert out["folder"] is None and abs(out["J"] - J_ZERO) < 1e-9  # compiled in memory
+    out = probe(cache, "field")
+    assert out["folder"] is None and out["field"] == warm[1]["field"]  # compiled in memory
     assert len(out["warnings"]) == 1 and str(cache) in out["warnings"][0]
     assert "writable by group or others" in out["warnings"][0]
     assert not marker.exists()
@@ -361,17 +361,19 @@ def test_damaged_numba_cache_is_discarded_and_rebuilt(cache, warm, damage):
 
 
 def test_concurrent_first_compiles_leave_a_working_cache(tmp_path):
-    """Two processes compiling into one empty folder at once: both get the right J, and the
-    folder they leave loads in a third process without compiling."""
+    """Two processes compiling into one empty folder at once: both get the right closed-loop
+    field, and the folder they leave loads in a third process without compiling. (The field's
+    entry point is compiled, not the whole trial: the same cache writes, in a third of the time.)"""
     folder = tmp_path / "kernels"
     environ = dict(os.environ, IAC_GYM_KERNEL_DIR=str(folder),
                    PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests"), str(ROOT / "tests" / "e2e")]))
-    procs = [subprocess.Popen([sys.executable, "-c", PROBE, "trial"], stdout=subprocess.PIPE, text=True,
+    procs = [subprocess.Popen([sys.executable, "-c", PROBE, "field"], stdout=subprocess.PIPE, text=True,
                               env=environ) for _ in range(2)]
     outs = [json.loads(p.communicate()[0].splitlines()[-1]) for p in procs]
-    assert all(abs(o["J"] - J_ZERO) < 1e-9 and o["warnings"] == [] for o in outs)
-    third = probe(folder, "trial")
-    assert (third["trial_hits"], third["trial_misses"], third["J"]) == (1, 0, outs[0]["J"])
+    assert all(o["field_misses"] == 1 and o["warnings"] == [] for o in outs)  # both compiled
+    assert outs[0]["field"] == outs[1]["field"]
+    third = probe(folder, "field")
+    assert (third["field_hits"], third["field_misses"], third["field"]) == (1, 0, outs[0]["field"])
 
 
 # --- read-only --------------------------------------------------------------------------------

@@ -36,6 +36,7 @@ def test_cost_matches_radau(kwargs, action):
     assert abs(J - J_ref) <= rel * J_ref, (J, J_ref, abs(J - J_ref) / J_ref)
 
 
+@pytest.mark.slow
 def test_vector_field_matches_paper_formula():
     """The compiled plant + controller equals the paper's tau_n + tau_r and eq. (uncertain_robot)."""
     rng = np.random.default_rng(0)

@@ -63,6 +63,7 @@ def radau_adaptive(env, theta0, xswap, model_error=None, rtol=1e-11, atol=1e-12)
     return sol.y[4, -1], sol.y[5:5 + d, -1]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("env_id, xswap, model_error", [
     ("TwoLinkISS-v0", XSwapping(law="gradient", gain=20.0), None),
     ("TwoLinkISS-v0", XSwapping(law="least_squares"), None),
@@ -82,6 +83,7 @@ def test_xswapping_trial_matches_radau(env_id, xswap, model_error):
     assert np.max(np.abs(theta_ref - theta0)) > 0.05  # the estimate did move: the comparison means something
 
 
+@pytest.mark.slow
 def test_model_error_without_identifier_matches_radau():
     me = ModelError(viscous=3.0, coulomb=1.0, payload=2.0)
     env = gym.make("TwoLinkISS-v0", model_error=me)

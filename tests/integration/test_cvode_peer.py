@@ -54,6 +54,7 @@ def test_peer_jacobian_matches_central_differences_of_the_reference(sim_speed):
     np.testing.assert_allclose(JJ, ref, rtol=1e-5, atol=1e-4 * np.abs(ref).max())
 
 
+@pytest.mark.slow
 def test_peer_cost_agrees_with_radau(sim_speed):
     J_ref = radau_cost(ESTIMATE)
     peer = sim_speed.CvodePeer(1e-10, 1e-12)

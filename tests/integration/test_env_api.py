@@ -28,6 +28,7 @@ def test_sb3_checker_passes_without_warnings():
         sb3_checker.check_env(env)
 
 
+@pytest.mark.slow
 def test_make_with_module_prefix_in_fresh_interpreter():
     code = ("import gymnasium as gym, numpy as np; env = gym.make('iac_gym:TwoLinkISS-v0'); env.reset(seed=0); "
             "print(env.step(np.zeros(2, dtype=np.float32))[1])")

@@ -196,6 +196,7 @@ def test_every_documented_argument_has_a_case():
     assert documented_arguments() == set(CASES)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(CASES))
 def test_argument_reaches_the_simulation(name):
     base_kwargs, value, check = CASES[name]

@@ -40,6 +40,7 @@ def test_exact_estimate_tracks_perfectly():
     assert np.all(res.max_abs_error < 1e-8) and abs(res.J) < 1e-12
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("E_hat", [np.zeros((2, 2)), np.array([[-0.5, 0.5], [0.5, -0.5]])])
 def test_cost_matches_radau_of_generic_law(E_hat):
     res = make_sim().run(E_TRUE, E_hat)

@@ -197,6 +197,7 @@ def test_invalid_run_arguments_raise_value_error_naming_them(sim, name, value):
 log_uniform = lambda lo, hi: st.floats(math.log(lo), math.log(hi)).map(math.exp)  # noqa: E731
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(masses=st.lists(log_uniform(1e-200, 1e200), min_size=9, max_size=9),
        E_hat=st.lists(st.floats(-1e6, 1e6), min_size=2, max_size=2),

@@ -198,6 +198,7 @@ def test_batch_gpucb_finds_the_truth_in_six_batches_of_eight():
     assert min(errors) <= 0.05 and errors[-1] <= 0.05, errors
 
 
+@pytest.mark.slow
 def test_compare_agents_runs_on_a_dask_cluster(tmp_path):
     distributed = pytest.importorskip("dask.distributed")
     bench = Path(__file__).resolve().parents[2] / "benchmarks"

@@ -142,6 +142,7 @@ def two_link():
     return env.core.simulator, env.iss_spec.E(env.true_parameters)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("make", [two_link, second_system])
 def test_closed_loop_jacobian_matches_finite_differences(make):
     sim, E_true = make()

@@ -35,6 +35,7 @@ def noisy_bowl(sigma: float):
     return lambda x, rng: 0.5 * (x - X_STAR) @ HESSIAN @ (x - X_STAR) + 0.1 + sigma * rng.standard_normal()
 
 
+@pytest.mark.slow
 def test_noisy_quadratic_estimate_error_is_within_the_noise_bound():
     # The minimiser of a quadratic fitted to N noisy costs with design spread s (standard
     # deviation of the points per coordinate) is off by about sigma / (lambda_min s sqrt(N)) per
@@ -47,6 +48,7 @@ def test_noisy_quadratic_estimate_error_is_within_the_noise_bound():
     assert max(errors) < bound, (errors, bound)
 
 
+@pytest.mark.slow
 def test_the_estimate_stays_once_the_minimum_has_been_observed():
     # A noiseless, non-quadratic bowl: once a point within 1e-8 of the minimum value has been
     # observed, the estimate must stay within 1e-3 of the minimiser on every later trial.
@@ -66,6 +68,7 @@ def test_the_estimate_stays_once_the_minimum_has_been_observed():
     assert checked > 10
 
 
+@pytest.mark.slow
 def test_a_nine_parameter_bowl_is_solved_within_eighty_trials():
     # 55 coefficients in a full quadratic at d = 9: the model must learn from fewer (design: 19).
     rng = np.random.default_rng(0)
@@ -96,6 +99,7 @@ def test_credible_region_does_not_change_what_the_learner_asks_next():
     np.testing.assert_array_equal(with_region.ask(), without.ask())
 
 
+@pytest.mark.slow
 def test_credible_regions_cover_the_truth_at_their_nominal_rate():
     # Repeated noisy runs (truth known): the 90 % regions must hold it in about 90 % of runs.
     # 16 runs: a calibrated region misses the lower limit 0.65 with probability < 1 %.

@@ -26,6 +26,7 @@ def symbolic_model():
                                (a.I1, a.I2, a.I3), a.g)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("k", range(8))
 def test_H_C_G_match_a_sympy_derivation(k):
     H, C, G, el = symbolic_model()
@@ -72,6 +73,7 @@ def test_class_form_matches_robot_matrices():
         np.testing.assert_allclose(Q, -G, rtol=1e-15)
 
 
+@pytest.mark.slow
 def test_energy_conserved_without_control():
     """tau = 0 and no E term: q'' = b(xi) (the class form with u = 0) conserves H + V."""
     def f(t, x):
@@ -109,6 +111,7 @@ def symbolic_class_form():
     return model
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("uncertainty, theta", [
     ("row", np.zeros(3)),
     ("row", np.array([1.0, -1.0, 1.0])),
