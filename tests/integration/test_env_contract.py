@@ -9,7 +9,7 @@ import datetime
 import gymnasium as gym
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 import iac_gym  # noqa: F401
@@ -38,6 +38,7 @@ def _names(exc: pytest.ExceptionInfo, name: str) -> bool:
 @PROPERTY
 @given(name=st.sampled_from(SCALARS), value=NOT_A_NUMBER, cls=st.sampled_from([TwoLinkISSEnv, TwoLinkISSFullEnv]))
 def test_scalar_arguments_refuse_anything_but_a_finite_real_number(name, value, cls):
+    assume(not (name == "max_steps" and value is None))  # None: the default budget
     with pytest.raises(ValueError) as exc:
         cls(**{name: value})
     assert _names(exc, name), str(exc.value)
@@ -189,6 +190,7 @@ SPEC_SCALARS = ("t_final", "rtol", "atol", "max_steps", "noise_std", "measuremen
 @given(name=st.sampled_from(SPEC_SCALARS), value=NOT_A_NUMBER, env_id=st.sampled_from(
     ["ThreeLinkISS-v0", "ThreeLinkISSFull-v0", "SoftLandingISS-v0"]))
 def test_configured_presets_refuse_bad_spec_fields(name, value, env_id):
+    assume(not (name == "max_steps" and value is None))  # None: the default budget
     with pytest.raises(ValueError) as exc:
         gym.make(env_id, **{name: value})
     assert _names(exc, name), str(exc.value)
