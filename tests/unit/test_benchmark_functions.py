@@ -1,0 +1,97 @@
+"""The benchmarks' own bookkeeping, unit by unit: the resume key, the trials-to-target count.
+
+No trial runs: the learning runs and the environment fingerprint are replaced by stand-ins.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import learner_suite  # noqa: E402
+import model_based_vs_model_free  # noqa: E402
+
+
+# ---- learner_suite: a finished run is reused only while the learner's code is unchanged ----------
+
+@pytest.fixture
+def suite_in(tmp_path, monkeypatch):
+    """learner_suite reading its learners' sources from a copy of agents/ under tmp_path, with a
+    stand-in for the learning run (it counts its calls) and for the environment fingerprint."""
+    shutil.copytree(ROOT / "agents", tmp_path / "agents", ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(learner_suite, "ROOT", tmp_path)
+    monkeypatch.setattr(learner_suite, "env_fingerprint", lambda config: [1.0, 2.0])
+    calls = []
+
+    def run_once(config, learner, seed):
+        calls.append((learner, seed))
+        return {"error": [float(len(calls))]}
+
+    monkeypatch.setattr(learner_suite, "run_once", run_once)
+    return tmp_path, calls
+
+
+def test_code_version_follows_every_file_of_agents(suite_in):
+    root, _ = suite_in
+    before = learner_suite.code_version("best")
+    assert learner_suite.code_version("best") == before  # deterministic
+    for path in sorted((root / "agents").glob("*.py"))[:3]:
+        path.write_text(path.read_text() + "\n# edited\n")
+        after = learner_suite.code_version("best")
+        assert after != before, path.name
+        before = after
+
+
+def test_editing_agents_makes_a_finished_run_rerun(suite_in):
+    root, calls = suite_in
+    out = root / "out"
+    first = learner_suite.cached_run("default", "best", 0, out, resume=True)
+    assert learner_suite.cached_run("default", "best", 0, out, resume=True) == first  # resumed
+    assert len(calls) == 1
+    quadgp = root / "agents" / "quadgp.py"
+    quadgp.write_text(quadgp.read_text().replace("RESTART_GROWTH = ", "RESTART_GROWTH = 0 + ", 1))
+    again = learner_suite.cached_run("default", "best", 0, out, resume=True)
+    assert len(calls) == 2 and again != first  # the stored result was stale: rerun
+    assert learner_suite.cached_run("default", "best", 0, out, resume=True) == again
+    assert len(calls) == 2
+
+
+# ---- model_based_vs_model_free: the number of trials until a target is reached -------------------
+
+def trials_until(values, level):
+    """Reference: walk the trials one by one, counting them, until a value is at most level."""
+    count = 0
+    for value in values:
+        count += 1
+        if value <= level:
+            return count
+    return None
+
+
+def test_first_counts_the_trials_until_the_target():
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        values = rng.uniform(0.0, 1.0, int(rng.integers(1, 12)))
+        level = float(rng.uniform(0.0, 0.5))
+        assert model_based_vs_model_free.first(values, level) == trials_until(values, level)
+    assert model_based_vs_model_free.first(np.array([0.2]), 0.2) == 1  # reached on the first trial
+    assert model_based_vs_model_free.first(np.array([0.3, 0.25]), 0.2) is None
+
+
+def test_summary_reports_the_trials_to_the_targets():
+    rng = np.random.default_rng(1)
+    n = 8
+    runs = [dict(scenario="s", method="m", error=rng.uniform(0.0, 0.2, n), J_eval=rng.uniform(0.0, 0.1, n),
+                 J_eval0=1.0, estimates=np.zeros((n, 2)), seconds=1.0) for _ in range(3)]
+    (row,) = model_based_vs_model_free.summarise(runs)
+    err = np.median([r["error"] for r in runs], axis=0)
+    J = np.median([r["J_eval"] for r in runs], axis=0)
+    assert row["to_error_005"] == trials_until(err, 0.05)
+    assert row["to_J_1pct"] == trials_until(J, 0.01)
