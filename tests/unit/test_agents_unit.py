@@ -112,3 +112,23 @@ def test_make_registry():
         agents.make("cmaes", space)
     with pytest.raises(TypeError, match="gymnasium.spaces.Box"):
         agents.make("random", "not a space").ask()
+
+
+def test_batch_least_squares_accumulates_every_trial_and_is_exact_after_each():
+    # Noiseless synthetic regressions x = Omega theta (filtered_lhs = filtered_regressor @ theta), of a
+    # different length, time grid and excitation each trial: after every trial the estimate is the
+    # truth, and the Gram matrix is the sum of the trials' trapezoid integrals of Omega^T Omega.
+    from gymnasium import spaces
+    from scipy.integrate import trapezoid
+
+    rng = np.random.default_rng(3)
+    truth = np.array([0.3, -0.45, 0.7])
+    learner = agents.BatchLeastSquares(spaces.Box(-1.0, 1.0, (3,), np.float64))
+    gram = np.zeros((3, 3))
+    for trial in range(4):
+        t = np.sort(rng.uniform(0.0, 2.0, 40 + 10 * trial))
+        reg = rng.standard_normal((t.size, 2, 3)) * rng.uniform(0.1, 3.0, 3)
+        learner.observe({"trajectory": {"t": t, "filtered_lhs": reg @ truth, "filtered_regressor": reg}})
+        gram += trapezoid(np.einsum("tik,til->tkl", reg, reg), t, axis=0)
+        np.testing.assert_allclose(learner.gram_, gram, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(learner.estimate, truth, rtol=0, atol=1e-9)

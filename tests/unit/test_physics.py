@@ -119,3 +119,23 @@ def test_iss_control_matches_the_formula(rdeg, p):
         expected = np.linalg.solve(A, v_s - b - d.Bt.T @ d.P @ z * (Q @ Q) - E_hat @ Q)
         np.testing.assert_allclose(u, expected, rtol=1e-10, atol=1e-12)
         assert q_sq == pytest.approx(Q @ Q)
+
+
+@pytest.mark.parametrize("payload", [0.7, 3.0])
+def test_a_payload_adds_a_point_mass_at_the_tip(payload):
+    # The loaded arm's inertia and gravity (textbook form: the gradient of the potential) against
+    # the unloaded arm's plus a point mass p at the tip, x = (l1 c1 + l2 c12, l1 s1 + l2 s12), by
+    # hand: H += p J^T J (J the tip's Jacobian), G += p g (l1 c1 + l2 c12, l2 c12).
+    from iac_gym.adaptation import ModelError
+
+    arm = TwoLinkArm(gravity="textbook")
+    names = ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "g")
+    params = ModelError(payload=payload).plant_params(arm)
+    loaded = TwoLinkArm(**dict(zip(names, params[:9])), gravity="textbook")
+    assert loaded.m2 == pytest.approx(arm.m2 + payload) and loaded.l2 == arm.l2
+    for q, _ in STATES:
+        s1, c1, s12, c12 = np.sin(q[0]), np.cos(q[0]), np.sin(q.sum()), np.cos(q.sum())
+        J = np.array([[-arm.l1 * s1 - arm.l2 * s12, -arm.l2 * s12], [arm.l1 * c1 + arm.l2 * c12, arm.l2 * c12]])
+        np.testing.assert_allclose(loaded.H(q), arm.H(q) + payload * J.T @ J, rtol=1e-12, atol=1e-12)
+        G_tip = payload * arm.g * np.array([arm.l1 * c1 + arm.l2 * c12, arm.l2 * c12])
+        np.testing.assert_allclose(loaded.G(q), arm.G(q) + G_tip, rtol=1e-12, atol=1e-12)

@@ -182,3 +182,70 @@ def test_under_noise_the_estimate_is_the_posterior_mean_minimiser_not_the_best_o
     assert learner.model_.mean(estimate[None])[0] <= learner.model_.mean(grid).min() + 1e-9
     best_observed = learner.U_[int(np.argmin(learner.y_))]
     assert np.linalg.norm(estimate - best_observed) > 1e-6  # not the observed point itself
+
+
+@pytest.mark.parametrize("level", [0.9, 0.5])
+def test_credible_intervals_are_the_equal_tailed_order_statistics_of_the_draws(level):
+    # Each coordinate's interval cuts (1 - level) / 2 of the posterior's minimiser draws off either
+    # end: lower and upper lie between the two order statistics around those ranks.
+    learner, _ = run(noisy_bowl(0.05), 2, 12, seed=0)
+    region = learner.credible_region(level=level)
+    n = len(region.samples)
+    assert n == 500
+    tail = (1.0 - level) / 2.0
+    for j in range(2):
+        s = np.sort(region.samples[:, j])
+        for value, rank in ((region.lower[j], tail * (n - 1)), (region.upper[j], (1.0 - tail) * (n - 1))):
+            assert s[int(np.floor(rank))] <= value <= s[int(np.ceil(rank))], (j, value, rank)
+        inside = np.mean((region.samples[:, j] >= region.lower[j]) & (region.samples[:, j] <= region.upper[j]))
+        assert level - 0.01 <= inside <= level + 0.1  # ties among the draws add to the inside only
+
+
+def test_posterior_draws_have_the_posterior_spread_on_a_cost_scale_far_from_one():
+    # The draws' sample mean and standard deviation against scikit-learn's posterior: costs of
+    # spread about 100, so a draw scaled by the cost scale instead of its square is 10x too narrow.
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, DotProduct, Exponentiation
+
+    from agents.surrogate import QuadraticGP
+
+    rng = np.random.default_rng(7)
+    U = rng.uniform(0, 1, (10, 2))
+    y = 100.0 * (np.sum((U - 0.4) ** 2, axis=1) + 0.05 * rng.standard_normal(10)) + 50.0
+    model = QuadraticGP().fit(U, y, random_state=0)
+    h = model.hyper_
+    kernel = (ConstantKernel(h.rbf_variance) * RBF(h.length_scale)
+              + ConstantKernel(h.poly_variance) * Exponentiation(DotProduct(h.poly_offset), 2))
+    reference = GaussianProcessRegressor(kernel, alpha=h.noise_variance, optimizer=None, normalize_y=True).fit(U - 0.5, y)
+    V = rng.uniform(0, 1, (6, 2))
+    mu, sd = reference.predict(V - 0.5, return_std=True)
+    assert np.all(sd > 1e-3 * np.std(y))  # points away from the data: a spread to compare
+    n = 4000
+    draws = model.sample(V, n, np.random.default_rng(0))
+    assert draws.shape == (n, len(V))
+    # Sample std of n Gaussian draws: relative standard error 1/sqrt(2n), about 1.1 %.
+    np.testing.assert_allclose(draws.std(axis=0), sd, rtol=0.06)
+    np.testing.assert_allclose(draws.mean(axis=0), mu, atol=float(5 * sd.max() / np.sqrt(n)))
+
+
+def test_with_a_window_the_inner_minimisation_starts_from_the_windows_best_point(monkeypatch):
+    # The best cost of all lies outside the window: the window's best point is a start, that one is not.
+    import agents.quadgp as quadgp_module
+
+    learner = agents.QuadGP(spaces.Box(-1.0, 1.0, (2,), np.float64), seed=0, window=4, n_starts=2)
+    told = []
+    for k in range(8):
+        x = learner.ask()
+        cost = 0.01 if k == 0 else 1.0 + float(np.sum((x - 0.2) ** 2))  # the first: the best of all
+        learner.tell(x, -cost)
+        told.append((x, cost))
+    window_best = min(told[-4:], key=lambda xc: xc[1])[0]
+    starts = []
+    minimize = quadgp_module.minimize
+    monkeypatch.setattr(quadgp_module, "minimize",
+                        lambda f, x0, **kw: (starts.append(np.array(x0, dtype=float)), minimize(f, x0, **kw))[1])
+    learner.ask()
+    assert len(starts) == 2
+    unit = lambda x: (np.asarray(x) + 1.0) / 2.0  # noqa: E731  the learner's unit cube
+    assert np.allclose(starts[0], unit(window_best)), (starts, window_best)
+    assert not any(np.allclose(s, unit(told[0][0])) for s in starts), starts
