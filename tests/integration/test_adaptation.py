@@ -153,6 +153,30 @@ def test_projection_keeps_the_estimate_in_the_box():
     assert wide.estimates["theta_hat"][:, 0].max() > 1.05  # without the bound the estimate would leave the box
 
 
+@pytest.mark.parametrize("true_delta", [(-1.6, 0.2), (1.6, -0.2)])
+@pytest.mark.filterwarnings("ignore:true_theta .* lies outside the box")
+def test_projection_holds_the_estimate_on_either_face_at_no_extra_cost(true_delta):
+    # The truth beyond the lower (or upper) face: the estimate runs into that face and stays on it,
+    # its derivative zeroed there. A derivative left pushing outwards (the estimate only put back
+    # after each step) makes the trial stiff: many times the steps of the same trial in a box wide
+    # enough never to bind.
+    gain = 100.0
+    env = gym.make("TwoLinkISS-v0", true_delta=true_delta, adaptation=XSwapping(law="gradient", gain=gain))
+    env.reset(seed=0)
+    info = env.unwrapped.simulate([0.0, 0.0], record=True)
+    est = info["estimates"]["theta_hat"]
+    face = float(np.sign(true_delta[0]))
+    assert info["status"] == "ok"
+    assert np.all(est >= -1.0) and np.all(est <= 1.0)
+    assert np.any(est[:, 0] == face)  # it reached the face
+    inner = env.unwrapped
+    sim = inner.core.simulator
+    wide_box = sim.adaptation(inner.iss_spec.basis, -5 * np.ones(2), 5 * np.ones(2), XSwapping(law="gradient", gain=gain))
+    wide = sim.run_adaptive(inner.iss_spec.E(inner.true_parameters), wide_box, np.zeros(2), record=True)
+    assert (face * wide.estimates["theta_hat"][:, 0]).max() > 1.05  # without the bound it would leave the box
+    assert info["n_steps"] <= 1.5 * wide.n_steps, (info["n_steps"], wide.n_steps)
+
+
 @pytest.mark.parametrize("env_id", ["TwoLinkISS-v0", "TwoLinkISSFull-v0"])
 def test_batch_least_squares_is_exact_from_one_noiseless_trial(env_id):
     env = gym.make(env_id, adaptation=XSwapping(law="filters"), record_trajectory=True)

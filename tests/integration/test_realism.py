@@ -76,6 +76,30 @@ def test_each_hold_interval_agrees_with_radau_of_the_held_torque_ode(rate, noise
         np.testing.assert_allclose(xi[i1], ref, rtol=1e-8, atol=1e-10)
 
 
+def gap(times, sorted_times):
+    """The distance of each of times to the nearest of sorted_times."""
+    i = np.clip(np.searchsorted(sorted_times, times), 1, len(sorted_times) - 1)
+    return np.minimum(np.abs(times - sorted_times[i - 1]), np.abs(times - sorted_times[i]))
+
+
+@pytest.mark.parametrize("rate", [3333.4, 2500.6])
+def test_a_rate_that_does_not_divide_t_final_holds_for_t_final_over_the_rounded_count(rate):
+    # t_final * rate is not whole: the trial holds round(t_final * rate) intervals of t_final / that
+    # count each, the last ending at t_final; the torque changes at those sample times and nowhere else.
+    env = arm(control_rate=rate)
+    env.reset(seed=0)
+    tr = env.simulate(np.array([-0.2, 0.1]), record=True)["trajectory"]
+    t, tau = tr["t"], tr["tau"]
+    t_final = env.iss_spec.t_final
+    assert abs(t_final * rate - round(t_final * rate)) > 0.1  # the case at hand
+    grid = np.arange(round(t_final * rate) + 1) * (t_final / round(t_final * rate))
+    assert gap(grid, t).max() < 1e-12, gap(grid, t).max()  # every sample time is recorded
+    changed = np.flatnonzero(np.any(tau[1:] != tau[:-1], axis=1)) + 1  # the first record of a new torque
+    assert len(changed) > 0.9 * len(grid)
+    assert gap(t[changed], grid).max() < 1e-12, gap(t[changed], grid).max()
+    assert t[-1] == pytest.approx(t_final, abs=1e-12)
+
+
 def test_noise_in_the_loop_changes_the_trial_and_is_seeded():
     base = dict(control_rate=5000.0, noise_std=1e-2)
     J_exact = arm(**base).simulate(ZERO)["J_noiseless"]

@@ -198,3 +198,21 @@ def test_the_two_link_info_adds_the_arm_names(env_id):
     np.testing.assert_array_equal(tr["q"], tr["y"])
     np.testing.assert_array_equal(tr["q_dot"], tr["xi"][:, 1::2])
     np.testing.assert_array_equal(tr["tau"], tr["u"])
+
+
+@pytest.mark.parametrize("env_id", ["ThreeLinkISS-v0", "ThreeLinkISSFull-v0"])
+def test_generic_output_errors_are_each_joints_angle_error_on_the_recorded_trajectory(env_id):
+    # The three-link arm's state is xi = (q1, q1', q2, q2', q3, q3'): joint i's output error is
+    # column 2i of xi - xi_ref; at t_final it is final_e[i], its peak over the record is at most
+    # max_abs_e[i] (the kernel also sees the steps between records).
+    env = gym.make(env_id, record_trajectory=True)
+    env.reset(seed=0)
+    info = env.step(np.full(env.action_space.shape, 0.3, dtype=np.float32))[4]
+    tr = info["trajectory"]
+    assert tr["t"][-1] == pytest.approx(bandit(env).iss_spec.t_final)
+    z = tr["xi"] - tr["xi_ref"]
+    angle_error = z[:, [0, 2, 4]]
+    np.testing.assert_allclose(info["final_z"], z[-1], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(info["final_e"], angle_error[-1], rtol=0, atol=1e-12)
+    assert np.all(np.abs(angle_error).max(axis=0) <= info["max_abs_e"] + 1e-12)
+    assert np.abs(z[-1, 1]) > 1e-3  # joint 1's rate error: not an angle error
