@@ -27,10 +27,10 @@ demo: $(DEMO_STAMP)
 	$(PY) $(DEMO) $(ARGS)
 
 test: $(STAMP)
-	$(PY) -m pytest -q -n $(JOBS) --dist worksteal $(ARGS)
+	$(PY) -m pytest -q -n $(JOBS) --dist loadgroup $(ARGS)
 
 test-fast: $(STAMP)
-	$(PY) -m pytest -q -n $(JOBS) --dist worksteal -m "not e2e and not slow" $(ARGS)
+	$(PY) -m pytest -q -n $(JOBS) --dist loadgroup -m "not e2e and not slow" $(ARGS)
 
 docs: $(STAMP)
 	$(PY) -m sphinx -W --keep-going -q -b html docs docs/_build/html

@@ -18,6 +18,9 @@ from pathlib import Path
 
 import pytest
 
+# One pytest-xdist worker runs this module: its cold-compiled folder (``warm``) is then made once.
+pytestmark = pytest.mark.xdist_group("kernel_cache")
+
 ROOT = Path(__file__).resolve().parents[2]
 J_ZERO = 1.2520349949  # J of the paper's arm at the estimate (0, 0)
 OTHER_UID = 65534  # nobody
