@@ -139,4 +139,9 @@ class ModelError:
         """The plant's constants: the system's, with the payload added (``system.with_payload``)."""
         if self.payload == 0.0:
             return system.params
-        return system.with_payload(self.payload).params
+        try:
+            return system.with_payload(self.payload).params
+        except ValueError as err:
+            if "payload" in str(err):
+                raise
+            raise ValueError(f"payload = {self.payload!r} kg gives a plant whose constants are invalid: {err}") from None

@@ -110,6 +110,8 @@ class ISSAdaptEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"options must be a dict, got {options!r}")
         options = dict(options or {})
         if not any(k in options for k in ("true_theta", "true_delta")):
             options["true_theta"] = self.np_random.uniform(self.truth_low, self.truth_high)

@@ -149,12 +149,12 @@ class ISSBanditEnv(gym.Env):
     def reset_truth(self, seed: int | None, options: dict | None) -> None:
         """The truth's part of ``reset``: a seed restarts the schedule (trial 0, a new generator);
         ``options["true_theta"]`` (or ``"true_delta"``, d numbers) sets the truth."""
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"options must be a dict, got {options!r}")
         if seed is not None or self._truth_rng is None:
             self._trial, self._truth_rng = 0, truth_rng(seed)
             self._truth = self._base_truth = self.iss_spec.true_theta.copy()
         if options:
-            if not isinstance(options, dict):
-                raise ValueError(f"options must be a dict, got {options!r}")
             keys = [k for k in ("true_theta", "true_delta") if k in options]
             if len(keys) > 1:
                 raise ValueError("options may set true_theta or true_delta, not both")

@@ -17,6 +17,15 @@ from stable_baselines3.common.vec_env import VecEnv
 from .vector import ISSBanditVectorEnv
 
 
+def _check_seed(seed):
+    """``seed`` as an int >= 0, or None."""
+    if seed is None:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be None or an integer >= 0, got {seed!r}")
+    return int(seed)
+
+
 class ISSBanditSB3VecEnv(VecEnv):
     """``num_envs`` trials of the registered ``env_id`` per step for SB3; kwargs as for its env.
 
@@ -24,7 +33,9 @@ class ISSBanditSB3VecEnv(VecEnv):
     ``ISSBanditEnv(spec)`` (a spec of your own).
 
     Every step ends every episode (one-step bandit): ``dones`` are all True, each info carries
-    ``terminal_observation`` and the single environment's step info (J, the estimate, ...).
+    ``terminal_observation`` and the single environment's step info (J, the estimate, ...). The
+    rewards are float32, as SB3 stores them: a reward below float32's range is clipped to its
+    lowest finite value (the info's J is exact).
     """
 
     env_id = "TwoLinkISS-v0"
@@ -32,15 +43,17 @@ class ISSBanditSB3VecEnv(VecEnv):
     def __init__(self, num_envs: int, env_id: str | None = None, seed: int | None = None, **kwargs):
         import iac_gym  # noqa: F401  (registers the ids)
 
+        self._seed = _check_seed(seed)
         if env_id is None and "spec" in kwargs:
             self.env_id, self.vec = None, ISSBanditVectorEnv(num_envs, **kwargs)
         else:
             self.env_id = self.env_id if env_id is None else env_id
+            if not isinstance(self.env_id, str) or self.env_id not in iac_gym.ENV_IDS:
+                raise ValueError(f"env_id must be one of {', '.join(iac_gym.ENV_IDS)}, got {self.env_id!r}")
             self.vec = gym.make_vec(self.env_id, num_envs=num_envs, **kwargs)
         if not isinstance(self.vec, ISSBanditVectorEnv):
             raise ValueError(f"{self.env_id!r} is not an iac_gym environment with a batched vector env")
         super().__init__(self.vec.num_envs, self.vec.single_observation_space, self.vec.single_action_space)
-        self._seed = seed
         self._actions = None
 
     def reset(self):
@@ -59,10 +72,11 @@ class ISSBanditSB3VecEnv(VecEnv):
         for info in per_env:
             info["terminal_observation"] = np.zeros(1, dtype=np.float32)
             info["TimeLimit.truncated"] = False
-        return obs, rewards.astype(np.float32), terminated | truncated, per_env
+        rewards = np.maximum(rewards, np.finfo(np.float32).min).astype(np.float32)
+        return obs, rewards, terminated | truncated, per_env
 
     def seed(self, seed: int | None = None):
-        self._seed = seed
+        self._seed = _check_seed(seed)
         return [None if seed is None else seed + i for i in range(self.num_envs)]
 
     def close(self):

@@ -177,3 +177,52 @@ def test_the_frozen_spec_is_changed_with_dataclasses_replace():
     assert longer.t_final == 3.0 and spec.t_final == 2.0
     with pytest.raises(ValueError, match="t_final"):
         dataclasses.replace(spec, t_final=-1.0)  # validated again
+
+
+NOT_A_DICT = st.one_of(st.integers(), st.text(max_size=3), st.lists(st.integers(), max_size=2), st.booleans(),
+                       st.floats(allow_nan=True), st.just(iter([1])))
+
+
+@settings(max_examples=20, deadline=None)
+@given(options=NOT_A_DICT, env_id=st.sampled_from(["TwoLinkISS-v0", "TwoLinkISSAdapt-v0"]))
+def test_reset_options_other_than_a_dict_are_refused_naming_them(options, env_id):
+    env = gym.make(env_id).unwrapped
+    with pytest.raises(ValueError, match="options must be a dict"):
+        env.reset(seed=0, options=options)
+
+
+def test_a_payload_that_breaks_the_arm_is_refused_naming_payload():
+    from iac_gym.adaptation import ModelError
+
+    with pytest.raises(ValueError, match="payload") as exc:
+        gym.make("TwoLinkISS-v0", model_error=ModelError(payload=1.7e308))
+    assert str(exc.value).startswith("payload")
+
+
+@pytest.mark.parametrize("env_id", ["Nope-v0", 3, "TwoLinkISSAdapt-v0"])
+def test_the_sb3_vec_env_refuses_an_unknown_id_naming_env_id(env_id):
+    from iac_gym.envs.sb3_vec import ISSBanditSB3VecEnv
+
+    with pytest.raises(ValueError, match="env_id"):
+        ISSBanditSB3VecEnv(2, env_id=env_id)
+
+
+@pytest.mark.parametrize("seed", ["x", 1.5, -1, True, [1]])
+def test_the_sb3_vec_env_refuses_a_bad_seed_naming_it(seed):
+    from iac_gym.envs.sb3_vec import ISSBanditSB3VecEnv
+
+    with pytest.raises(ValueError, match="seed"):
+        ISSBanditSB3VecEnv(2, seed=seed)
+    venv = ISSBanditSB3VecEnv(2, seed=np.int64(4))
+    with pytest.raises(ValueError, match="seed"):
+        venv.seed(seed)
+
+
+def test_the_sb3_vec_env_keeps_a_reward_beyond_float32_finite():
+    from iac_gym.envs.sb3_vec import ISSBanditSB3VecEnv
+
+    venv = ISSBanditSB3VecEnv(2, divergence_penalty=1e300, divergence_threshold=1e-12)
+    venv.reset()
+    _, rewards, _, infos = venv.step(np.zeros((2, 2), dtype=np.float32))
+    assert rewards.dtype == np.float32 and np.all(np.isfinite(rewards))
+    assert np.all(rewards == np.finfo(np.float32).min) and infos[0]["J"] == 1e300
