@@ -9,7 +9,7 @@ from gymnasium import spaces
 def check_box(action_space) -> spaces.Box:
     """The action space must be a 1-D gymnasium Box with finite bounds."""
     if not isinstance(action_space, spaces.Box):
-        raise TypeError(f"action_space must be a gymnasium.spaces.Box, got {type(action_space).__name__}")
+        raise ValueError(f"action_space must be a gymnasium.spaces.Box, got {type(action_space).__name__}")
     if len(action_space.shape) != 1:
         raise ValueError(f"action_space must be 1-D, got shape {action_space.shape}")
     if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
@@ -30,6 +30,44 @@ def real_array(value, name: str) -> np.ndarray:
     if arr.dtype.kind not in "iuf":
         raise ValueError(f"{name} must be real numbers, got {type(value).__name__} {value!r:.200}")
     return arr.astype(np.float64)
+
+
+def _is_real(value) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
+def check_real(name: str, value, low: float = -np.inf, high: float = np.inf, low_open: bool = False,
+               high_open: bool = False) -> float:
+    """``value`` as a float: a finite real number in [low, high] (``low_open`` / ``high_open``: the
+    bound excluded); ``ValueError`` naming ``name`` otherwise (strings, None, booleans included)."""
+    ok = _is_real(value) and np.isfinite(value)
+    ok = ok and (value > low if low_open else value >= low) and (value < high if high_open else value <= high)
+    if not ok:
+        bounds = f"{'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+        raise ValueError(f"{name} must be a finite number in {bounds}, got {value!r:.100}")
+    return float(value)
+
+
+def check_int(name: str, value, low: int = 0, high: int | None = None) -> int:
+    """``value`` as an int in [low, high] (an integral type: 2.5, "2" and True are refused)."""
+    if (isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < low
+            or (high is not None and value > high)):
+        bounds = f">= {low}" if high is None else f"in [{low}, {high}]"
+        raise ValueError(f"{name} must be an integer {bounds}, got {value!r:.100}")
+    return int(value)
+
+
+def check_seed(seed) -> int | None:
+    """A learner's seed: None or an integer >= 0."""
+    return None if seed is None else check_int("seed", seed, 0)
+
+
+def check_point(name: str, value, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """``value`` as a float64 point of the box [low, high] (one finite entry per parameter)."""
+    x = real_array(value, name)
+    if x.shape != low.shape or not np.all(np.isfinite(x)) or np.any(x < low) or np.any(x > high):
+        raise ValueError(f"{name} must be {low.size} finite numbers inside the action space, got {value!r:.200}")
+    return x
 
 
 class Agent:
@@ -134,7 +172,7 @@ class Agent:
         if not hasattr(self, "pending_"):  # set last: a _setup that raises is retried, not half done
             check_box(self.action_space)
             self.n_told_ = 0
-            self.rng_ = np.random.default_rng(self.seed)
+            self.rng_ = np.random.default_rng(check_seed(self.seed))
             self._setup()
             self.pending_: list[np.ndarray] = []
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Agent
+from .base import Agent, check_int, check_point, check_real
 from .forgetting import check_window, recent
 from .rewards import compress
 
@@ -69,25 +69,22 @@ class GPUCB(Agent):
         from sklearn.gaussian_process.kernels import RBF
 
         for name in ("length_scale", "noise_std", "grid_spacing"):
-            v = getattr(self, name)
-            if not np.isfinite(v) or v <= 0:
-                raise ValueError(f"{name} must be a positive number, got {v!r}")
+            check_real(name, getattr(self, name), 0.0, low_open=True)
         check_window(self.window)
-        if not 0 < self.delta < 1:
-            raise ValueError(f"delta must be in (0, 1), got {self.delta!r}")
+        check_real("delta", self.delta, 0.0, 1.0, low_open=True, high_open=True)
+        check_int("max_grid", self.max_grid, 1)
         grid_size = np.prod([round((hi - lo) / self.grid_spacing) + 1.0 for lo, hi in zip(self._low, self._high)])
         if self.n_candidates is None and grid_size <= self.max_grid:
             self.candidates_, self.candidate_set_ = box_grid(self._low, self._high, self.grid_spacing), "grid"
         else:
-            n = DEFAULT_RANDOM_CANDIDATES if self.n_candidates is None else self.n_candidates
-            if int(n) < 1:
-                raise ValueError(f"n_candidates must be >= 1, got {n!r}")
+            n = DEFAULT_RANDOM_CANDIDATES if self.n_candidates is None else check_int("n_candidates", self.n_candidates, 1)
             self.candidates_ = self.rng_.uniform(self._low, self._high, (int(n), self._low.size))
             self.candidate_set_ = "random"
         self.gp_ = GaussianProcessRegressor(kernel=RBF(self.length_scale, length_scale_bounds="fixed"),
                                             alpha=self.noise_std ** 2, optimizer=None, normalize_y=False)
         self.X_, self.y_ = [], []
-        self.first_ = 0.5 * (self._low + self._high) if self.x0 is None else np.asarray(self.x0, dtype=np.float64)
+        self.first_ = (0.5 * (self._low + self._high) if self.x0 is None
+                       else check_point("x0", self.x0, self._low, self._high))
 
     def beta(self, t: int) -> float:
         """beta_t = 2 log(|D'| t^2 pi^2 / (6 delta)) for round t = 1, 2, ..."""

@@ -6,7 +6,7 @@ import itertools
 
 import numpy as np
 
-from .base import Agent
+from .base import Agent, check_point, check_real
 
 PHASES = ("aligned", "literal")
 
@@ -119,8 +119,7 @@ class MES(Agent):
 
     def _setup(self) -> None:
         d = self.action_space.shape[0]
-        if not np.isfinite(self.sample_period) or self.sample_period <= 0:
-            raise ValueError(f"sample_period must be a positive number of seconds, got {self.sample_period!r}")
+        check_real("sample_period", self.sample_period, 0.0, low_open=True)
         if self.a is None:
             a = np.array([0.1, 0.05]) if d == 2 else 0.05 * (self._high - self._low)
         else:
@@ -137,16 +136,13 @@ class MES(Agent):
         check_frequencies(omega, self.sample_period)
         if self.phase not in PHASES:
             raise ValueError(f"phase must be one of {PHASES}, got {self.phase!r}")
-        if not np.isfinite(self.gain) or self.gain <= 0:
-            raise ValueError(f"gain must be positive and finite, got {self.gain!r}")
-        if self.washout is not None and not 0 < self.washout <= 1:
-            raise ValueError(f"washout must be None or in (0, 1], got {self.washout!r}")
-        if not 0 < self.dither_decay <= 1:
-            raise ValueError(f"dither_decay must be in (0, 1], got {self.dither_decay!r}")
+        check_real("gain", self.gain, 0.0, low_open=True)
+        if self.washout is not None:
+            check_real("washout", self.washout, 0.0, 1.0, low_open=True)
+        check_real("dither_decay", self.dither_decay, 0.0, 1.0, low_open=True)
         self.a_, self.omega_ = a, omega
-        self.x_ = np.zeros(d) if self.x0 is None else np.asarray(self.x0, dtype=np.float64).reshape(d).copy()
-        if not np.all((self._low <= self.x_) & (self.x_ <= self._high)):
-            raise ValueError(f"x0 (default zeros) must lie in the action space, got {self.x_.tolist()}")
+        self.x_ = check_point("x0 (default zeros)", np.zeros(d) if self.x0 is None else self.x0, self._low,
+                              self._high).copy()
         self.k_ = 0
         self.eta_ = None
         self.next_ = self.x_.copy()  # D_hat(0) = x(0)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
-from .base import Agent
+from .base import Agent, check_int, check_real
 from .forgetting import check_window, recent
 from .rewards import compress
 from .surrogate import NOISE_BOUNDS, QuadraticGP, one_blas_thread
@@ -115,15 +115,11 @@ class QuadGP(Agent):
         from scipy.stats import qmc
 
         d = self._low.size
-        n_init = 2 * d + 1 if self.n_init is None else int(self.n_init)
-        if n_init < 1:
-            raise ValueError(f"n_init must be >= 1, got {self.n_init!r}")
+        n_init = 2 * d + 1 if self.n_init is None else check_int("n_init", self.n_init, 2)  # a GP needs 2 points
         for name in ("kappa", "kappa_estimate"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value < 0:
-                raise ValueError(f"{name} must be >= 0, got {value!r}")
-        if int(self.n_starts) < 1:
-            raise ValueError(f"n_starts must be >= 1, got {self.n_starts!r}")
+            check_real(name, getattr(self, name), 0.0)
+        check_int("n_starts", self.n_starts, 1)
+        check_int("gp_restarts", self.gp_restarts, 0)
         if self.acquisition not in ("thompson", "lcb"):
             raise ValueError(f"acquisition must be 'thompson' or 'lcb', got {self.acquisition!r}")
         check_window(self.window)
@@ -214,8 +210,7 @@ class QuadGP(Agent):
         ``random_state`` seeds the draws (default: from ``seed`` and the number of trials told),
         so calling this does not change what the learner asks next.
         """
-        if not (isinstance(level, (int, float)) and 0 < level < 1):
-            raise ValueError(f"level must be a probability in (0, 1), got {level!r}")
+        level = check_real("level", level, 0.0, 1.0, low_open=True, high_open=True)
         for name, value in (("n_samples", n_samples), ("n_points", n_points)):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 2:
                 raise ValueError(f"{name} must be an integer >= 2, got {value!r}")

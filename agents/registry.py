@@ -49,6 +49,8 @@ def register(name: str, factory: Callable[..., Agent]) -> None:
 
 def make(name: str, action_space, seed: int | None = None, **kwargs) -> Agent:
     """Create a registered learner by name (case-insensitive); ``"best"`` is the recommended one."""
+    if not isinstance(name, str):
+        raise ValueError(f"name must be a learner's name, one of {', '.join(names())}; got {name!r}")
     key = name.lower()
     if key == "best":
         key = BEST

@@ -8,7 +8,10 @@ from typing import Callable
 
 import numpy as np
 
-from .base import Agent
+from .base import Agent, check_int, check_seed
+
+MAX_TRIALS = 10**6
+"""The most trials one ``run`` takes (its arrays are allocated up front)."""
 
 
 @dataclass
@@ -38,16 +41,15 @@ def run(agent: Agent, env, n_trials: int, seed: int | None = None, keep_infos: b
             info_keys})`` after each step, before ``tell``; the others see the rewards only.
         env: a Gymnasium environment with a Box action space (one learning iteration per step;
             multi-step episodes are reset whenever they end).
-        n_trials: number of trials (env steps).
-        seed: passed to the first ``env.reset`` (as a Python int).
+        n_trials: number of trials (env steps), an integer in [1, ``MAX_TRIALS``].
+        seed: passed to the first ``env.reset``: None or an integer >= 0.
         keep_infos: keep each step's ``info`` dict in the history.
         progress: show a tqdm progress bar (needs tqdm).
         on_trial: called as ``on_trial(k, agent)`` after trial k (1-based) has been told, e.g. to
             record ``agent.credible_region()`` on the way; not counted in ``times``.
     """
-    n_trials = int(n_trials)
-    if n_trials < 1:
-        raise ValueError(f"n_trials must be >= 1, got {n_trials}")
+    n_trials = check_int("n_trials", n_trials, 1, MAX_TRIALS)
+    seed = check_seed(seed)
     d = int(np.prod(env.action_space.shape))
     actions, costs = np.empty((n_trials, d)), np.empty(n_trials)
     estimates, times = np.empty((n_trials, d)), np.empty(n_trials)

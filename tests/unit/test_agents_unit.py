@@ -48,7 +48,7 @@ def test_mes_integrator_is_projected_onto_the_box_and_recovers_from_a_divergence
     h = agents.run(mes, env, 200)
     assert np.all(np.abs(h.estimates) <= 1)
     assert np.all(np.abs(h.estimates[-50:].mean(axis=0) - [0.2, -0.1]) < 0.01)
-    with pytest.raises(ValueError, match="x0 \\(default zeros\\) must lie in the action space"):
+    with pytest.raises(ValueError, match="x0 \\(default zeros\\) must be 2 finite numbers inside the action space"):
         agents.MES(FunctionBandit(quadratic([1.5, 1.5]), 2, low=1.0, high=2.0).action_space).ask()
 
 
@@ -110,7 +110,7 @@ def test_make_registry():
     assert agents.make("td3", space).algo == "TD3"
     with pytest.raises(ValueError, match="unknown learner 'cmaes'; registered: a2c, best"):
         agents.make("cmaes", space)
-    with pytest.raises(TypeError, match="gymnasium.spaces.Box"):
+    with pytest.raises(ValueError, match="gymnasium.spaces.Box"):
         agents.make("random", "not a space").ask()
 
 

@@ -1,0 +1,93 @@
+"""The learners' arguments: a value of the wrong type or range raises ValueError naming it, at
+the first ``ask`` (constructors only store their arguments), and ``agents.make`` / ``agents.run``
+refuse what they cannot use before any trial."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import agents
+
+BOX = spaces.Box(-1.0, 1.0, (2,), np.float32)
+NOT_A_NUMBER = st.one_of(st.none(), st.text(max_size=3), st.booleans(), st.just([1.0]), st.just({}),
+                         st.sampled_from([float("nan"), float("inf"), 1j, np.bool_(True)]))
+
+# (learner, argument, a value of the wrong range): every scalar argument of the three learners
+OUT_OF_RANGE = [("quadgp", "n_init", 1), ("quadgp", "n_init", 2.5), ("quadgp", "kappa", -1.0), ("quadgp", "n_starts", 0),
+                ("quadgp", "gp_restarts", -1), ("quadgp", "kappa_estimate", -0.5),
+                ("gpucb", "length_scale", 0.0), ("gpucb", "noise_std", -1.0), ("gpucb", "delta", 1.0),
+                ("gpucb", "grid_spacing", 0.0), ("gpucb", "n_candidates", 0), ("gpucb", "max_grid", 0),
+                ("mes", "sample_period", 0.0), ("mes", "gain", -1.0), ("mes", "washout", 1.5),
+                ("mes", "dither_decay", 0.0)]
+SCALARS = sorted({(name, arg) for name, arg, _ in OUT_OF_RANGE})
+
+
+@pytest.mark.parametrize("name, arg, value", OUT_OF_RANGE)
+def test_an_argument_out_of_its_range_is_refused_naming_it(name, arg, value):
+    learner = agents.make(name, BOX, seed=0, **{arg: value})  # stored only
+    with pytest.raises(ValueError, match=arg):
+        learner.ask()
+
+
+@settings(max_examples=40, deadline=None)
+@given(case=st.sampled_from(SCALARS), value=NOT_A_NUMBER)
+def test_an_argument_of_the_wrong_type_is_refused_naming_it(case, value):
+    name, arg = case
+    if value is None and arg in ("n_init", "n_candidates", "washout"):
+        return  # None: the documented default
+    with pytest.raises(ValueError, match=arg):
+        agents.make(name, BOX, seed=0, **{arg: value}).ask()
+
+
+@settings(max_examples=30, deadline=None)
+@given(name=st.sampled_from(agents.names()), seed=st.one_of(st.floats(), st.text(max_size=2), st.booleans(),
+                                                            st.integers(max_value=-1)))
+def test_a_seed_other_than_none_or_a_natural_number_is_refused(name, seed):
+    with pytest.raises(ValueError, match="seed"):
+        agents.make(name, BOX, seed=seed).ask()
+
+
+@pytest.mark.parametrize("name", ["gpucb", "mes"])
+@pytest.mark.parametrize("x0", [[5.0, 5.0], [float("nan"), 0.0], "ab", [0.1, 0.2, 0.3]])
+def test_an_initial_point_outside_the_box_or_malformed_is_refused_naming_x0(name, x0):
+    with pytest.raises(ValueError, match="x0"):
+        agents.make(name, BOX, seed=0, x0=x0).ask()
+
+
+@pytest.mark.parametrize("space", [spaces.Discrete(3), spaces.MultiBinary(2), "box"])
+def test_a_space_other_than_a_box_is_refused_with_a_value_error(space):
+    with pytest.raises(ValueError, match="action_space"):
+        agents.make("random", space, seed=0).ask()
+
+
+@pytest.mark.parametrize("name", [None, 3, ["best"]])
+def test_make_refuses_a_name_that_is_not_a_string(name):
+    with pytest.raises(ValueError, match="name"):
+        agents.make(name, BOX)
+
+
+@pytest.mark.parametrize("n_trials", [1.5, None, float("nan"), 10**30, 0, "3", True])
+def test_run_refuses_a_bad_trial_count_before_any_trial(n_trials):
+    env = gym.make("TwoLinkISS-v0")
+    with pytest.raises(ValueError, match="n_trials"):
+        agents.run(agents.make("random", env.action_space, seed=0), env, n_trials)
+
+
+@pytest.mark.parametrize("seed", ["x", -1, 1.5])
+def test_run_refuses_a_bad_seed(seed):
+    env = gym.make("TwoLinkISS-v0")
+    with pytest.raises(ValueError, match="seed"):
+        agents.run(agents.make("random", env.action_space, seed=0), env, 2, seed=seed)
+
+
+def test_credible_region_takes_a_numpy_level():
+    box = spaces.Box(-1.0, 1.0, (1,), np.float32)
+    learner = agents.QuadGP(box, seed=0)
+    for _ in range(6):
+        a = learner.ask()
+        learner.tell(a, -float((a[0] - 0.2) ** 2))
+    region = learner.credible_region(np.float32(0.9), n_samples=50, n_points=50)
+    assert region is not None
