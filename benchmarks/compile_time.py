@@ -142,7 +142,8 @@ def main(args: Args, argv: list[str] | None = None) -> None:
 
 def report(args: Args, source: Path) -> None:
     print(f"The first trial of each row, in a fresh process, on one new kernel cache folder in this order "
-          f"(source: `{source}`); medians over {args.repeats} cache folder(s). The process's CPU time (user + "
+          f"(source: {'this checkout' if source == ROOT else f'`{source}`'}); medians over {args.repeats} cache "
+          "folder(s). The process's CPU time (user + "
           "system) is inflated less than the wall time by a busy machine.\n")
     print(markdown_table(["first trial of", "time [s]", "process CPU [s]", "per folder [s]"]))
     runs = []

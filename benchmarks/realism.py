@@ -310,7 +310,7 @@ def plot_adaptation(curves: dict, adapt: dict, args: Args, path: Path, page: Res
                 title=f"step change at trial {args.change_at} (median over seeds)")
     axes[0].legend(fontsize=7)
     for label, pts in adapt["curves"].items():
-        axes[1].plot(pts[:, 0], pts[:, 1], "o-", label=label)
+        axes[1].plot(pts[:, 0], pts[:, 1], "o-", label=label, **style(label))
     axes[1].axhline(np.median(adapt["zero"]), color="grey", lw=0.8, ls=":", label="D_hat = 0")
     axes[1].set(yscale="log", xlabel="training trials", ylabel="episode-mean J [rad^2 s, weighted]",
                 title="SB3 learning curves (median, held-out truths)")
@@ -328,7 +328,10 @@ def style(label: str) -> dict:
     """The comparison figures' style: the recommended learner and the paper's MES and GP-UCB bold in
     their colours, a sliding-window variant dashed."""
     key = label.replace(",", " ").split()[0].lower()
-    kw = {"color": plots.HIGHLIGHT[key], "lw": 2.2} if key in plots.HIGHLIGHT else {"lw": 1.0}
+    if key in plots.HIGHLIGHT:
+        kw = {"color": plots.HIGHLIGHT[key], "lw": 2.2}
+    else:  # a muted colour of its own, never one of the highlighted ones
+        kw = {"color": plots.MUTED[sum(map(ord, key)) % len(plots.MUTED)], "lw": 1.0}
     return {**kw, "ls": "--"} if "window" in label else kw
 
 
