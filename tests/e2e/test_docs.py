@@ -102,6 +102,10 @@ def test_history_check_can_fail():
     assert HISTORY.search("the row was rerun") and not HISTORY.search("a rerun replays the finished runs")
 
 
+TABLES_ONLY = {"speed", "compile-time"}
+"""The generated pages of scripts that draw no figure (sim_speed.py, compile_time.py)."""
+
+
 def generated_pages() -> list[Path]:
     return sorted(p for p in (DOCS / "measured").glob("*/index.md"))
 
@@ -113,7 +117,8 @@ def page_run_id(text: str) -> str:
 
 
 def test_the_docs_ship_generated_pages():
-    assert {p.parent.name for p in generated_pages()} >= {"compare", "paper", "model-based"}
+    assert {p.parent.name for p in generated_pages()} >= {"compare", "paper", "model-based", "sample-efficiency",
+                                                          "realism", "speed", "compile-time"}
 
 
 @pytest.mark.parametrize("page", generated_pages(), ids=lambda p: p.parent.name)
@@ -126,7 +131,7 @@ def test_a_generated_page_and_its_figures_come_from_one_run(page):
     text = page.read_text()
     run_id = page_run_id(text)
     figures = re.findall(r"!\[[^\]]*\]\(([^)]+\.png)\)", text)
-    assert figures, "a generated page shows its figures"
+    assert figures or page.parent.name in TABLES_ONLY, "a generated page shows its figures"
     for name in figures:
         assert read_run_id(page.parent / name) == run_id, name
     assert {p.name for p in page.parent.glob("*.png")} == set(figures), "figures of another run beside the page"
