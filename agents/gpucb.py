@@ -111,6 +111,9 @@ class GPUCB(Agent):
         """
         from sklearn.base import clone
 
+        if n > len(self.candidates_):
+            raise ValueError(f"ask(n) takes at most the {len(self.candidates_)} points of the candidate set (distinct "
+                             f"points), got n = {n}; use a finer grid_spacing or more n_candidates")
         X = [np.asarray(x) for x in recent(self.X_, self.window)]
         if not X:  # no data: start at x0, hallucinate from there
             batch = [self.first_]

@@ -91,3 +91,11 @@ def test_credible_region_takes_a_numpy_level():
         learner.tell(a, -float((a[0] - 0.2) ** 2))
     region = learner.credible_region(np.float32(0.9), n_samples=50, n_points=50)
     assert region is not None
+
+
+def test_a_gpucb_batch_larger_than_its_candidate_set_is_refused_and_a_full_one_is_distinct():
+    learner = agents.GPUCB(spaces.Box(-1.0, 1.0, (1,), np.float32), seed=0, grid_spacing=0.5)  # 5 candidates
+    with pytest.raises(ValueError, match="at most the 5 points"):
+        learner.ask(7)
+    batch = learner.ask(5)
+    assert len(np.unique(batch, axis=0)) == 5
