@@ -226,3 +226,14 @@ def test_the_sb3_vec_env_keeps_a_reward_beyond_float32_finite():
     _, rewards, _, infos = venv.step(np.zeros((2, 2), dtype=np.float32))
     assert rewards.dtype == np.float32 and np.all(np.isfinite(rewards))
     assert np.all(rewards == np.finfo(np.float32).min) and infos[0]["J"] == 1e300
+
+
+@settings(max_examples=30, deadline=None)
+@given(field=st.sampled_from(["parameter_names", "parameter_units", "output_names", "output_units"]),
+       value=st.one_of(st.integers(), st.floats(), st.booleans(), st.just({1: 2}), st.lists(st.integers(), max_size=3),
+                       st.just(object())))
+def test_label_arguments_other_than_strings_are_refused_naming_them(field, value):
+    from toy_systems import toy_spec
+
+    with pytest.raises(ValueError, match=field):
+        toy_spec(**{field: value})
