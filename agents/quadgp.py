@@ -212,8 +212,7 @@ class QuadGP(Agent):
         """
         level = check_real("level", level, 0.0, 1.0, low_open=True, high_open=True)
         for name, value in (("n_samples", n_samples), ("n_points", n_points)):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 2:
-                raise ValueError(f"{name} must be an integer >= 2, got {value!r}")
+            check_int(name, value, 2)
         self._ensure_setup()
         if self.model_ is None:
             raise RuntimeError("credible_region needs a fitted model: tell at least two trials first")

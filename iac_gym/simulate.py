@@ -222,11 +222,12 @@ def check_time_limit(time_limit) -> float:
     return v
 
 
-def step_budget(max_steps, hold_intervals: int) -> int:
-    """The step budget of a trial with ``hold_intervals`` hold intervals (0: continuous control):
-    ``max_steps``, or by default ``DEFAULT_MAX_STEPS`` plus one step per interval (at most
-    ``MAX_STEPS_LIMIT``). An explicit ``max_steps`` below the number of intervals, which no trial
-    could complete, is refused."""
+def step_budget(max_steps, t_final: float, control_dt: float) -> int:
+    """The step budget of a trial of ``t_final`` s held every ``control_dt`` s (``check_realism``'s;
+    0: continuous control): ``max_steps``, or by default ``DEFAULT_MAX_STEPS`` plus one step per
+    hold interval (at most ``MAX_STEPS_LIMIT``). An explicit ``max_steps`` below the number of
+    intervals, which no trial could complete, is refused."""
+    hold_intervals = int(round(t_final / control_dt)) if control_dt else 0
     if max_steps is None:
         return min(MAX_STEPS_LIMIT, DEFAULT_MAX_STEPS + hold_intervals)
     if max_steps < hold_intervals:
@@ -371,7 +372,7 @@ class TrialSimulator:
         self._tableau = layout.Tableau(a=_A, C=_C, c=_CT, d=_D, gamma=_GAMMA)
         self.control_rate, self.noise_in_loop, self.input_limit = control_rate, noise_in_loop, input_limit
         control_dt, in_loop, limit = check_realism(control_rate, noise_in_loop, input_limit, m, self.t_final)
-        self.max_steps = step_budget(opts["max_steps"], int(round(self.t_final / control_dt)) if control_dt else 0)
+        self.max_steps = step_budget(opts["max_steps"], self.t_final, control_dt)
         self._limited = control_rate is not None or input_limit is not None
         self._sopts = np.zeros(layout.N_SOPTS)
         self._sopts[layout.CONTROL_DT], self._sopts[layout.NOISE_IN_LOOP] = control_dt, float(in_loop)

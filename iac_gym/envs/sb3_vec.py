@@ -14,16 +14,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
-from .vector import ISSBanditVectorEnv
-
-
-def _check_seed(seed):
-    """``seed`` as an int >= 0, or None."""
-    if seed is None:
-        return None
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be None or an integer >= 0, got {seed!r}")
-    return int(seed)
+from .vector import ISSBanditVectorEnv, _seed
 
 
 class ISSBanditSB3VecEnv(VecEnv):
@@ -43,7 +34,7 @@ class ISSBanditSB3VecEnv(VecEnv):
     def __init__(self, num_envs: int, env_id: str | None = None, seed: int | None = None, **kwargs):
         import iac_gym  # noqa: F401  (registers the ids)
 
-        self._seed = _check_seed(seed)
+        self._seed = _seed(seed, "seed")
         if env_id is None and "spec" in kwargs:
             self.env_id, self.vec = None, ISSBanditVectorEnv(num_envs, **kwargs)
         else:
@@ -76,7 +67,7 @@ class ISSBanditSB3VecEnv(VecEnv):
         return obs, rewards, terminated | truncated, per_env
 
     def seed(self, seed: int | None = None):
-        self._seed = _check_seed(seed)
+        self._seed = _seed(seed, "seed")
         return [None if seed is None else seed + i for i in range(self.num_envs)]
 
     def close(self):

@@ -164,7 +164,7 @@ class ISSBanditSpec:
                              f"got {samples:g}")
         control_dt, _, limit = check_realism(self.control_rate, self.noise_in_loop, self.input_limit, m,
                                              values["t_final"])
-        step_budget(values["max_steps"], int(round(values["t_final"] / control_dt)) if control_dt else 0)
+        step_budget(values["max_steps"], values["t_final"], control_dt)
         values["input_limit"] = limit
         if limit is not None:
             limit.setflags(write=False)

@@ -148,20 +148,27 @@ def test_marginal_likelihood_matches_scikit_learn_and_its_gradient_matches_finit
     np.testing.assert_allclose(grad, numeric, rtol=1e-4, atol=1e-6)
 
 
+def sklearn_reference(model, U: np.ndarray, y: np.ndarray):
+    """scikit-learn's GP with ``model``'s fitted hyperparameters (its kernel written out: an RBF plus
+    a squared linear term, on inputs centred at 0.5, costs normalised), fitted to (U, y)."""
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, DotProduct, Exponentiation
+
+    h = model.hyper_
+    kernel = (ConstantKernel(h.rbf_variance) * RBF(h.length_scale)
+              + ConstantKernel(h.poly_variance) * Exponentiation(DotProduct(h.poly_offset), 2))
+    return GaussianProcessRegressor(kernel, alpha=h.noise_variance, optimizer=None, normalize_y=True).fit(U - 0.5, y)
+
+
 def test_posterior_mean_and_gradient_match_scikit_learn_and_finite_differences():
     from scipy.optimize import approx_fprime
-    from sklearn.gaussian_process import GaussianProcessRegressor
-    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, DotProduct, Exponentiation, WhiteKernel
 
     from agents.surrogate import QuadraticGP
 
     rng = np.random.default_rng(6)
     U, y = rng.uniform(0, 1, (15, 2)), rng.normal(size=15) * 3 + 1
     model = QuadraticGP().fit(U, y, random_state=0, restarts=1)
-    h = model.hyper_
-    kernel = (ConstantKernel(h.rbf_variance) * RBF(h.length_scale)
-              + ConstantKernel(h.poly_variance) * Exponentiation(DotProduct(h.poly_offset), 2))
-    reference = GaussianProcessRegressor(kernel, alpha=h.noise_variance, optimizer=None, normalize_y=True).fit(U - 0.5, y)
+    reference = sklearn_reference(model, U, y)
     V = rng.uniform(0, 1, (7, 2))
     mu, sd = reference.predict(V - 0.5, return_std=True)
     np.testing.assert_allclose(model.mean(V), mu, rtol=1e-8, atol=1e-10)
@@ -204,19 +211,13 @@ def test_credible_intervals_are_the_equal_tailed_order_statistics_of_the_draws(l
 def test_posterior_draws_have_the_posterior_spread_on_a_cost_scale_far_from_one():
     # The draws' sample mean and standard deviation against scikit-learn's posterior: costs of
     # spread about 100, so a draw scaled by the cost scale instead of its square is 10x too narrow.
-    from sklearn.gaussian_process import GaussianProcessRegressor
-    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, DotProduct, Exponentiation
-
     from agents.surrogate import QuadraticGP
 
     rng = np.random.default_rng(7)
     U = rng.uniform(0, 1, (10, 2))
     y = 100.0 * (np.sum((U - 0.4) ** 2, axis=1) + 0.05 * rng.standard_normal(10)) + 50.0
     model = QuadraticGP().fit(U, y, random_state=0)
-    h = model.hyper_
-    kernel = (ConstantKernel(h.rbf_variance) * RBF(h.length_scale)
-              + ConstantKernel(h.poly_variance) * Exponentiation(DotProduct(h.poly_offset), 2))
-    reference = GaussianProcessRegressor(kernel, alpha=h.noise_variance, optimizer=None, normalize_y=True).fit(U - 0.5, y)
+    reference = sklearn_reference(model, U, y)
     V = rng.uniform(0, 1, (6, 2))
     mu, sd = reference.predict(V - 0.5, return_std=True)
     assert np.all(sd > 1e-3 * np.std(y))  # points away from the data: a spread to compare
