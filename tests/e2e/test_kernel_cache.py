@@ -37,14 +37,14 @@ with warnings.catch_warnings(record=True) as caught:
     out = {}
     if "trial" in sys.argv:
         out["J"] = env.simulate(np.zeros(2))["J"]
-    if "field" in sys.argv:
-        z_dot = env.core.simulator.error_derivative(0.3, np.full(4, 0.1), np.eye(2), np.zeros((2, 2)))[0]
-        out["field"] = z_dot.tolist()
     if "second" in sys.argv:  # another system through the same kernel
         import toy_systems as t2
         out["second"] = t2.make_sim().run(t2.E_TRUE, np.zeros((2, 2))).J
-for name, function in (("trial", "trial"), ("field", "field_at")):
-    stats = getattr(entry, function).dispatcher.stats
+    import kernel_standin
+    if "standin" in sys.argv:
+        out["standin"] = kernel_standin.call()
+for name, point in (("trial", entry.trial), ("standin", kernel_standin.entry)):
+    stats = point.dispatcher.stats
     out[name + "_hits"] = sum(stats.cache_hits.values())
     out[name + "_misses"] = sum(stats.cache_misses.values())
     out[name + "_cache"] = str(stats.cache_path)
@@ -73,11 +73,11 @@ def probe(folder: Path, *calls: str, **env) -> dict:
 
 @pytest.fixture(scope="module")
 def warm(tmp_path_factory) -> tuple[Path, dict, dict]:
-    """A cache folder filled by one process (trial and field compiled), that run's probe, and the
-    probe of a second process on it (which also runs a second system)."""
+    """A cache folder filled by one process (the trial and the stand-in compiled), that run's
+    probe, and the probe of a second process on it (which also runs a second system)."""
     folder = tmp_path_factory.mktemp("warm") / "kernels"  # created by the cache
-    first = probe(folder, "trial", "field")
-    second = probe(folder, "trial", "field", "second")
+    first = probe(folder, "trial", "standin")
+    second = probe(folder, "trial", "standin", "second")
     return folder, first, second
 
 
@@ -90,8 +90,11 @@ def cache(warm, tmp_path) -> Path:
 
 
 def numba_files(folder: Path, function: str, suffix: str) -> list[Path]:
-    """numba's files of the kernel's ``function`` in the cache ``folder``."""
-    return sorted(folder.rglob(f"kernel.{function}-*{suffix}"))
+    """numba's files of ``function`` ("module.name") in the cache ``folder``."""
+    return sorted(folder.rglob(f"{function}-*{suffix}"))
+
+
+STANDIN = "kernel_standin.doubled_sum"
 
 
 # --- written, loaded, shared by every system ----------------------------------------------------
@@ -103,11 +106,11 @@ def test_kernel_is_compiled_once_then_loaded_from_the_cache(warm):
     assert (first["trial_hits"], first["trial_misses"]) == (0, 1)
     assert oct(folder.stat().st_mode & 0o777) == "0o700"
     assert first["folder"].startswith(str(folder)) and first["trial_cache"].startswith(str(folder))
-    assert numba_files(folder, "trial", ".nbi") and numba_files(folder, "integrate", ".nbi")
-    # The second process compiled nothing: both functions came from numba's cache.
+    assert numba_files(folder, "kernel.trial", ".nbi") and numba_files(folder, "kernel.integrate", ".nbi")
+    # The second process compiled nothing: both came from numba's cache.
     assert (second["trial_hits"], second["trial_misses"]) == (1, 0)
-    assert (second["field_hits"], second["field_misses"]) == (1, 0)
-    assert second["J"] == first["J"] and second["field"] == first["field"]
+    assert second["J"] == first["J"]
+    assert (first["standin_misses"], second["standin_hits"], second["standin"]) == (1, 1, 6.0)
     assert first["warnings"] == second["warnings"] == []
 
 
@@ -265,10 +268,10 @@ def plant_traps(folder: Path, function: str) -> Path:
 
 
 def test_group_or_world_writable_folder_is_refused(cache, warm):
-    marker = plant_traps(cache, "field_at")
+    marker = plant_traps(cache, STANDIN)
     cache.chmod(0o777)
-    out = probe(cache, "field")
-    assert out["folder"] is None and out["field"] == warm[1]["field"]  # compiled in memory
+    out = probe(cache, "standin")
+    assert out["folder"] is None and out["standin"] == 6.0  # compiled in memory
     assert len(out["warnings"]) == 1 and str(cache) in out["warnings"][0]
     assert "writable by group or others" in out["warnings"][0]
     assert not marker.exists()
@@ -278,8 +281,8 @@ def test_group_accessible_folder_with_a_group_writable_file_is_refused(cache):
     """numba writes 0o664 files under umask 002: fine in a folder nobody else can enter, not in
     one the group can read and enter (a group member could not replace the file, but the check
     does not rely on who is in the group)."""
-    marker = plant_traps(cache, "field_at")
-    (index,) = numba_files(cache, "field_at", ".nbi")
+    marker = plant_traps(cache, STANDIN)
+    (index,) = numba_files(cache, STANDIN, ".nbi")
     index.chmod(0o664)
     cache.chmod(0o750)
     out = probe(cache)
@@ -289,7 +292,7 @@ def test_group_accessible_folder_with_a_group_writable_file_is_refused(cache):
 
 @needs_root
 def test_folder_of_another_user_is_refused(cache):
-    marker = plant_traps(cache, "trial")
+    marker = plant_traps(cache, "kernel.trial")
     os.chown(cache, OTHER_UID, OTHER_UID)
     out = probe(cache)
     assert out["folder"] is None and not marker.exists()
@@ -298,12 +301,12 @@ def test_folder_of_another_user_is_refused(cache):
 
 @needs_root
 def test_numba_index_of_another_user_is_not_unpickled(cache, warm):
-    marker = plant_traps(cache, "field_at")
-    for index in numba_files(cache, "field_at", ".nbi"):
+    marker = plant_traps(cache, STANDIN)
+    for index in numba_files(cache, STANDIN, ".nbi"):
         os.chown(index, OTHER_UID, OTHER_UID)
-    out = probe(cache, "field")
+    out = probe(cache, "standin")
     assert not marker.exists()
-    assert out["field"] == warm[1]["field"] and out["field_hits"] == 0
+    assert out["standin"] == 6.0 and out["standin_hits"] == 0
     assert len(out["warnings"]) == 1 and f"owned by uid {OTHER_UID}" in out["warnings"][0]
     assert str(cache) in out["warnings"][0]
 
@@ -347,7 +350,7 @@ def test_world_writable_numba_cache_dir_is_never_read(tmp_path, warm):
 @pytest.mark.parametrize("damage", ["nbi truncated", "nbc truncated", "nbc garbage", "nbi folder"])
 def test_damaged_numba_cache_is_discarded_and_rebuilt(cache, warm, damage):
     kind, how = damage.split()
-    (path,) = numba_files(cache, "field_at", f".{kind}")
+    (path,) = numba_files(cache, STANDIN, f".{kind}")
     data = path.read_bytes()
     if how == "truncated":
         path.write_bytes(data[: len(data) // 2])
@@ -356,27 +359,27 @@ def test_damaged_numba_cache_is_discarded_and_rebuilt(cache, warm, damage):
     else:
         path.unlink()
         path.mkdir()
-    out = probe(cache, "field")
-    assert out["field"] == warm[1]["field"] and out["field_misses"] == 1
+    out = probe(cache, "standin")
+    assert out["standin"] == 6.0 and out["standin_misses"] == 1
     assert len(out["warnings"]) == 1 and str(cache) in out["warnings"][0] and "damaged" in out["warnings"][0]
-    again = probe(cache, "field")  # rebuilt: the next process loads it
-    assert (again["field_hits"], again["field_misses"], again["warnings"]) == (1, 0, [])
+    again = probe(cache, "standin")  # rebuilt: the next process loads it
+    assert (again["standin_hits"], again["standin_misses"], again["warnings"]) == (1, 0, [])
 
 
 def test_concurrent_first_compiles_leave_a_working_cache(tmp_path):
-    """Two processes compiling into one empty folder at once: both get the right closed-loop
-    field, and the folder they leave loads in a third process without compiling. (The field's
-    entry point is compiled, not the whole trial: the same cache writes, in a third of the time.)"""
+    """Two processes compiling into one empty folder at once: both get the right value, and the
+    folder they leave loads in a third process without compiling (the stand-in: the same cache
+    writes as the kernel's)."""
     folder = tmp_path / "kernels"
     environ = dict(os.environ, IAC_GYM_KERNEL_DIR=str(folder),
                    PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests"), str(ROOT / "tests" / "e2e")]))
-    procs = [subprocess.Popen([sys.executable, "-c", PROBE, "field"], stdout=subprocess.PIPE, text=True,
+    procs = [subprocess.Popen([sys.executable, "-c", PROBE, "standin"], stdout=subprocess.PIPE, text=True,
                               env=environ) for _ in range(2)]
     outs = [json.loads(p.communicate()[0].splitlines()[-1]) for p in procs]
-    assert all(o["field_misses"] == 1 and o["warnings"] == [] for o in outs)  # both compiled
-    assert outs[0]["field"] == outs[1]["field"]
-    third = probe(folder, "field")
-    assert (third["field_hits"], third["field_misses"], third["field"]) == (1, 0, outs[0]["field"])
+    assert all(o["standin_misses"] == 1 and o["warnings"] == [] for o in outs)  # both compiled
+    assert outs[0]["standin"] == outs[1]["standin"] == 6.0
+    third = probe(folder, "standin")
+    assert (third["standin_hits"], third["standin_misses"], third["standin"]) == (1, 0, 6.0)
 
 
 # --- read-only --------------------------------------------------------------------------------
