@@ -476,20 +476,19 @@ class TrialSimulator:
         return self._result(J, STATUS_NAMES[status], steps, max_abs_z, y[:n], J_meas, saturated, opts,
                             trajectory=trajectory)
 
-    def record_bytes(self, adaptation: Adaptation | None = None) -> int:
-        """The room a recorded trial reserves, bytes: ``max_steps + 1`` rows (one per accepted step
-        and the start) of t, the integrated vector (of an adapting trial with ``adaptation``) and
-        its derivative, the input."""
-        return self._record_bytes(self.system.n_states + 1 if adaptation is None else adaptation.slots[-1])
+    def vector_size(self, adaptation: Adaptation | None = None) -> int:
+        """N, the length of the integrated vector: the error states and J, or the slots of a trial
+        adapting with ``adaptation``."""
+        return self.system.n_states + 1 if adaptation is None else adaptation.slots[-1]
 
-    def _record_bytes(self, N: int) -> int:
+    def record_bytes(self, N: int) -> int:
+        """The room a recorded trial of N integrated values reserves, bytes: ``max_steps + 1`` rows
+        (one per accepted step and the start) of t, the vector and its derivative, the input."""
         return (self.max_steps + 1) * 8 * (1 + 2 * N + self.system.n_outputs)
 
-    def check_record(self, adaptation: Adaptation | None = None) -> None:
-        """Raise ValueError, naming max_steps, if a recorded trial's room exceeds ``MAX_RECORD_BYTES``."""
-        self._check_record(self.record_bytes(adaptation))
-
-    def _check_record(self, size: int) -> None:
+    def check_record(self, N: int) -> None:
+        """Raise ValueError, naming max_steps, if ``record_bytes(N)`` exceeds ``MAX_RECORD_BYTES``."""
+        size = self.record_bytes(N)
         if size > MAX_RECORD_BYTES:
             raise ValueError(f"a recorded trial keeps every step: with max_steps={self.max_steps} it needs up to "
                              f"{size / 2**30:.3g} GiB, more than the {MAX_RECORD_BYTES / 2**30:g} GiB allowed; "
@@ -502,7 +501,7 @@ class TrialSimulator:
         m, N = self.system.n_outputs, y0.shape[0]
         iopts[layout.RECORD] = int(record)
         if record:
-            self._check_record(self._record_bytes(N))
+            self.check_record(N)
             cap = self.max_steps + 1
             rec = layout.Records(t=np.empty(cap), x=np.empty((cap, N)), f=np.empty((cap, N)), u=np.empty((cap, m)))
         else:  # never written: one empty set serves every unrecorded trial

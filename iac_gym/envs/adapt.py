@@ -17,7 +17,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
-from ..validate import check_array, check_box, check_integer, check_positive_finite
+from ..validate import check_box, check_integer, check_positive_finite
 from .core import MAX_NUM_ENVS
 from .iss_bandit import ISSBanditEnv
 from .spec import ISSBanditSpec

@@ -32,8 +32,8 @@ class TruthSchedule:
               low: np.ndarray, high: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
-    def check(self, d: int, low: np.ndarray | None = None, high: np.ndarray | None = None) -> None:
-        """Raise ValueError unless the schedule fits d parameters (and the action box low, high)."""
+    def check(self, d: int, low: np.ndarray, high: np.ndarray) -> None:
+        """Raise ValueError unless the schedule fits d parameters and the action box low, high (d,)."""
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,7 @@ class StepChange(TruthSchedule):
             raise ValueError(f"to must be a vector of finite numbers, got {self.to!r}")
         object.__setattr__(self, "to", to)
 
-    def check(self, d: int, low: np.ndarray | None = None, high: np.ndarray | None = None) -> None:
+    def check(self, d: int, low: np.ndarray, high: np.ndarray) -> None:
         if self.to.shape != (d,):
             raise ValueError(f"StepChange.to must have {d} entries (one per parameter), got {self.to.shape[0]}")
 
@@ -97,17 +97,16 @@ class RandomDraw(TruthSchedule):
                                  f"{self.high.shape[0]}")
             check_box("low", self.low, "high", self.high, self.low.shape[0])
 
-    def check(self, d: int, low: np.ndarray | None = None, high: np.ndarray | None = None) -> None:
-        """Raise ValueError unless the schedule fits d parameters and, with the action box
-        ``low``/``high``, its draw's box (one given bound with the box's other) is a valid box."""
+    def check(self, d: int, low: np.ndarray, high: np.ndarray) -> None:
+        """Raise ValueError unless the schedule fits d parameters and its draw's box (its own
+        bounds where given, else the action box ``low``/``high``) is a valid box."""
         for name in ("low", "high"):
             value = getattr(self, name)
             if value is not None and value.shape != (d,):
                 raise ValueError(f"RandomDraw.{name} must have {d} entries, got {value.shape[0]}")
-        if low is not None and high is not None:
-            lo, hi = self.bounds(low, high)
-            check_box("RandomDraw.low" if self.low is not None else "low", lo,
-                      "RandomDraw.high" if self.high is not None else "high", hi, d)
+        lo, hi = self.bounds(low, high)
+        check_box("RandomDraw.low" if self.low is not None else "low", lo,
+                  "RandomDraw.high" if self.high is not None else "high", hi, d)
 
     def bounds(self, low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The draw's box: its own bounds where given, else the action box."""

@@ -138,11 +138,12 @@ def test_a_recording_beyond_the_memory_bound_is_refused_up_front():
     with pytest.raises(ValueError, match="max_steps"):
         env.unwrapped.simulate(np.zeros(4), record=True)
     sim = env.unwrapped.core.simulator
-    assert sim.record_bytes(env.unwrapped.core.adaptation) > MAX_RECORD_BYTES
+    assert sim.record_bytes(sim.vector_size(env.unwrapped.core.adaptation)) > MAX_RECORD_BYTES
     # the default budget records within the bound, for every id
     for env_id in iac_gym.ENV_IDS:
         inner = gym.make(env_id, adaptation=XSwapping("least_squares")).unwrapped
-        assert inner.core.simulator.record_bytes(inner.core.adaptation) <= MAX_RECORD_BYTES
+        sim = inner.core.simulator
+        assert sim.record_bytes(sim.vector_size(inner.core.adaptation)) <= MAX_RECORD_BYTES
 
 
 # -- hold intervals --------------------------------------------------------------------------------------
