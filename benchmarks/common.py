@@ -23,7 +23,6 @@ import os
 import platform
 import re
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Mapping, TypeVar
@@ -54,7 +53,7 @@ def check_env_id(env_id: str) -> str:
 
 def arg(default: Any, help: str, *, low: float | None = None, positive: bool = False,
         choices: Iterable[str] | None = None, parse: Callable[[str], Any] | None = None,
-        check: Callable[[Any, Any], None] | None = None, nargs: int | None = None) -> Any:
+        check: Callable[[Any, Any], None] | None = None, nargs: int | None = None, distinct: bool = False) -> Any:
     """A dataclass field that ``parse_args`` turns into ``--name`` with this default and help.
 
     The keywords declare which values the option takes; the parser refuses any other value
@@ -70,10 +69,11 @@ def arg(default: Any, help: str, *, low: float | None = None, positive: bool = F
       applied), for what depends on other options or on building the environment; it raises
       ``ValueError`` with the reason.
     - ``nargs``: a list option takes exactly this many values (else one or more).
+    - ``distinct``: a list option takes each value once (each names a run: a seed, a learner).
     """
     metadata = {"help": help, "low": low, "positive": positive,
                 "choices": None if choices is None else tuple(choices), "parse": parse,
-                "check": check, "nargs": nargs}
+                "check": check, "nargs": nargs, "distinct": distinct}
     if isinstance(default, (list, range)):
         return dataclasses.field(default_factory=lambda: list(default), metadata=metadata)
     return dataclasses.field(default=default, metadata=metadata)
@@ -81,7 +81,7 @@ def arg(default: Any, help: str, *, low: float | None = None, positive: bool = F
 
 def seeds_arg(default: list[int]) -> Any:
     """The ``--seeds`` option of the scripts that repeat a run over seeds."""
-    return arg(list(default), "seeds, one run per seed", low=0)
+    return arg(list(default), "seeds, one run per seed", low=0, distinct=True)
 
 
 def seed_arg(help: str) -> Any:
@@ -243,7 +243,7 @@ def parse_args(cls: type[T], description: str, argv: list[str] | None = None) ->
 
     A class with a ``quick`` field and a ``QUICK`` dict of presets gets them with ``--quick``,
     for the options not given on the command line: explicit options win. Then each field's
-    ``check`` runs; a value it refuses exits as argparse does (usage, ``error: argument --name:
+    ``check`` runs (and a ``distinct`` list is checked for repeats); a value it refuses exits as argparse does (usage, ``error: argument --name:
     ...``, status 2). Parsing runs no trial and writes nothing.
     """
     parser = _parser(cls, description)
@@ -254,10 +254,13 @@ def parse_args(cls: type[T], description: str, argv: list[str] | None = None) ->
             if name not in explicit:
                 setattr(args, name, value)
     for f in dataclasses.fields(cls):
+        value = getattr(args, f.name)
+        repeated = [v for i, v in enumerate(value) if v in value[:i]] if f.metadata.get("distinct") else []
+        if repeated:
+            parser.error(f"argument {option(f.name)}: each value once, got {repeated[0]} more than once")
         check = f.metadata.get("check")
         if check is None:
             continue
-        value = getattr(args, f.name)
         try:
             for item in (value if isinstance(value, list) else [value]):
                 check(item, args)
@@ -266,41 +269,10 @@ def parse_args(cls: type[T], description: str, argv: list[str] | None = None) ->
     return args
 
 
-def owner_alive(owner_pid: int | None) -> bool:
-    """Whether the benchmark process that queued a run still runs: True in that process or in one
-    of its local workers (joblib's loky workers are its children), or when not tracked (None:
-    cluster workers)."""
-    return owner_pid is None or owner_pid in (os.getpid(), os.getppid())
-
-
-_GUARDED: set[int] = set()
-
-
-def guard_worker(owner_pid: int | None, poll: float = 0.5) -> None:
-    """The parent-alive guard: the first call of every run a benchmark queues with joblib.
-
-    ``owner_pid`` is the benchmark's process (its ``os.getpid()`` where it queues the runs on local
-    workers), None where it is not tracked (cluster workers). In a local worker process whose
-    benchmark is gone, the worker ends at once (``os._exit``: nothing waits for its result) and the
-    run never starts; otherwise the worker gets, once, a daemon thread that ends it within ``poll``
-    seconds of the benchmark's end, in the middle of a run or waiting for the next. So a killed
-    benchmark leaves no worker running its queue. In the benchmark's own process (``n_jobs=1``)
-    it does nothing.
-    """
-    if owner_pid is None or owner_pid == os.getpid():
-        return
-    if not owner_alive(owner_pid):
-        os._exit(1)
-    if owner_pid not in _GUARDED:
-        _GUARDED.add(owner_pid)
-        threading.Thread(target=_end_without, args=(owner_pid, poll), daemon=True, name="benchmark-guard").start()
-
-
-def _end_without(owner_pid: int, poll: float) -> None:
-    """End this worker process as soon as the benchmark ``owner_pid`` is gone."""
-    while owner_alive(owner_pid):
-        time.sleep(poll)
-    os._exit(1)
+def first_trial(mask: np.ndarray) -> float:
+    """1-based trial at which ``mask`` (trials,) first holds; inf if never."""
+    hits = np.flatnonzero(mask)
+    return float(hits[0] + 1) if hits.size else np.inf
 
 
 class _Tee:

@@ -1,13 +1,15 @@
 """Which learner estimates the model uncertainties best, in how many closed-loop trials?
 
 Runs every learner over several seeds with the same trial budget on the same configuration of
-one registered environment (``--env``, default TwoLinkISS-v0), in parallel over (learner, seed)
-pairs with joblib, and reports per learner the median and inter-quartile range over seeds of:
+one registered environment (``--env``, default TwoLinkISS-v0), the (learner, seed) runs in
+parallel through the run queue (``runqueue.py``: local processes, or a Dask or Ray cluster), and
+reports per learner the median and inter-quartile range over seeds of:
 trials to reach J <= 1% of J(0) (J(0): the cost at theta_hat = 0), trials to reach
 |theta_hat - theta| <= 0.05 (Euclidean, over all d parameters), the final estimate error, the
 best J, the cumulative regret sum_k J_k (the minimum of J is 0, at the truth), and the wall time.
 
-Writes into ``--out``: ``runs/<learner>__seed<k>.csv`` as each run finishes (a rerun with the
+Writes into ``--out``: ``runs/<learner>__seed<k>.csv`` as each run finishes (written by this
+process, wherever the run ran; a rerun with the
 same folder replays finished runs instead of computing them again, and says so, so an interrupted
 benchmark loses nothing; ``--fresh`` deletes them first), ``trials.csv`` (one row per trial of
 every run), ``table.md`` (also printed), ``learning_curves.png`` (median and inter-quartile band
@@ -20,14 +22,13 @@ id stamped in the figure too; ``--page DIR`` copies it there).
     python benchmarks/compare_agents.py --out results/full       # 10 seeds x 100 trials
     python benchmarks/compare_agents.py --env TwoLinkISSFull-v0 --out results/full4   # another id
     python benchmarks/compare_agents.py --agents best mes --seeds 0 1 --budget 50 --noise-std 0.01
-    python benchmarks/compare_agents.py --backend dask --scheduler tcp://host:8786   # on a Dask cluster
+    python benchmarks/compare_agents.py --backend dask --scheduler tcp://HOST:8786   # on a Dask cluster
     python benchmarks/compare_agents.py --backend ray --scheduler auto              # on a Ray cluster
 """
 
 from __future__ import annotations
 
 import csv
-import contextlib
 import dataclasses
 import json
 import os
@@ -43,9 +44,10 @@ import agents
 import iac_gym  # noqa: F401
 import plots
 from agents.sb3 import default_hyperparameters
-from common import (DEFAULT_ENV, EnvArgs, ResultsPage, arg, check_env_id, env_accepts, env_settings, guard_worker,
+from common import (DEFAULT_ENV, EnvArgs, ResultsPage, arg, check_env_id, env_accepts, env_settings, first_trial,
                     json_object, machine_line, page_field, parse_args, seeds_arg)
 from external import EXTERNAL, run_external
+from runqueue import Job, QueueArgs, run_jobs
 
 ALL_AGENTS = ["mes", "gpucb", "best", "random", "ppo", "a2c", "sac", "td3", "gp_minimize"]
 
@@ -56,27 +58,20 @@ def fields(d: int) -> list[str]:
              *(f"estimate_{k + 1}" for k in range(d)), "estimate_error", "trial_seconds", "worker"])
 
 
-BACKENDS = ("loky", "threading", "dask", "ray")
-
-
 SB3_WARMUP = ("sac", "td3")  # off-policy learners that start with random warm-up trials
 
 
 @dataclasses.dataclass
-class Args(EnvArgs):
+class Args(EnvArgs, QueueArgs):
     QUICK: ClassVar[dict] = dict(seeds=[0, 1, 2], budget=50)
 
     out: str = arg("results/compare", "output folder (results/ is git-ignored)")
     agents: list = arg(ALL_AGENTS, f"learners: agents.make names or {', '.join(EXTERNAL)}",
-                       choices=[*agents.names(), *EXTERNAL])
+                       choices=[*agents.names(), *EXTERNAL], distinct=True)
     seeds: list = seeds_arg(range(10))
     budget: int = arg(100, "trials per run", low=1)
     env_kwargs: str = arg("{}", "JSON object of the environment's keyword arguments (the environment checks them)",
                           parse=json_object, check=env_accepts(lambda text, args: env_config(args)))
-    n_jobs: int = arg(2, "parallel workers (joblib); 1 runs in-process", low=1)
-    backend: str = arg("loky", f"joblib backend: {', '.join(BACKENDS)} (dask, ray: a cluster, see --scheduler)",
-                       choices=BACKENDS)
-    scheduler: str = arg("", "dask scheduler / ray cluster address; empty: start a local one")
     quick: bool = arg(False, "3 seeds x 50 trials; --seeds and --budget given explicitly win")
     fresh: bool = arg(False, "delete the finished runs in --out and compute every run again")
     page: str = page_field()
@@ -104,11 +99,8 @@ def agent_settings(name: str, budget: int) -> dict:
     return {}
 
 
-def run_one(name: str, seed: int, budget: int, env_id: str, env_kwargs: dict, truth: list, path: str,
-            owner_pid: int | None = None) -> str:
-    """One (learner, seed) run; writes its per-trial CSV atomically and returns the path. In a
-    local worker whose benchmark (``owner_pid``) is gone it never starts (``guard_worker``)."""
-    guard_worker(owner_pid)
+def run_one(name: str, seed: int, budget: int, env_id: str, env_kwargs: dict, truth: list) -> list[list]:
+    """One (learner, seed) run on a worker: its rows of the per-trial CSV (``fields``)."""
     try:
         import torch  # only with the learn extra (the SB3 learners)
     except ImportError:
@@ -125,15 +117,23 @@ def run_one(name: str, seed: int, budget: int, env_id: str, env_kwargs: dict, tr
         agent.close()
     errors = np.linalg.norm(history.estimates - np.asarray(truth), axis=1)
     worker = f"{socket.gethostname()}:{os.getpid()}"
-    tmp = f"{path}.{os.getpid()}.tmp"  # per process: an orphaned worker never shares it
+    return [[name, seed, k + 1, *history.actions[k], history.costs[k], *history.estimates[k], errors[k],
+             history.times[k], worker] for k in range(budget)]
+
+
+def run_path(out: Path, name: str, seed: int) -> Path:
+    return out / "runs" / f"{name}__seed{seed}.csv"
+
+
+def save_run(path: Path, rows: list[list], d: int) -> None:
+    """Write one run's per-trial CSV (``d`` parameters) atomically: a killed benchmark never leaves
+    half a file."""
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(fields(len(truth)))
-        for k in range(budget):
-            w.writerow([name, seed, k + 1, *history.actions[k], history.costs[k], *history.estimates[k], errors[k],
-                        history.times[k], worker])
+        w.writerow(fields(d))
+        w.writerows(rows)
     os.replace(tmp, path)
-    return path
 
 
 def read_config(path: Path) -> dict:
@@ -150,12 +150,6 @@ def load_run(path: Path) -> dict:
         rows = list(csv.DictReader(fh))
     col = lambda key: np.array([float(r[key]) for r in rows])  # noqa: E731
     return dict(cost=col("cost"), error=col("estimate_error"), seconds=col("trial_seconds"), rows=rows)
-
-
-def first_trial(mask: np.ndarray) -> float:
-    """1-based trial at which mask first holds; inf if never."""
-    hits = np.flatnonzero(mask)
-    return float(hits[0] + 1) if hits.size else np.inf
 
 
 def summarise(runs: dict, J0: float) -> dict:
@@ -272,54 +266,6 @@ def learning_curves_figure(runs: dict, title: str, J0: float | None = None, unit
     return fig
 
 
-@contextlib.contextmanager
-def joblib_backend(backend: str, scheduler: str, n_jobs: int):
-    """The joblib backend for the runs: local processes, or a Dask / Ray cluster (same code)."""
-    import joblib
-
-    if backend not in BACKENDS:
-        raise SystemExit(f"--backend must be one of {BACKENDS}, got {backend!r}")
-    if backend in ("loky", "threading"):
-        with joblib.parallel_config(backend=backend, n_jobs=n_jobs):
-            yield
-    elif backend == "dask":
-        from dask.distributed import Client
-
-        client = Client(scheduler) if scheduler else Client(n_workers=n_jobs, threads_per_worker=1)
-        client.upload_file(str(Path(__file__).with_name("external.py")))  # the workers import it
-        try:
-            with joblib.parallel_config(backend="dask", n_jobs=n_jobs):
-                yield
-        finally:
-            client.close()
-    else:
-        import ray
-        from ray.util.joblib import register_ray
-
-        register_ray()
-        ray.init(address=scheduler or None, runtime_env={"working_dir": str(Path(__file__).parent)})
-        try:
-            with joblib.parallel_config(backend="ray", n_jobs=n_jobs):
-                yield
-        finally:
-            ray.shutdown()
-
-
-def run_all(todo: list, budget: int, env_kwargs: dict, truth: list, out: Path, args: Args) -> None:
-    """Run the (learner, seed) pairs in parallel, each written to its file as it finishes."""
-    from joblib import Parallel, delayed
-    from tqdm.auto import tqdm
-
-    if not todo:
-        return
-    owner = os.getpid() if args.backend == "loky" or args.n_jobs == 1 else None  # local workers only
-    jobs = (delayed(run_one)(a, s, budget, args.env, env_kwargs, truth, str(out / "runs" / f"{a}__seed{s}.csv"),
-                             owner) for a, s in todo)
-    with joblib_backend(args.backend, args.scheduler, args.n_jobs):
-        for _ in tqdm(Parallel(return_as="generator_unordered")(jobs), total=len(todo), desc="runs"):
-            pass
-
-
 def main(args: Args, argv: list[str] | None = None) -> None:
     check_env_id(args.env)
     page = ResultsPage(f"Learners compared on {args.env}", __file__, argv)
@@ -348,14 +294,15 @@ def main(args: Args, argv: list[str] | None = None) -> None:
     at_zero = base.simulate(np.zeros(len(truth)))
     J0 = at_zero.get("J_noiseless", at_zero["J"])  # the exact cost, with or without noise
     pairs = [(a, s) for a in args.agents for s in seeds]
-    todo = [(a, s) for a, s in pairs if not (out / "runs" / f"{a}__seed{s}.csv").exists()]
+    todo = [(a, s) for a, s in pairs if not run_path(out, a, s).exists()]
     print(f"{len(pairs) - len(todo)} of {len(pairs)} runs already in {out}/runs; running {len(todo)}")
     if len(todo) < len(pairs):
         print(f"REPLAYED: {len(pairs) - len(todo)} saved runs are read back, not computed again (pass --fresh, "
               f"or delete {out}/runs, to compute them with the code as it is now)")
     t0 = time.perf_counter()
-    run_all(todo, budget, env_kwargs, truth, out, args)
-    runs = {a: {s: load_run(out / "runs" / f"{a}__seed{s}.csv") for s in seeds} for a in args.agents}
+    jobs = [Job((a, s), run_one, (a, s, budget, args.env, env_kwargs, truth)) for a, s in todo]  # seeded per run
+    run_jobs(jobs, args, on_done=lambda key, rows: save_run(run_path(out, *key), rows, len(truth)))
+    runs = {a: {s: load_run(run_path(out, a, s)) for s in seeds} for a in args.agents}
     with open(out / "trials.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fields(len(truth)))
         w.writeheader()

@@ -15,6 +15,11 @@ the learners' overhead (wall time minus time in the environment) and the coverag
 
     python benchmarks/learner_suite.py                       # everything: about an hour on 2 cores
     python benchmarks/learner_suite.py --configs default noise-0.01 --seeds 0 1 2
+    python benchmarks/learner_suite.py --backend dask --scheduler tcp://HOST:8786   # on a Dask cluster
+    python benchmarks/learner_suite.py --backend ray --scheduler auto              # on a Ray cluster
+
+The (configuration, learner, seed) runs go through the run queue (``runqueue.py``: local
+processes, or a Dask or Ray cluster), longest first.
 
 Finished runs are kept in ``--out``/runs (one JSON file per configuration, learner and seed) and
 reused by a later call only if the configuration, the budget, the learner's code and library
@@ -30,7 +35,6 @@ import dataclasses
 import functools
 import hashlib
 import json
-import os
 import time
 from importlib import metadata
 from pathlib import Path
@@ -39,8 +43,9 @@ import numpy as np
 
 import agents
 import plots
-from common import ResultsPage, TimedEnv, arg, guard_worker, page_field, parse_args, seeds_arg
+from common import ResultsPage, TimedEnv, arg, page_field, parse_args, seeds_arg
 from external import EXTERNAL, NO_MODEL, run_external
+from runqueue import Job, QueueArgs, run_jobs
 
 ROOT = Path(__file__).resolve().parent.parent
 LEVEL = 0.9
@@ -94,13 +99,13 @@ CONFIGS = {
 
 
 @dataclasses.dataclass
-class Args:
+class Args(QueueArgs):
     out: str = arg("results/learner_suite", "output folder (results/ is git-ignored)")
     seeds: list = seeds_arg(range(10))
     learners: list = arg(["best", *EXTERNAL], f"'best' and any of {', '.join(EXTERNAL)}",
-                         choices=["best", *EXTERNAL])
-    configs: list = arg(list(CONFIGS), "configurations to run, by name", choices=CONFIGS)
-    n_jobs: int = arg(2, "runs in parallel (joblib processes)", low=1)
+                         choices=["best", *EXTERNAL], distinct=True)
+    configs: list = arg(list(CONFIGS), "configurations to run, by name", choices=CONFIGS,
+                        distinct=True)
     resume: bool = arg(True, "reuse finished runs in --out/runs whose settings and code are unchanged")
     page: str = page_field()
 
@@ -119,9 +124,11 @@ def true_parameters(name: str) -> np.ndarray:
     return make_env(CONFIGS[name]).unwrapped.true_parameters
 
 
-def env_fingerprint(config: SuiteConfig) -> list[float]:
-    """The exact J at theta = 0 and at the box's upper corner: changes whenever the environment does."""
-    env = make_env(config).unwrapped
+@functools.lru_cache(maxsize=None)
+def env_fingerprint(name: str) -> list[float]:
+    """The exact J at theta = 0 and at the box's upper corner of configuration ``name``: changes
+    whenever the environment does."""
+    env = make_env(CONFIGS[name]).unwrapped
     env.reset(seed=0)
     return [float(env.simulate(x)["J"]) for x in (np.zeros(env.action_space.shape), env.action_space.high)]
 
@@ -168,26 +175,36 @@ def run_once(config: SuiteConfig, learner: str, seed: int) -> dict:
     return out
 
 
-def cached_run(config_name: str, learner: str, seed: int, out: Path, resume: bool,
-               owner_pid: int | None = None) -> dict:
-    """``run_once``, or its stored result if the settings, code and environment are unchanged. In a
-    local worker whose benchmark (``owner_pid``) is gone it never starts (``guard_worker``)."""
-    guard_worker(owner_pid)
-    config = CONFIGS[config_name]
-    key = {"config": config.key(), "learner": learner, "seed": seed, "code": code_version(learner),
-           "env": env_fingerprint(config)}
-    key = json.loads(json.dumps(key))  # tuples as lists, as they are stored
-    path = out / "runs" / config_name / f"{learner}-seed{seed}.json"
-    if resume and path.exists():
-        stored = json.loads(path.read_text())
-        if stored.get("key") == key:
-            return stored["result"]
-    result = json.loads(json.dumps(run_once(config, learner, seed)))  # budgets as str keys, as stored
+def run_key(config_name: str, learner: str, seed: int) -> dict:
+    """What a stored run must match to be reused: the settings, the code and the environment."""
+    key = {"config": CONFIGS[config_name].key(), "learner": learner, "seed": seed, "code": code_version(learner),
+           "env": env_fingerprint(config_name)}
+    return json.loads(json.dumps(key))  # tuples as lists, as they are stored
+
+
+def run_path(out: Path, config_name: str, learner: str, seed: int) -> Path:
+    return out / "runs" / config_name / f"{learner}-seed{seed}.json"
+
+
+def stored_run(path: Path, key: dict) -> dict | None:
+    """The result stored at ``path`` if it was computed with ``key``, else None."""
+    if not path.exists():
+        return None
+    stored = json.loads(path.read_text())
+    return stored["result"] if stored.get("key") == key else None
+
+
+def save_run(path: Path, key: dict, result: dict) -> None:
+    """Store a run's result with its key, atomically (a killed benchmark never leaves half a file)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(f".{time.time_ns()}.tmp")
     tmp.write_text(json.dumps({"key": key, "result": result}))
     tmp.replace(path)
-    return result
+
+
+def computed_run(config_name: str, learner: str, seed: int) -> dict:
+    """``run_once`` on a worker, as it is stored (budgets as str keys)."""
+    return json.loads(json.dumps(run_once(CONFIGS[config_name], learner, seed)))
 
 
 def main(args: Args, argv: list[str] | None = None) -> None:
@@ -204,24 +221,26 @@ def main(args: Args, argv: list[str] | None = None) -> None:
     page.write(out, args.page)
 
 
+def work(run: tuple) -> int:
+    """A run's size, trials x parameters: the queue starts the longest first, so that the last
+    runs do not leave one worker working alone."""
+    config = CONFIGS[run[0]]
+    return max(config.budgets + config.long_budgets) * true_parameters(run[0]).size
+
+
 def run_all(args: Args, out: Path) -> dict:
-    """{(config, learner): [result per seed]}, the runs spread over ``n_jobs`` processes."""
-    from joblib import Parallel, delayed
-    from tqdm.auto import tqdm
-
-    jobs = [(c, l, int(s)) for c in args.configs for l in args.learners for s in CONFIGS[c].seeds(args.seeds)]
-    # Longest first, so that the last runs do not leave one process working alone.
-    def work(job: tuple) -> int:  # trials x parameters
-        config = CONFIGS[job[0]]
-        return max(config.budgets + config.long_budgets) * true_parameters(job[0]).size
-
-    jobs.sort(key=work, reverse=True)
-    done = Parallel(n_jobs=args.n_jobs, return_as="generator")(
-        delayed(cached_run)(c, l, s, out, args.resume, os.getpid()) for c, l, s in jobs)
-    results: dict = {}
-    for (c, l, s), result in zip(jobs, tqdm(done, total=len(jobs), desc="runs")):
-        results.setdefault((c, l), {})[s] = result
-    return {(c, l): [runs[int(s)] for s in CONFIGS[c].seeds(args.seeds)] for (c, l), runs in results.items()}
+    """{(config, learner): [result per seed]}: the stored runs reused (``--resume``), the others
+    computed through the run queue and stored as each finishes."""
+    runs = [(c, l, int(s)) for c in args.configs for l in args.learners for s in CONFIGS[c].seeds(args.seeds)]
+    keys = {run: run_key(*run) for run in runs}
+    results = {run: stored_run(run_path(out, *run), keys[run]) if args.resume else None for run in runs}
+    todo = sorted((run for run in runs if results[run] is None), key=work, reverse=True)
+    jobs = [Job(run, computed_run, run) for run in todo]  # (config, learner, seed): seeded per run
+    results.update(run_jobs(jobs, args, on_done=lambda run, result: save_run(run_path(out, *run), keys[run], result)))
+    by_pair: dict = {}
+    for (c, l, _), result in results.items():
+        by_pair.setdefault((c, l), []).append(result)
+    return by_pair
 
 
 def errors_at(runs: list[dict], k: int, model: bool = False) -> np.ndarray | None:

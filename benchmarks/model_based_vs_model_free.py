@@ -16,11 +16,14 @@ scenario's plant) at the learner's current estimate (what the estimate is worth)
 the persistence of excitation along the reference: the condition number of the Gram matrix
 ``int Omega Omega^T dt`` of the filtered regressor and of ``int phi phi^T dt`` of the raw
 regressor ``phi_k = B_k Q`` over a trial at the truth (z = 0, so the arm is on the reference).
-Output in ``--out``: ``summary.md`` (table and claim-by-claim summary), ``summary.json``,
-``trials.csv`` and the figures.
+The (scenario, method, seed) runs go through the run queue (``runqueue.py``: local processes,
+or a Dask or Ray cluster). Output in ``--out``: ``summary.md`` (table and claim-by-claim
+summary), ``summary.json``, ``trials.csv`` and the figures.
 
     python benchmarks/model_based_vs_model_free.py                      # about 10 minutes on 2 cores
     python benchmarks/model_based_vs_model_free.py --trials 10 --seeds 0 --out results/mbmf_quick
+    python benchmarks/model_based_vs_model_free.py --backend dask --scheduler tcp://HOST:8786   # on a Dask cluster
+    python benchmarks/model_based_vs_model_free.py --backend ray --scheduler auto              # on a Ray cluster
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ import iac_gym  # noqa: F401
 import plots
 from common import CommonArgs, ResultsPage, arg, env_accepts, machine_line, page_field, parse_args, seeds_arg
 from iac_gym.adaptation import ModelError, XSwapping
+from runqueue import Job, QueueArgs, run_jobs
 
 METHODS = ("xswap-gradient", "xswap-ls", "batch-ls", "mes", "gpucb", "best")
 MODEL_BASED = METHODS[:3]
@@ -50,7 +54,7 @@ def model_error_accepted(name: str):
 
 
 @dataclasses.dataclass
-class Args(CommonArgs):
+class Args(CommonArgs, QueueArgs):
     out: str = arg("results/model_based_vs_model_free", "output folder (results/ is git-ignored)")
     trials: int = arg(60, "trials (learning iterations) per run", low=1)
     seeds: list = seeds_arg([0, 1, 2])
@@ -63,7 +67,8 @@ class Args(CommonArgs):
                          check=model_error_accepted("payload"))
     gradient_gain: float = arg(50.0, "X-swapping gradient law: Gamma = gain I", positive=True)
     ls_gain: float = arg(100.0, "X-swapping least squares: Gamma(0) = gain I", positive=True)
-    methods: list = arg(list(METHODS), f"methods to run: {', '.join(METHODS)}", choices=METHODS)
+    methods: list = arg(list(METHODS), f"methods to run: {', '.join(METHODS)}", choices=METHODS,
+                        distinct=True)
     floor_points: int = arg(41, "grid points per parameter for the J floor over the box (model-error scenario)",
                             low=2)
     page: str = page_field()
@@ -324,12 +329,9 @@ def main(args: Args, argv: list[str] | None = None) -> None:
     names = [s.name for s in scs]
     exc = {s.name: excitation(s) for s in scs}
     floor = cost_floor(scs[2], args.floor_points)
-    runs = []
-    for sc in scs:
-        for method in args.methods:
-            for seed in (args.seeds if sc.noisy else args.seeds[:1]):
-                print(f"{sc.name:40s} {method:15s} seed {seed}", flush=True)
-                runs.append(run_one(method, sc, args, int(seed)))
+    jobs = [Job((sc.name, method, int(seed)), run_one, (method, sc, args, int(seed))) for sc in scs
+            for method in args.methods for seed in (args.seeds if sc.noisy else args.seeds[:1])]  # seeded per run
+    runs = list(run_jobs(jobs, args).values())
     rows = summarise(runs)
     claim_list = claims(rows, exc, names, floor)
     seconds = time.perf_counter() - t0

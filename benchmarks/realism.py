@@ -16,6 +16,12 @@ Three experiments on the paper's arm (TwoLinkISS-v0's defaults), each printed as
 
     python benchmarks/realism.py                     # about 15 minutes on 2 cores
     python benchmarks/realism.py --quick             # a smoke run (seconds to a minute)
+    python benchmarks/realism.py --backend dask --scheduler tcp://HOST:8786   # on a Dask cluster
+    python benchmarks/realism.py --backend ray --scheduler auto              # on a Ray cluster
+
+The runs of experiments 2 and 3 (learner x seed, each baseline's training, each learner's
+episodes) go through the run queue (``runqueue.py``: local processes, or a Dask or Ray
+cluster); experiment 1 runs each rate's estimates as one batch on all of this machine's cores.
 
 Writes report.txt (Markdown), realism_rate.png and realism_adapt.png into ``--out``, and the
 run's results page with them, ``--out``/index.md (``--page DIR`` copies it there, e.g.
@@ -34,8 +40,10 @@ import numpy as np
 import agents
 import iac_gym  # noqa: F401
 import plots
-from common import CommonArgs, ResultsPage, arg, env_accepts, env_settings, page_field, parse_args, seeds_arg
+from common import (CommonArgs, ResultsPage, arg, env_accepts, env_settings, first_trial, page_field, parse_args,
+                    seeds_arg)
 from iac_gym.envs.drift import StepChange
+from runqueue import Job, QueueArgs, run_jobs
 
 
 MAX_STEPS = 2_000_000
@@ -49,7 +57,7 @@ def before_the_end(change_at: int, args) -> None:
 
 
 @dataclasses.dataclass
-class Args(CommonArgs):
+class Args(CommonArgs, QueueArgs):
     out: str = arg("results/realism", "output folder (results/ is git-ignored)")
     rates: list = arg([200.0, 500.0, 1000.0, 1500.0, 2000.0, 5000.0, 10000.0, 20000.0], "control rates, Hz",
                       positive=True, check=env_accepts(lambda rate, args: dict(control_rate=rate, max_steps=MAX_STEPS),
@@ -170,6 +178,24 @@ def new_truth(seed: int) -> np.ndarray:
     return np.random.default_rng(1000 + seed).uniform(-0.8, 0.8, 2)
 
 
+def track_one(name: str, kwargs: dict, seed: int, args: Args) -> dict:
+    """One run of learner ``name`` through the step change of seed ``seed``: trials to 1% of J(0)
+    before and after it, the final estimate error, J / J(0) of the current truth per trial (trials,)
+    and the wall time, s."""
+    truth = new_truth(seed)
+    env = gym.make("TwoLinkISS-v0", truth_schedule=StepChange(args.change_at, truth), **env_settings(args))
+    J0_old = gym.make("TwoLinkISS-v0").unwrapped.simulate(np.zeros(2))["J"]
+    J0_new = gym.make("TwoLinkISS-v0", true_delta=truth).unwrapped.simulate(np.zeros(2))["J"]
+    t0 = time.perf_counter()
+    hist = agents.run(agents.make(name, env.action_space, seed=seed, **kwargs), env, args.trials, seed=seed)
+    seconds = time.perf_counter() - t0
+    c = hist.costs
+    return dict(before=first_trial(c[:args.change_at] <= 0.01 * J0_old),
+                after=first_trial(c[args.change_at:] <= 0.01 * J0_new),
+                error=np.linalg.norm(hist.estimates[-1] - truth), seconds=seconds,
+                cost=c / np.where(np.arange(args.trials) < args.change_at, J0_old, J0_new))
+
+
 def tracking(args: Args) -> dict:
     print(f"\n## 2. Tracking a step change at trial {args.change_at} (of {args.trials})\n")
     print(f"The truth jumps from (0.3, 0.6) to a point uniform in [-0.8, 0.8]^2 drawn per seed; 'trials to 1%' "
@@ -179,28 +205,18 @@ def tracking(args: Args) -> dict:
     print("| learner | trials to 1% J(0) before the change | trials to 1% new J(0) after it | estimate error at "
           "the end | wall time per run [s] |")
     print("| --- | --- | --- | --- | --- |")
+    seeds = [int(seed) for seed in args.seeds]
+    jobs = [Job((label, seed), track_one, (name, {k: (args.window if v is None else v) for k, v in extra.items()},
+                                          seed, args)) for label, (name, extra) in TRACKERS.items() for seed in seeds]
+    done = run_jobs(jobs, args, desc="tracking runs")  # seeded per run
     curves = {}
-    for label, (name, extra) in TRACKERS.items():
-        kwargs = {k: (args.window if v is None else v) for k, v in extra.items()}
-        before, after, errors, costs, secs = [], [], [], [], []
-        for seed in args.seeds:
-            truth = new_truth(seed)
-            env = gym.make("TwoLinkISS-v0", truth_schedule=StepChange(args.change_at, truth), **env_settings(args))
-            J0_old = gym.make("TwoLinkISS-v0").unwrapped.simulate(np.zeros(2))["J"]
-            J0_new = gym.make("TwoLinkISS-v0", true_delta=truth).unwrapped.simulate(np.zeros(2))["J"]
-            t0 = time.perf_counter()
-            hist = agents.run(agents.make(name, env.action_space, seed=seed, **kwargs), env, args.trials, seed=seed)
-            secs.append(time.perf_counter() - t0)
-            c = hist.costs
-            hit_b = np.flatnonzero(c[:args.change_at] <= 0.01 * J0_old)
-            hit_a = np.flatnonzero(c[args.change_at:] <= 0.01 * J0_new)
-            before.append(hit_b[0] + 1 if hit_b.size else np.inf)
-            after.append(hit_a[0] + 1 if hit_a.size else np.inf)
-            errors.append(np.linalg.norm(hist.estimates[-1] - truth))
-            costs.append(c / np.where(np.arange(args.trials) < args.change_at, J0_old, J0_new))
-        curves[label] = np.array(costs)
-        print(f"| {label} | {spread(before)} | {spread(after)} | {np.median(errors):.2e} [{np.min(errors):.1e}, "
-              f"{np.max(errors):.1e}] | {np.median(secs):.2f} |")
+    for label in TRACKERS:
+        runs = [done[label, seed] for seed in seeds]
+        errors = [r["error"] for r in runs]
+        curves[label] = np.array([r["cost"] for r in runs])
+        print(f"| {label} | {spread([r['before'] for r in runs])} | {spread([r['after'] for r in runs])} | "
+              f"{np.median(errors):.2e} [{np.min(errors):.1e}, {np.max(errors):.1e}] | "
+              f"{np.median([r['seconds'] for r in runs]):.2f} |")
     return curves
 
 
@@ -247,7 +263,16 @@ def rollout_learner(name: str, truths, K: int, settings: dict) -> tuple[np.ndarr
     return J, err
 
 
-def adaptation(args: Args) -> dict:
+POLICIES = {"PPO, 4 stacked summaries": 4, "RecurrentPPO (LSTM)": None}
+"""The SB3 baselines of experiment 3: label -> how many summaries the policy sees stacked (None: an LSTM)."""
+LEARNERS = {"QuadGP (best)": "best", "MES": "mes"}
+"""The learners of experiment 3, started from scratch on each truth: label -> agents.make name."""
+
+
+def train_policy(stack: int | None, truths: np.ndarray, args: Args) -> dict:
+    """Train one SB3 baseline (seed 0, 8 envs) for ``--timesteps`` trials, evaluated on ``truths``
+    along the way: its J and estimate error (len(truths), K) at the end, the learning curve
+    (points, 2: trials trained, median episode-mean J), the trials trained and the wall time, s."""
     import torch
     from sb3_contrib import RecurrentPPO
     from stable_baselines3 import PPO
@@ -258,35 +283,46 @@ def adaptation(args: Args) -> dict:
 
     torch.set_num_threads(1)
     K, settings = args.episode_trials, env_settings(args)
+    n_steps = 64
+    chunk = max(args.timesteps // args.curve_points, n_steps * 8)
+    venv = make_vec_env(TwoLinkISSAdaptEnv, n_envs=8, seed=0, env_kwargs={"n_trials": K, **settings})
+    if stack:
+        model = PPO("MlpPolicy", VecFrameStack(venv, stack), n_steps=n_steps, batch_size=128, seed=0, device="cpu")
+    else:
+        model = RecurrentPPO("MlpLstmPolicy", venv, n_steps=n_steps, batch_size=128, seed=0, device="cpu")
+    t0, points = time.perf_counter(), []
+    while model.num_timesteps < args.timesteps:
+        model.learn(chunk, reset_num_timesteps=False)
+        J, _ = rollout_policy(model, truths, K, stack, settings)
+        points.append((model.num_timesteps, float(np.median(J.mean(axis=1)))))
+    J, err = rollout_policy(model, truths, K, stack, settings)
+    return dict(J=J, err=err, curve=np.array(points), trained=model.num_timesteps, seconds=time.perf_counter() - t0)
+
+
+def learner_episodes(name: str, truths: np.ndarray, args: Args) -> dict:
+    """``rollout_learner`` on every truth: J and estimate error (len(truths), K) and the wall time, s."""
+    t0 = time.perf_counter()
+    J, err = rollout_learner(name, truths, args.episode_trials, env_settings(args))
+    return dict(J=J, err=err, seconds=time.perf_counter() - t0)
+
+
+def adaptation(args: Args) -> dict:
+    K = args.episode_trials
     truths = eval_truths(args.eval_truths)
     print(f"\n## 3. Episodic adaptation: TwoLinkISSAdapt-v0, K = {K} trials per episode\n")
     print(f"Training: {args.timesteps} trials (= {args.timesteps // K} episodes) per baseline on 8 envs, seed 0; "
           f"evaluation on {len(truths)} held-out truths uniform in the box (deterministic actions). QuadGP and "
           f"MES start from scratch on each truth (K trials of TwoLinkISS-v0 with that truth).\n")
-    results, curves = {}, {}
-    n_steps = 64
-    chunk = max(args.timesteps // args.curve_points, n_steps * 8)
-    for label, stack in (("PPO, 4 stacked summaries", 4), ("RecurrentPPO (LSTM)", None)):
-        venv = make_vec_env(TwoLinkISSAdaptEnv, n_envs=8, seed=0, env_kwargs={"n_trials": K, **settings})
-        if stack:
-            model = PPO("MlpPolicy", VecFrameStack(venv, stack), n_steps=n_steps, batch_size=128, seed=0,
-                        device="cpu")
-        else:
-            model = RecurrentPPO("MlpLstmPolicy", venv, n_steps=n_steps, batch_size=128, seed=0, device="cpu")
-        t0, points = time.perf_counter(), []
-        while model.num_timesteps < args.timesteps:
-            model.learn(chunk, reset_num_timesteps=False)
-            J, _ = rollout_policy(model, truths, K, stack, settings)
-            points.append((model.num_timesteps, float(np.median(J.mean(axis=1)))))
-        curves[label] = np.array(points)
-        results[label] = rollout_policy(model, truths, K, stack, settings)
-        print(f"- {label}: trained {model.num_timesteps} trials in {time.perf_counter() - t0:.0f} s; median over "
+    jobs = ([Job(label, train_policy, (stack, truths, args)) for label, stack in POLICIES.items()]
+            + [Job(label, learner_episodes, (name, truths, args)) for label, name in LEARNERS.items()])
+    done = run_jobs(jobs, args, desc="adaptation runs")  # seeded in the jobs: 0 per baseline, i per truth
+    for label in POLICIES:
+        print(f"- {label}: trained {done[label]['trained']} trials in {done[label]['seconds']:.0f} s; median over "
               f"truths of the episode's mean J along training: "
-              + ", ".join(f"{int(n)}: {j:.3g}" for n, j in points))
-    for label, name in (("QuadGP (best)", "best"), ("MES", "mes")):
-        t0 = time.perf_counter()
-        results[label] = rollout_learner(name, truths, K, settings)
-        print(f"- {label}: {len(truths)} episodes in {time.perf_counter() - t0:.0f} s")
+              + ", ".join(f"{int(n)}: {j:.3g}" for n, j in done[label]["curve"]))
+    for label in LEARNERS:
+        print(f"- {label}: {len(truths)} episodes in {done[label]['seconds']:.0f} s")
+    results = {label: (r["J"], r["err"]) for label, r in done.items()}
     zero = np.array([gym.make("TwoLinkISS-v0", true_delta=t).unwrapped.simulate(np.zeros(2))["J"] for t in truths])
     print(f"\nMedian over the {len(truths)} truths of J at trial k (and of |theta_hat - theta|); J at D_hat = 0 has "
           f"median {np.median(zero):.3g}.\n")
@@ -295,7 +331,7 @@ def adaptation(args: Args) -> dict:
     for k in range(K):
         print(f"| {k + 1} | " + " | ".join(f"{np.median(J[:, k]):.3g} ({np.median(e[:, k]):.2f})"
                                            for J, e in results.values()) + " |")
-    return dict(results=results, curves=curves, zero=zero)
+    return dict(results=results, curves={label: done[label]["curve"] for label in POLICIES}, zero=zero)
 
 
 def plot_adaptation(curves: dict, adapt: dict, args: Args, path: Path, page: ResultsPage | None = None) -> Path:

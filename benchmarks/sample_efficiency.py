@@ -1,16 +1,19 @@
 """How many closed-loop trials does each learner need? The recommended learner against BO libraries.
 
-Runs, on one registered environment (``--env``, default TwoLinkISS-v0) with its defaults and in
-one process, the project's ``"best"`` learner
-(QuadGP), the paper's GP-UCB and MES, random search, and two off-the-shelf Bayesian optimisers
-with their default settings (scikit-optimize's ``gp_minimize`` and ``bayes_opt``, each given the
-action box), for every seed; and prints, at 10, 15 and 20 trials, the median and the worst
+Runs, on one registered environment (``--env``, default TwoLinkISS-v0) with its defaults, the
+project's ``"best"`` learner (QuadGP), the paper's GP-UCB and MES, random search, and two
+off-the-shelf Bayesian optimisers with their default settings (scikit-optimize's ``gp_minimize``
+and ``bayes_opt``, each given the action box), for every seed, the (learner, seed) runs in
+parallel through the run queue (``runqueue.py``: local processes, or a Dask or Ray cluster);
+and prints, at 10, 15 and 20 trials, the median and the worst
 estimate error ``|theta_hat - theta|`` (Euclidean) over the seeds, and the learner's own overhead (the
 wall time of the whole run minus the time spent in the environment).
 
     python benchmarks/sample_efficiency.py                 # 10 seeds, about 3 minutes
     python benchmarks/sample_efficiency.py --seeds 0 1 2    # quicker
     python benchmarks/sample_efficiency.py --env TwoLinkISSFull-v0 --budgets 20 40 80
+    python benchmarks/sample_efficiency.py --backend dask --scheduler tcp://HOST:8786   # on a Dask cluster
+    python benchmarks/sample_efficiency.py --backend ray --scheduler auto              # on a Ray cluster
 
 The printed report (Markdown) also goes to ``--out``/report.txt, and with the figure of the
 median and worst error against trials (``errors.png``) to the run's results page,
@@ -32,15 +35,17 @@ import plots
 from common import (EnvArgs, ResultsPage, TimedEnv, arg, env_id_of, make_env, make_vec, markdown_table, page_field,
                     parse_args, seeds_arg)
 from external import EXTERNAL, run_external
+from runqueue import Job, QueueArgs, run_jobs
+
 
 @dataclasses.dataclass
-class Args(EnvArgs):
+class Args(EnvArgs, QueueArgs):
     out: str = arg("results/sample_efficiency", "output folder for report.txt (results/ is git-ignored)")
     seeds: list = seeds_arg(range(10))
     budgets: list = arg([10, 15, 20], "trial counts at which estimates are compared", low=1)
     learners: list = arg(["best", "gpucb", "mes", "random", "gp_minimize", "bayes_opt"],
                          f"learners: agents.make names or {', '.join(EXTERNAL)}",
-                         choices=[*agents.names(), *EXTERNAL])
+                         choices=[*agents.names(), *EXTERNAL], distinct=True)
     gpucb_observations: int = arg(100, "observations before timing one GP-UCB iteration", low=0)
     page: str = page_field()
 
@@ -75,15 +80,12 @@ def report(args: Args, out: Path, page: ResultsPage | None = None) -> None:
     base.simulate(np.zeros(truth.size))  # compile once, outside the timings
     print(f"{env_id} with its defaults, noise_std = {args.noise_std}, true theta = {truth.tolist()}, "
           f"seeds {[int(s) for s in args.seeds]}.\n")
-    errors = {name: np.empty((len(args.seeds), n)) for name in args.learners}
-    overhead = {name: [] for name in args.learners}
-    from tqdm.auto import tqdm
-
-    runs = [(name, i, int(seed)) for name in args.learners for i, seed in enumerate(args.seeds)]
-    for name, i, seed in tqdm(runs, desc="runs"):
-        est, t = run_agent(name, seed, n, args)
-        errors[name][i] = np.linalg.norm(est - truth, axis=1)
-        overhead[name].append(t)
+    seeds = [int(seed) for seed in args.seeds]
+    jobs = [Job((name, seed), run_agent, (name, seed, n, args)) for name in args.learners for seed in seeds]
+    done = run_jobs(jobs, args)  # {(learner, seed): (estimates, overhead)}, seeded per run
+    errors = {name: np.stack([np.linalg.norm(done[name, seed][0] - truth, axis=1) for seed in seeds])
+              for name in args.learners}  # (seeds, n)
+    overhead = {name: [done[name, seed][1] for seed in seeds] for name in args.learners}
     rows = [[f"`{name}`", *(f"{np.median(errors[name][:, b - 1]):.1e} ({errors[name][:, b - 1].max():.1e})"
                             for b in budgets), f"{np.median(overhead[name]):.2f}"] for name in args.learners]
     print(markdown_table(["learner", *(f"{b} trials" for b in budgets), "overhead per run [s]"], rows))

@@ -1,6 +1,6 @@
-"""The benchmarks that queue runs with joblib after a crash: orphaned workers start no queued run
-and end with the benchmark; compare_agents.py's recorded configuration is written atomically and
-read with a clear error when damaged."""
+"""The sweeps' run queue after a crash: orphaned workers start no queued run and end with the
+benchmark; compare_agents.py's runs and recorded configuration are written atomically, and a
+damaged configuration is read with a clear error."""
 
 import os
 import signal
@@ -14,8 +14,8 @@ import pytest
 BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
 sys.path.insert(0, str(BENCH))
 
-import common  # noqa: E402
 import compare_agents  # noqa: E402
+import runqueue  # noqa: E402
 
 
 def a_dead_pid() -> int:
@@ -33,41 +33,34 @@ def running(pid: int) -> bool:
 
 
 def test_owner_alive_only_in_the_benchmark_and_its_children():
-    assert common.owner_alive(None)  # cluster workers: not tracked
-    assert common.owner_alive(os.getpid())  # n_jobs=1: the benchmark itself
-    assert common.owner_alive(os.getppid())  # a worker whose parent is the benchmark
-    assert not common.owner_alive(a_dead_pid())
+    assert runqueue.owner_alive(None)  # cluster workers: not tracked
+    assert runqueue.owner_alive(os.getpid())  # n_jobs=1: the benchmark itself
+    assert runqueue.owner_alive(os.getppid())  # a worker whose parent is the benchmark
+    assert not runqueue.owner_alive(a_dead_pid())
 
 
 ORPHAN = """
 import sys
 sys.path.insert(0, {bench!r})
-import compare_agents, learner_suite
-from pathlib import Path
-out = Path({out!r})
-if {script!r} == "compare_agents":
-    compare_agents.run_one("random", 0, 3, "TwoLinkISS-v0", {{}}, [0.3, 0.6], str(out / "random__seed0.csv"),
-                           owner_pid={owner})
-else:
-    learner_suite.cached_run("default", "best", 0, out, True, owner_pid={owner})
-print("the run started")
+import runqueue
+runqueue.run_job(runqueue.Job("a run", print, ("the run started",)), owner_pid={owner})
 """
 
 
-@pytest.mark.parametrize("script", ["compare_agents", "learner_suite"])
-def test_an_orphaned_worker_starts_no_queued_run(tmp_path, script):
-    """A worker process whose benchmark is gone ends at its next run, before the run starts."""
-    code = ORPHAN.format(bench=str(BENCH), out=str(tmp_path), script=script, owner=a_dead_pid())
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+def test_an_orphaned_worker_starts_no_queued_run(tmp_path):
+    """A worker process whose benchmark is gone ends at its next job, before the job starts."""
+    run = lambda owner: subprocess.run([sys.executable, "-c", ORPHAN.format(bench=str(BENCH), owner=owner)],  # noqa: E731
+                                       capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    out = run(a_dead_pid())
     assert out.returncode == 1 and "the run started" not in out.stdout, out.stderr[-2000:]
-    assert list(tmp_path.iterdir()) == []
+    assert "the run started" in run(os.getpid()).stdout  # the same job, its benchmark (this test) alive: runs
 
 
 WORKER = """
 import sys, time
 sys.path.insert(0, {bench!r})
-import common
-common.guard_worker(int(sys.argv[1]), poll=0.1)
+import runqueue
+runqueue.guard_worker(int(sys.argv[1]), poll=0.1)
 print("guarded", flush=True)
 time.sleep(120)
 """
@@ -148,10 +141,10 @@ def test_after_kill_9_of_the_benchmark_its_workers_end(tmp_path, argv):
     assert len(finished) < 8  # of the 8 runs queued
 
 
-def test_a_run_for_a_live_owner_writes_its_file(tmp_path):
+def test_a_run_is_saved_atomically(tmp_path):
     path = tmp_path / "random__seed0.csv"
-    out = compare_agents.run_one("random", 0, 3, "TwoLinkISS-v0", {}, [0.3, 0.6], str(path), owner_pid=os.getpid())
-    assert out == str(path) and len(path.read_text().splitlines()) == 4  # header + 3 trials
+    compare_agents.save_run(path, compare_agents.run_one("random", 0, 3, "TwoLinkISS-v0", {}, [0.3, 0.6]), 2)
+    assert len(path.read_text().splitlines()) == 4  # header + 3 trials
     assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary file left
 
 

@@ -1,9 +1,4 @@
-"""The batched simulator, the native vector env, the SB3 VecEnv, batch learners, cluster backends."""
-
-import os
-import subprocess
-import sys
-from pathlib import Path
+"""The batched simulator, the native vector env, the SB3 VecEnv, batch learners."""
 
 import gymnasium as gym
 import numpy as np
@@ -196,23 +191,3 @@ def test_batch_gpucb_finds_the_truth_in_six_batches_of_eight():
         agent.tell(batch, vec.step(batch)[1])
         errors.append(np.abs(agent.estimate - [0.3, 0.6]).max())
     assert min(errors) <= 0.05 and errors[-1] <= 0.05, errors
-
-
-@pytest.mark.slow
-def test_compare_agents_runs_on_a_dask_cluster(tmp_path):
-    distributed = pytest.importorskip("dask.distributed")
-    bench = Path(__file__).resolve().parents[2] / "benchmarks"
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
-            distributed.Client(cluster) as client:
-        worker_pids = set(client.run(os.getpid).values())
-        out = subprocess.run([sys.executable, str(bench / "compare_agents.py"), "--backend", "dask", "--scheduler",
-                              cluster.scheduler_address, "--agents", "random", "gp_minimize", "--seeds", "0", "1",
-                              "--budget", "3", "--out", str(tmp_path)], capture_output=True, text=True, cwd=bench)
-        assert out.returncode == 0, out.stderr[-3000:]
-    import csv
-
-    with open(tmp_path / "trials.csv") as fh:
-        rows = list(csv.DictReader(fh))
-    assert len(rows) == 2 * 2 * 3
-    pids = {int(r["worker"].rsplit(":", 1)[1]) for r in rows}
-    assert pids <= worker_pids and os.getpid() not in pids  # the cluster's workers ran the trials

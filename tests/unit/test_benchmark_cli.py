@@ -119,35 +119,37 @@ ENV = name_not_in(iac_gym.ENV_IDS)
 AGENTS = ["a2c", "best", "gpucb", "mes", "ppo", "quadgp", "random", "sac", "td3", "gp_minimize", "bayes_opt", "optuna",
           "botorch"]
 COMMON = {"--noise-std": NONNEGATIVE}
+BACKENDS = ["loky", "threading", "dask", "ray"]
+ADDRESS = st.text(min_size=1, max_size=20).filter(lambda t: "\x00" not in t)
+QUEUE = {"--n-jobs": count(1), "--backend": name_not_in(BACKENDS),
+         "--scheduler": one(ADDRESS)}  # an address, refused with the default local back-end (loky)
 INVALID = {
     "build_speed": {"--other": NOT_A_CHECKOUT, "--rounds": count(1)},
     "compile_time": {"--repeats": count(1), "--source": NOT_A_CHECKOUT},
     "system_configs": {"--repeats": count(1), "--samples": count(0), "--step": POSITIVE},
-    "compare_agents": {**COMMON, "--env": ENV, "--agents": name_not_in(AGENTS), "--seeds": count(0),
-                       "--budget": count(1), "--env-kwargs": BAD_ENV_KWARGS, "--n-jobs": count(1),
-                       "--backend": name_not_in(["loky", "threading", "dask", "ray"])},
+    "compare_agents": {**COMMON, **QUEUE, "--env": ENV, "--agents": name_not_in(AGENTS), "--seeds": count(0),
+                       "--budget": count(1), "--env-kwargs": BAD_ENV_KWARGS},
     "demo": {**COMMON, "--estimates": BAD_ESTIMATE, "--seed": count(0)},
-    "learner_suite": {"--seeds": count(0), "--learners": name_not_in(["best", "gp_minimize", "bayes_opt", "optuna",
+    "learner_suite": {**QUEUE, "--seeds": count(0), "--learners": name_not_in(["best", "gp_minimize", "bayes_opt", "optuna",
                                                                         "botorch"]),
                       "--configs": name_not_in(["default", "truth-edge", "noise-0.01", "three-link-d9"] + [
                           "truth-corner", "truth-corner-2", "truth-interior", "stiff-gains", "soft-gains-weights",
-                          "weights-velocity", "noise-0.05", "noise-0.01-corner", "full-E-d4"]),
-                      "--n-jobs": count(1)},
+                          "weights-velocity", "noise-0.05", "noise-0.01-corner", "full-E-d4"])},
     "model_based_vs_model_free": {
-        **COMMON, "--trials": count(1), "--seeds": count(0), "--viscous": NONNEGATIVE, "--coulomb": NONNEGATIVE,
+        **COMMON, **QUEUE, "--trials": count(1), "--seeds": count(0), "--viscous": NONNEGATIVE, "--coulomb": NONNEGATIVE,
         "--payload": NONNEGATIVE | one(st.just("1.7e308")),  # the arm's lc2 overflows
         "--gradient-gain": POSITIVE, "--ls-gain": POSITIVE,
         "--methods": name_not_in(["xswap-gradient", "xswap-ls", "batch-ls", "mes", "gpucb", "best"]),
         "--floor-points": count(2)},
     "realism": {
-        **COMMON, "--rates": POSITIVE | one(st.floats(1e-300, 0.2).map(repr))  # no hold interval in 2 s
+        **COMMON, **QUEUE, "--rates": POSITIVE | one(st.floats(1e-300, 0.2).map(repr))  # no hold interval in 2 s
         | one(st.floats(5.1e6, 1e300).map(repr)),  # more than 1e7
         "--n-estimates": count(1), "--loop-noise": NONNEGATIVE,
         "--tau-max": with_valid("--tau-max", ["1000", "300"], POSITIVE) | st.just(["--tau-max", "5"]),
         "--seeds": count(0), "--change-at": count(1), "--trials": count(2), "--window": count(1),
         "--episode-trials": count(1), "--timesteps": count(1), "--curve-points": count(1), "--eval-truths": count(1)},
     "reproduce_paper": {**COMMON, "--mes-iterations": count(1), "--gpucb-iterations": count(1), "--seed": count(0)},
-    "sample_efficiency": {**COMMON, "--env": ENV, "--seeds": count(0), "--budgets": count(1),
+    "sample_efficiency": {**COMMON, **QUEUE, "--env": ENV, "--seeds": count(0), "--budgets": count(1),
                           "--learners": name_not_in(AGENTS), "--gpucb-observations": count(0)},
     "sim_speed": {
         **COMMON, **{o: count(1) for o in ("--env-repeats", "--lsoda-repeats", "--batch-sizes", "--batch-repeats",
@@ -158,7 +160,7 @@ INVALID = {
         "--cvode-jacobian": name_not_in(["numba-fd", "sundials-dq"]),
         "--sections": name_not_in(["single", "overhead", "cvode", "batched", "suite", "adapting"])},
 }
-FREE = {"--out", "--page", "--scheduler"}  # any text (a folder, an address)
+FREE = {"--out", "--page"}  # any text (a folder)
 CASES = [(s, o) for s in sorted(INVALID) for o in sorted(INVALID[s])]
 
 
@@ -207,6 +209,11 @@ EXAMPLES = [  # script, argv, the option named
     ("compare_agents", "--env-kwargs {bad"), ("compare_agents", '--env-kwargs {"bogus":1}'),
     ("compare_agents", "--env-kwargs [1]"), ("compare_agents", "--noise-std -1"), ("compare_agents", "--env Nope-v0"),
     ("compare_agents", "--agents nope"), ("compare_agents", "--backend nope"),
+    ("compare_agents", "--scheduler tcp://host:8786"), ("compare_agents", "--seeds 1 1"),
+    ("compare_agents", "--agents best random best"), ("learner_suite", "--configs default default"),
+    ("learner_suite", "--backend nope"), ("sample_efficiency", "--learners mes mes"),
+    ("sample_efficiency", "--n-jobs 0"), ("model_based_vs_model_free", "--methods mes mes"),
+    ("model_based_vs_model_free", "--scheduler auto"), ("realism", "--seeds 0 0"), ("realism", "--backend Dask"),
     ("learner_suite", "--seeds -1"), ("learner_suite", "--n-jobs 0"), ("learner_suite", "--learners mes"),
     ("learner_suite", "--configs nope"),
     ("sample_efficiency", "--gpucb-observations -3"), ("sample_efficiency", "--seeds -1"),
@@ -250,10 +257,30 @@ def test_a_refusal_says_why():
                 ("realism", "--rates=0.1"): "control_rate * t_final must be between 1 and",
                 ("sim_speed", "--sections=nope"): "invalid choice: 'nope' (choose from single, overhead",
                 ("demo", "--estimates=1,2,3"): "expected 2 comma-separated numbers, got 3",
-                ("build_speed", "--other=/nonexistent"): "must be a checkout holding an iac_gym package"}
+                ("build_speed", "--other=/nonexistent"): "must be a checkout holding an iac_gym package",
+                ("sample_efficiency", "--scheduler=tcp://host:8786"): "give it with --backend dask or ray, not loky",
+                ("realism", "--backend=Dask"): "invalid choice: 'Dask' (choose from loky, threading, dask, ray)"}
     for (script, argv), message in messages.items():
         _, refused = parse(script, [argv])
         assert refused is not None and message in refused[1], (script, argv, refused)
+    _, refused = parse("compare_agents", ["--seeds", "3", "1", "3"])
+    assert "error: argument --seeds: each value once, got 3 more than once" in refused[1], refused
+
+
+QUEUED = [s for s in INVALID if "--backend" in INVALID[s]]
+
+
+def test_the_sweeps_take_the_run_queue_arguments():
+    assert QUEUED == ["compare_agents", "learner_suite", "model_based_vs_model_free", "realism", "sample_efficiency"]
+
+
+@pytest.mark.parametrize("script", QUEUED)
+@settings(max_examples=10, deadline=None)
+@given(backend=st.sampled_from(["dask", "ray"]), address=ADDRESS)
+def test_a_cluster_address_parses_with_a_cluster_backend(script, backend, address):
+    args, refused = parse(script, ["--backend", backend, f"--scheduler={address}"])
+    assert refused is None, refused[1]
+    assert (args.backend, args.scheduler) == (backend, address)
 
 
 # ---- values that can work ----------------------------------------------------------------------
@@ -276,7 +303,8 @@ ENV_KWARGS = names(['{}', '{"noise_std": 0.01}', '{"max_steps": 50000}', '{"rtol
 CHECKOUT = names([str(ROOT), str(BENCH.parent)])
 # Options whose valid values depend on another option: kept within what every value of the other allows.
 VALID = {
-    "--out": TEXT, "--page": TEXT, "--scheduler": TEXT, "--noise-std": floats(0.0, 1.0),
+    "--out": TEXT, "--page": TEXT, "--scheduler": names([""]),  # an address: with --backend dask or ray only
+    "--noise-std": floats(0.0, 1.0),
     "--env": names(iac_gym.ENV_IDS),
     "--seeds": ints(0), "--seed": ints(0), "--budget": ints(1), "--budgets": ints(1), "--n-jobs": ints(1, 64),
     "--env-kwargs": ENV_KWARGS, "--estimates": ESTIMATE, "--rates": floats(1.0, 1e6),
@@ -290,7 +318,7 @@ VALID = {
     "--cvode-rtols": floats(0.0, 0.1, positive=True), "--cvode-err-floor": floats(0.0, 1e-3),
     "--cvode-jacobian": names(["numba-fd", "sundials-dq"]),
     "--sections": names(["single", "overhead", "cvode", "batched", "suite", "adapting"]),
-    "--backend": names(["loky", "threading", "dask", "ray"]),
+    "--backend": names(BACKENDS),
     "--methods": names(["xswap-gradient", "xswap-ls", "batch-ls", "mes", "gpucb", "best"]),
 }
 VALID_NAMES = {("compare_agents", "--agents"): AGENTS, ("sample_efficiency", "--learners"): AGENTS,
@@ -319,7 +347,8 @@ def valid_argv(draw, script: str):
             expected[field.name] = on
         elif isinstance(default, list):
             n = field.metadata.get("nargs")
-            items = draw(st.lists(valid_value(script, option), min_size=n or 1, max_size=n or 3))
+            unique = (lambda item: item[1]) if field.metadata.get("distinct") else None  # a run each
+            items = draw(st.lists(valid_value(script, option), min_size=n or 1, max_size=n or 3, unique_by=unique))
             if option == "--estimates":  # a value starting with '-' must follow '='
                 items = items[:1]
                 argv.append(f"{option}={items[0][0]}")
@@ -396,3 +425,23 @@ def test_a_script_refuses_before_it_starts(argv, tmp_path):
     assert out.returncode == 2 and f"error: argument {argv[1]}: " in out.stderr, out.stderr[-2000:]
     assert out.stderr.startswith("usage: ") and out.stdout == "" and list(tmp_path.iterdir()) == []
     assert time.perf_counter() - t0 < 60
+
+
+# ---- the commands a script's docstring lists -----------------------------------------------------
+
+def docstring_commands(script: str) -> list[list[str]]:
+    """The arguments of each ``python benchmarks/SCRIPT.py ...`` line of the script's docstring."""
+    import shlex
+
+    lines = [line.strip() for line in module(script).__doc__.splitlines()]
+    return [shlex.split(line.split(" #")[0])[2:] for line in lines if line.startswith(f"python benchmarks/{script}.py")]
+
+
+@pytest.mark.parametrize("script", QUEUED)
+def test_the_commands_in_a_sweeps_docstring_parse_and_show_the_clusters(script):
+    commands = docstring_commands(script)
+    for argv in commands:
+        _, refused = parse(script, argv)
+        assert refused is None, (argv, refused[1])
+    assert ["--backend", "dask", "--scheduler", "tcp://HOST:8786"] in commands
+    assert ["--backend", "ray", "--scheduler", "auto"] in commands

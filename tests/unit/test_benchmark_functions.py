@@ -52,14 +52,16 @@ def test_code_version_follows_every_file_of_agents(suite_in):
 def test_editing_agents_makes_a_finished_run_rerun(suite_in):
     root, calls = suite_in
     out = root / "out"
-    first = learner_suite.cached_run("default", "best", 0, out, resume=True)
-    assert learner_suite.cached_run("default", "best", 0, out, resume=True) == first  # resumed
+    args = learner_suite.Args(configs=["default"], learners=["best"], seeds=[0], n_jobs=1)
+    run = lambda: learner_suite.run_all(args, out)[("default", "best")][0]  # noqa: E731
+    first = run()
+    assert run() == first  # resumed
     assert len(calls) == 1
     quadgp = root / "agents" / "quadgp.py"
     quadgp.write_text(quadgp.read_text().replace("RESTART_GROWTH = ", "RESTART_GROWTH = 0 + ", 1))
-    again = learner_suite.cached_run("default", "best", 0, out, resume=True)
+    again = run()
     assert len(calls) == 2 and again != first  # the stored result was stale: rerun
-    assert learner_suite.cached_run("default", "best", 0, out, resume=True) == again
+    assert run() == again
     assert len(calls) == 2
 
 
