@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-# One pytest-xdist worker runs this module: its cold-compiled folder (``warm``) is then made once.
+# One pytest-xdist worker runs this module: its folder ``warm`` is then made once.
 pytestmark = pytest.mark.xdist_group("kernel_cache")
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -73,9 +73,19 @@ def probe(folder: Path, *calls: str, **env) -> dict:
 
 @pytest.fixture(scope="module")
 def warm(tmp_path_factory) -> tuple[Path, dict, dict]:
-    """A cache folder filled by one process (the trial and the stand-in compiled), that run's
-    probe, and the probe of a second process on it (which also runs a second system)."""
-    folder = tmp_path_factory.mktemp("warm") / "kernels"  # created by the cache
+    """A private cache folder holding the trial and the stand-in, the probe of the process that
+    compiled the stand-in into it, and the probe of a second process on it (which also runs a
+    second system).
+
+    The trial's compiled code is copied from this user's own kernel folder, where the first trial
+    of any test (or ``python -m iac_gym.engine``) puts it: compiling it cold takes minutes, and
+    the stand-in shows an entry point compiled into an empty folder."""
+    user = json.loads(run(PROBE, "trial").splitlines()[-1])  # compiled there first if need be
+    assert user["folder"] is not None and user["warnings"] == [], user
+    folder = tmp_path_factory.mktemp("warm") / "kernels"
+    folder.mkdir(mode=0o700)
+    engine = Path(user["folder"])  # <kernel folder>/engine-<version>
+    shutil.copytree(engine, folder / engine.name, ignore=shutil.ignore_patterns("*.tmp.*"))  # numba's partial writes
     first = probe(folder, "trial", "standin")
     second = probe(folder, "trial", "standin", "second")
     return folder, first, second
@@ -100,18 +110,25 @@ STANDIN = "kernel_standin.doubled_sum"
 # --- written, loaded, shared by every system ----------------------------------------------------
 
 
-def test_kernel_is_compiled_once_then_loaded_from_the_cache(warm):
-    folder, first, second = warm
-    assert abs(first["J"] - J_ZERO) < 1e-9
-    assert (first["trial_hits"], first["trial_misses"]) == (0, 1)
+def test_an_entry_point_is_compiled_once_then_loaded_from_the_cache(tmp_path):
+    folder = tmp_path / "kernels"  # created by the cache
+    first = probe(folder, "standin")
+    assert (first["standin"], first["standin_hits"], first["standin_misses"]) == (6.0, 0, 1)
     assert oct(folder.stat().st_mode & 0o777) == "0o700"
-    assert first["folder"].startswith(str(folder)) and first["trial_cache"].startswith(str(folder))
-    assert numba_files(folder, "kernel.trial", ".nbi") and numba_files(folder, "kernel.integrate", ".nbi")
-    # The second process compiled nothing: both came from numba's cache.
-    assert (second["trial_hits"], second["trial_misses"]) == (1, 0)
-    assert second["J"] == first["J"]
-    assert (first["standin_misses"], second["standin_hits"], second["standin"]) == (1, 1, 6.0)
+    assert first["folder"].startswith(str(folder)) and first["standin_cache"].startswith(str(folder))
+    assert numba_files(folder, STANDIN, ".nbi") and numba_files(folder, STANDIN, ".nbc")
+    second = probe(folder, "standin")  # compiles nothing: loaded from numba's cache
+    assert (second["standin"], second["standin_hits"], second["standin_misses"]) == (6.0, 1, 0)
     assert first["warnings"] == second["warnings"] == []
+
+
+def test_the_kernel_is_loaded_from_the_cache(warm):
+    folder, first, second = warm
+    assert numba_files(folder, "kernel.trial", ".nbi") and numba_files(folder, "kernel.integrate", ".nbi")
+    for out in (first, second):
+        assert abs(out["J"] - J_ZERO) < 1e-9 and out["warnings"] == []
+        assert (out["trial_hits"], out["trial_misses"]) == (1, 0) and out["trial_cache"].startswith(str(folder))
+    assert (first["standin_misses"], second["standin_hits"], second["standin"]) == (1, 1, 6.0)
 
 
 def test_a_second_system_does_not_recompile_the_kernel(warm):
