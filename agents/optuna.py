@@ -41,11 +41,14 @@ How it works, and why:
   retried; until then it counts as running (below).
 - **Trials running elsewhere** (other workers on the same storage, ``n_jobs`` threads) are
   hallucinated, so that the next point differs from theirs: on a copy of the learner, each
-  RUNNING trial is told the worst value the learner has been told so far (a constant liar,
-  as Optuna's ``constant_liar`` treats running trials; 0 before any) if its parameters are the
-  point the copy asks at its turn, and a running trial that has no parameters yet is taken to
-  be getting that point; if the copy then asks a point that a running trial already has, that
-  point is hallucinated too and the copy asked again. Several workers therefore run distinct
+  RUNNING trial of a lower number than the one being sampled, in number order, is told the
+  worst value the learner has been told so far (a constant liar, as Optuna's
+  ``constant_liar`` treats running trials; 0 before any) if its parameters are the point the
+  copy asks at its turn; one that has no parameters yet (being sampled in another worker) is
+  taken to be getting that point. Running trials of higher numbers defer to this one by the
+  same rule (so two workers sampling at once do not both step aside); if the copy then asks a
+  point that a running trial already has, that point is hallucinated too and the copy asked
+  again. Several workers therefore run distinct
   points, but the learner learns only from the trials whose points it asked from the COMPLETE
   data alone, one chain of trials: the other workers' trials are valid, distinct trials of
   the study that the learner does not use. Several workers make a study finish more trials,
@@ -278,11 +281,12 @@ class AgentSampler(BaseSampler):
                 chain.worst = reward if chain.worst is None else min(chain.worst, reward)
             chain.fed.append(trial.number)
 
-    def _complete_chain(self, study: Study, search_space: dict) -> tuple[_Chain, list[FrozenTrial]]:
-        """The learner fed the study's COMPLETE trials (the cached one when it is a prefix)."""
+    def _complete_chain(self, study: Study, search_space: dict, trials: list[FrozenTrial]
+                        ) -> tuple[_Chain, list[FrozenTrial]]:
+        """The learner fed the COMPLETE ones of ``trials`` (the cached one when it is a prefix)."""
         names_ = list(search_space)
-        complete = sorted((t for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
-                           if _point(t, names_) is not None), key=lambda t: t.number)
+        complete = sorted((t for t in trials if t.state == TrialState.COMPLETE and _point(t, names_) is not None),
+                          key=lambda t: t.number)
         key = (id(study._storage), study._study_id, tuple((n, d.low, d.high) for n, d in search_space.items()))
         chain = self.chain_
         if chain is None or self._chain_key != key or [t.number for t in complete[:len(chain.fed)]] != chain.fed:
@@ -294,8 +298,13 @@ class AgentSampler(BaseSampler):
         return chain, complete
 
     def _beside(self, chain: _Chain, study: Study, search_space: dict, complete: list[FrozenTrial],
-                running: list[FrozenTrial]) -> np.ndarray:
-        """The next point given the running trials, hallucinated on a copy of the learner."""
+                running: list[FrozenTrial], number: int) -> np.ndarray:
+        """The point of trial ``number`` given the running trials, hallucinated on a copy of the learner.
+
+        The running trials of lower numbers take their points first (one without parameters
+        yet, being sampled in another worker, is taken to get the point asked at its turn);
+        those of higher numbers defer to this one by the same rule, and only their points, if
+        they have them, are avoided."""
         names_ = list(search_space)
         try:
             spec = copy.deepcopy(chain)
@@ -306,6 +315,10 @@ class AgentSampler(BaseSampler):
         taken = []
         for trial in running:
             x = _point(trial, names_)
+            if trial.number > number:
+                if x is not None:
+                    taken.append(x)
+                continue
             if x is None:  # its parameters are being sampled: it gets the point asked at its turn
                 x = spec.next_point().astype(np.float64)
             else:
@@ -334,11 +347,13 @@ class AgentSampler(BaseSampler):
                         ) -> dict[str, Any]:
         if not search_space:
             return {}
-        with _LOCK:
-            chain, complete = self._complete_chain(study, search_space)
-            running = sorted((t for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
-                              if t.number != trial.number), key=lambda t: t.number)
-            point = self._beside(chain, study, search_space, complete, running) if running else chain.next_point()
+        with _LOCK:  # one read of the storage: a trial completing meanwhile is either complete or running here
+            trials = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.RUNNING))
+            chain, complete = self._complete_chain(study, search_space, trials)
+            running = sorted((t for t in trials if t.state == TrialState.RUNNING and t.number != trial.number),
+                             key=lambda t: t.number)
+            point = (self._beside(chain, study, search_space, complete, running, trial.number) if running
+                     else chain.next_point())
         return {name: float(v) for name, v in zip(search_space, point)}
 
     def sample_independent(self, study: Study, trial: FrozenTrial, param_name: str,
@@ -354,7 +369,7 @@ class AgentSampler(BaseSampler):
         if not space:
             return None
         with _LOCK:
-            estimate = self._complete_chain(study, space)[0].learner.estimate
+            estimate = self._complete_chain(study, space, study.get_trials(deepcopy=False))[0].learner.estimate
         return {name: float(v) for name, v in zip(space, estimate)}
 
     def told(self, study: Study) -> list[int]:
@@ -363,4 +378,4 @@ class AgentSampler(BaseSampler):
         if not space:
             return []
         with _LOCK:
-            return list(self._complete_chain(study, space)[0].told)
+            return list(self._complete_chain(study, space, study.get_trials(deepcopy=False))[0].told)
