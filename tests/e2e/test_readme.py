@@ -6,7 +6,8 @@
 - Every ```bash block is run, except blocks whose first line marks them ``# long-running`` or
   ``# install``: for those each command is checked instead of run: ``make X`` with ``make -n X``
   (the recipe it would run), ``python benchmarks/S.py ARGS`` by parsing ARGS with the script's
-  own parser, ``pip install`` against pyproject.toml's extras and the Makefile's torch pin.
+  own parser, ``python -m agents.study ARGS`` with that script's parser, ``pip install``
+  against pyproject.toml's extras and the Makefile's torch pin.
 - Every inline ``python benchmarks/...`` command in the text is parsed the same way.
 """
 
@@ -96,6 +97,13 @@ def check_marked_command(command: str) -> None:
                             "docs": "-m sphinx -W"}[target])
     elif command.startswith("python benchmarks/"):
         check_benchmark_command(command)
+    elif command.startswith("python -m agents.study "):
+        from agents.study import parser
+
+        try:
+            parser().parse_args(shlex.split(command)[3:])
+        except SystemExit:
+            pytest.fail(f"the command does not parse: {command}")
     elif command.startswith("pip install"):
         check_pip(command)
     elif command in ("python -m venv .venv", ". .venv/bin/activate", "python -m pytest -q"):
