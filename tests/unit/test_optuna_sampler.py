@@ -204,3 +204,26 @@ def test_a_learner_argument_out_of_its_range_is_refused_when_the_sampler_is_made
 def test_a_learner_that_reads_more_than_rewards_is_refused():
     with pytest.raises(ValueError, match="info"):
         AgentSampler(agents.BatchLeastSquares, search_space=SPACE)
+
+
+def test_two_trials_sampled_at_once_do_not_both_step_aside():
+    study = optuna.create_study(sampler=sampler())
+    first, second = study.ask(), study.ask()  # both RUNNING, neither has its parameters yet
+    frozen = {t.number: t for t in study.get_trials()}
+    s = sampler()  # each sees the other running without parameters, as two workers do
+    a = s.sample_relative(study, frozen[first.number], SPACE)
+    b = s.sample_relative(study, frozen[second.number], SPACE)
+    np.testing.assert_array_equal([list(a.values()), list(b.values())], native("best", 0, 2).actions)
+
+
+def test_trials_completed_out_of_order_give_the_cached_learner_a_fresh_one_would_have():
+    s = sampler()
+    study = optuna.create_study(sampler=s)
+    trials = [study.ask(fixed_distributions=SPACE) for _ in range(6)]
+    for k in (0, 1, 2, 3, 5, 4):  # trial 5 before trial 4: the cache is no longer a prefix
+        study.tell(trials[k], BOWL(np.array(list(trials[k].params.values()))))
+        fresh = sampler()
+        assert s.told(study) == fresh.told(study) and s.estimate(study) == fresh.estimate(study)
+    study.ask()
+    frozen = study.get_trials()[-1]
+    assert s.sample_relative(study, frozen, SPACE) == sampler().sample_relative(study, frozen, SPACE)
