@@ -51,8 +51,8 @@ How it works, and why:
   again. Several workers therefore run distinct
   points, but the learner learns only from the trials whose points it asked from the COMPLETE
   data alone, one chain of trials: the other workers' trials are valid, distinct trials of
-  the study that the learner does not use. Several workers make a study finish more trials,
-  not make the learner need fewer; ``told(study)`` says which trials the learner was told.
+  the study that the learner does not use. Several workers make a study finish more trials;
+  they do not make the learner need fewer. ``told(study)`` says which trials it was told.
 - **The search space**: with ``search_space=`` (a dict name -> ``FloatDistribution``) the
   learner proposes every trial, the first included, and its box has the dict's order of
   coordinates. Without it, the space is inferred as Optuna's other model-based samplers do:
