@@ -43,7 +43,7 @@ import numpy as np
 
 import agents
 import plots
-from common import ResultsPage, TimedEnv, arg, page_field, parse_args, seeds_arg
+from common import ResultsPage, TimedEnv, arg, markdown_row, markdown_table, page_field, parse_args, seeds_arg
 from external import EXTERNAL, NO_MODEL, run_external
 from runqueue import Job, QueueArgs, run_jobs
 
@@ -281,10 +281,9 @@ def report(args: Args, results: dict) -> None:
         budgets = sorted({*config.budgets, *config.long_budgets})
         print(f"### {name}: {config.env_id} {config.kwargs or '(defaults)'}, d = {truth.size}, "
               f"truth {np.round(truth, 3).tolist()}, {len(config.seeds(args.seeds))} seeds")
-        print("| learner | estimate | " + " | ".join(f"{k} trials" for k in budgets) + " |")
-        print("| --- | --- | " + " | ".join("---" for _ in budgets) + " |")
+        print(markdown_table(["learner", "estimate", *(f"{k} trials" for k in budgets)]))
         for learner, kind, cells in rows(args, config, results, name):
-            print(f"| {learner} | {kind} | " + " | ".join(cell(cells[k]) if k in cells else "" for k in budgets) + " |")
+            print(markdown_row([learner, kind, *(cell(cells[k]) if k in cells else "" for k in budgets)]))
         print()
     targets(args, results)
     overheads(args, results)
@@ -307,8 +306,8 @@ def targets(args: Args, results: dict) -> None:
     print("targets: `best`'s median error <= the lowest median among the external rows (at 20 trials for "
           "d = 2, at every budget for d > 2); noisy: lower at 50 and 100 trials than at 20; default: worst seed "
           "at 20 trials <= 5e-3\n")
-    print("| configuration | trials | `best` median / worst | lowest external median (whose) | target |")
-    print("| --- | --- | --- | --- | --- |")
+    print(markdown_table(["configuration", "trials", "`best` median / worst", "lowest external median (whose)",
+                          "target"]))
     for name in args.configs:
         config = CONFIGS[name]
         runs = results.get((name, "best"))
@@ -319,14 +318,15 @@ def targets(args: Args, results: dict) -> None:
             errors = errors_at(runs, k)
             peer, who = peer_best(args, config, results, name, k)
             verdict = "no external rows" if who == "none" else ("met" if np.median(errors) <= peer else "NOT MET")
-            print(f"| {name} | {k} | {cell(errors)} | {peer:.1e} ({who}) | {verdict} |")
+            print(markdown_row([name, k, cell(errors), f"{peer:.1e} ({who})", verdict]))
         if name == "default":
             worst = float(errors_at(runs, 20).max())
-            print(f"| default, worst seed | 20 | {worst:.1e} | | {'met' if worst <= 5e-3 else 'NOT MET'} (<= 5e-3) |")
+            print(markdown_row(["default, worst seed", 20, f"{worst:.1e}", "",
+                                f"{'met' if worst <= 5e-3 else 'NOT MET'} (<= 5e-3)"]))
         for k in config.long_budgets:
             at20, later = np.median(errors_at(runs, 20)), np.median(errors_at(runs, k))
-            print(f"| {name}, converges | {k} | {cell(errors_at(runs, k))} | | "
-                  f"{'met' if later < at20 else 'NOT MET'} ({later:.1e} vs {at20:.1e} at 20) |")
+            print(markdown_row([f"{name}, converges", k, cell(errors_at(runs, k)), "",
+                                f"{'met' if later < at20 else 'NOT MET'} ({later:.1e} vs {at20:.1e} at 20)"]))
 
 
 def overheads(args: Args, results: dict) -> None:

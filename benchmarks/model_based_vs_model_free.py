@@ -40,7 +40,8 @@ import numpy as np
 import agents
 import iac_gym  # noqa: F401
 import plots
-from common import CommonArgs, ResultsPage, arg, env_accepts, machine_line, page_field, parse_args, seeds_arg
+from common import (CommonArgs, ResultsPage, arg, env_accepts, machine_line, markdown_table, page_field, parse_args,
+                    seeds_arg)
 from iac_gym.adaptation import ModelError, XSwapping
 from runqueue import Job, QueueArgs, run_jobs
 
@@ -257,20 +258,20 @@ def markdown(rows: list[dict], claim_list: list[dict], exc: dict, args: Args, se
              heading: bool = True) -> str:
     lines = ["# Model-based against model-free", "", f"machine: {machine_line()}; run time {seconds:.0f} s", ""] \
         if heading else []
-    lines += ["| scenario | method | seeds | final estimate | error after 1 | error final | J_eval final "
-             "| trials to error <= 0.05 | trials to J_eval <= 1% J(0) | s per run |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    for r in rows:
-        est = ", ".join(f"{v:.3f}" for v in r["final_estimate"])
-        lines.append(f"| {r['scenario']} | {r['method']} | {r['seeds']} | ({est}) | {r['error_1']:.2g} | "
-                     f"{r['error_final']:.2g} | {r['J_eval_final']:.3g} | {never(r['to_error_005'])} | "
-                     f"{never(r['to_J_1pct'])} | {r['seconds']:.1f} |")
-    lines += ["", "| scenario | cond. Gram filtered (reference) | cond. Gram raw (reference) | "
-              "cond. Gram filtered (theta_hat = 0) |", "| --- | --- | --- | --- |"]
-    for name, e in exc.items():
-        lines.append(f"| {name} | {e['filtered_reference']:.3g} | {e['raw_reference']:.3g} | {e['filtered_theta=0']:.3g} |")
-    lines += ["", "| claim | holds | evidence |", "| --- | --- | --- |"]
-    lines += [f"| {cell(c['claim'])} | {'yes' if c['holds'] else 'NO'} | {cell(c['evidence'])} |" for c in claim_list]
+    lines.append(markdown_table(
+        ["scenario", "method", "seeds", "final estimate", "error after 1", "error final", "J_eval final",
+         "trials to error <= 0.05", "trials to J_eval <= 1% J(0)", "s per run"],
+        [[r["scenario"], r["method"], r["seeds"], "(" + ", ".join(f"{v:.3f}" for v in r["final_estimate"]) + ")",
+          f"{r['error_1']:.2g}", f"{r['error_final']:.2g}", f"{r['J_eval_final']:.3g}", never(r["to_error_005"]),
+          never(r["to_J_1pct"]), f"{r['seconds']:.1f}"] for r in rows]))
+    lines += ["", markdown_table(
+        ["scenario", "cond. Gram filtered (reference)", "cond. Gram raw (reference)",
+         "cond. Gram filtered (theta_hat = 0)"],
+        [[name, f"{e['filtered_reference']:.3g}", f"{e['raw_reference']:.3g}", f"{e['filtered_theta=0']:.3g}"]
+         for name, e in exc.items()])]
+    lines += ["", markdown_table(["claim", "holds", "evidence"],
+                                 [[cell(c["claim"]), "yes" if c["holds"] else "NO", cell(c["evidence"])]
+                                  for c in claim_list])]
     return "\n".join(lines) + "\n"
 
 

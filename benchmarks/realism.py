@@ -40,8 +40,8 @@ import numpy as np
 import agents
 import iac_gym  # noqa: F401
 import plots
-from common import (CommonArgs, ResultsPage, arg, env_accepts, env_settings, first_trial, page_field, parse_args,
-                    seeds_arg)
+from common import (CommonArgs, ResultsPage, arg, env_accepts, env_settings, first_trial, markdown_row, markdown_table,
+                    page_field, parse_args, seeds_arg)
 from iac_gym.envs.drift import StepChange
 from runqueue import Job, QueueArgs, run_jobs
 
@@ -105,10 +105,9 @@ def rate_sweep(args: Args) -> dict:
           f"at D_hat = 0, 'diverged' counts estimates whose trial diverged; noise in the loop: sigma = "
           f"{args.loop_noise:g} rad, rad/s on the controller's samples (J is the exact cost); torque limits "
           f"tau_max = {tau} N m.\n")
-    print("| control rate [Hz] | J(0) | J(0) rel. change vs continuous | median rel. change (ok trials) | diverged "
-          "| J(0), noise in loop | diverged, noise | J(0), tau_max | saturated fraction at D_hat = 0 | diverged, "
-          "tau_max |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print(markdown_table(["control rate [Hz]", "J(0)", "J(0) rel. change vs continuous",
+                          "median rel. change (ok trials)", "diverged", "J(0), noise in loop", "diverged, noise",
+                          "J(0), tau_max", "saturated fraction at D_hat = 0", "diverged, tau_max"]))
     n = len(thetas)
 
     def cells(exact, noisy, limited):
@@ -126,14 +125,14 @@ def rate_sweep(args: Args) -> dict:
                 f"{np.sum(limited.status != 'ok')}/{n}"]
         return out
 
-    print("| continuous | " + " | ".join(cells(cont, None, rows["continuous"]["limited"])) + " |")
+    print(markdown_row(["continuous", *cells(cont, None, rows["continuous"]["limited"])]))
     for rate in args.rates:
         t0 = time.perf_counter()
         exact = batch(thetas, control_rate=rate)
         noisy = batch(thetas, args.loop_noise, control_rate=rate, noise_in_loop=True)
         limited = batch(thetas, control_rate=rate, tau_max=tau)
         rows[rate] = dict(exact=exact, noisy=noisy, limited=limited, seconds=time.perf_counter() - t0)
-        print(f"| {rate:g} | " + " | ".join(cells(exact, noisy, limited)) + " |")
+        print(markdown_row([f"{rate:g}", *cells(exact, noisy, limited)]))
     ok_rates = [r for r in args.rates if rows[r]["exact"].status[0] == "ok"]
     if len(ok_rates) >= 2:
         r_hi = ok_rates[-2:]
@@ -202,9 +201,8 @@ def tracking(args: Args) -> dict:
           f"counts trials after the change until a queried cost is <= 1% of the new J(0) (over {len(args.seeds)} "
           f"seeds: median [min, max], with how many seeds got there); window = the last {args.window} "
           f"observations.\n")
-    print("| learner | trials to 1% J(0) before the change | trials to 1% new J(0) after it | estimate error at "
-          "the end | wall time per run [s] |")
-    print("| --- | --- | --- | --- | --- |")
+    print(markdown_table(["learner", "trials to 1% J(0) before the change", "trials to 1% new J(0) after it",
+                          "estimate error at the end", "wall time per run [s]"]))
     seeds = [int(seed) for seed in args.seeds]
     jobs = [Job((label, seed), track_one, (name, {k: (args.window if v is None else v) for k, v in extra.items()},
                                           seed, args)) for label, (name, extra) in TRACKERS.items() for seed in seeds]
@@ -214,9 +212,9 @@ def tracking(args: Args) -> dict:
         runs = [done[label, seed] for seed in seeds]
         errors = [r["error"] for r in runs]
         curves[label] = np.array([r["cost"] for r in runs])
-        print(f"| {label} | {spread([r['before'] for r in runs])} | {spread([r['after'] for r in runs])} | "
-              f"{np.median(errors):.2e} [{np.min(errors):.1e}, {np.max(errors):.1e}] | "
-              f"{np.median([r['seconds'] for r in runs]):.2f} |")
+        print(markdown_row([label, spread([r["before"] for r in runs]), spread([r["after"] for r in runs]),
+                            f"{np.median(errors):.2e} [{np.min(errors):.1e}, {np.max(errors):.1e}]",
+                            f"{np.median([r['seconds'] for r in runs]):.2f}"]))
     return curves
 
 
@@ -326,11 +324,10 @@ def adaptation(args: Args) -> dict:
     zero = np.array([gym.make("TwoLinkISS-v0", true_delta=t).unwrapped.simulate(np.zeros(2))["J"] for t in truths])
     print(f"\nMedian over the {len(truths)} truths of J at trial k (and of |theta_hat - theta|); J at D_hat = 0 has "
           f"median {np.median(zero):.3g}.\n")
-    print("| trial k | " + " | ".join(results) + " |")
-    print("| --- | " + " | ".join("---" for _ in results) + " |")
+    print(markdown_table(["trial k", *results]))
     for k in range(K):
-        print(f"| {k + 1} | " + " | ".join(f"{np.median(J[:, k]):.3g} ({np.median(e[:, k]):.2f})"
-                                           for J, e in results.values()) + " |")
+        print(markdown_row([k + 1, *(f"{np.median(J[:, k]):.3g} ({np.median(e[:, k]):.2f})"
+                                     for J, e in results.values())]))
     return dict(results=results, curves={label: done[label]["curve"] for label in POLICIES}, zero=zero)
 
 
