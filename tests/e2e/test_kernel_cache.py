@@ -384,16 +384,18 @@ def test_damaged_numba_cache_is_discarded_and_rebuilt(cache, warm, damage):
 
 
 def test_concurrent_first_compiles_leave_a_working_cache(tmp_path):
-    """Two processes compiling into one empty folder at once: both get the right value, and the
-    folder they leave loads in a third process without compiling (the stand-in: the same cache
-    writes as the kernel's)."""
+    """Two processes starting on one empty folder at once: both get the right value without a
+    warning, and the folder they leave loads in a third process without compiling (the stand-in:
+    the same cache writes as the kernel's)."""
     folder = tmp_path / "kernels"
     environ = dict(os.environ, IAC_GYM_KERNEL_DIR=str(folder),
                    PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests"), str(ROOT / "tests" / "e2e")]))
     procs = [subprocess.Popen([sys.executable, "-c", PROBE, "standin"], stdout=subprocess.PIPE, text=True,
                               env=environ) for _ in range(2)]
     outs = [json.loads(p.communicate()[0].splitlines()[-1]) for p in procs]
-    assert all(o["standin_misses"] == 1 and o["warnings"] == [] for o in outs)  # both compiled
+    # Each compiled it or, if the other had written it first (a fast compile), loaded it.
+    assert all(o["standin_misses"] + o["standin_hits"] == 1 and o["warnings"] == [] for o in outs)
+    assert sum(o["standin_misses"] for o in outs) >= 1
     assert outs[0]["standin"] == outs[1]["standin"] == 6.0
     third = probe(folder, "standin")
     assert (third["standin_hits"], third["standin_misses"], third["standin"]) == (1, 0, 6.0)
