@@ -7,8 +7,9 @@ the true parameters; over the whole box it is not quite one. So the surrogate
 quadratic (a degree-2 polynomial kernel) plus a squared-exponential term for the rest, with a
 fitted white-noise level: it needs no full quadratic's worth of points before it models
 anything, and under measurement noise it smooths instead of chasing the noise. The next query
-minimises a lower confidence bound, the estimate is the minimiser of the posterior mean, both
-continuously (L-BFGS-B with analytic gradients, from several starts). ``credible_region`` reports
+minimises a lower confidence bound (under noise: a local design that locates the minimiser), the
+estimate is the minimiser of the posterior mean where the data supports it, both continuously
+(L-BFGS-B with analytic gradients, from several starts). ``credible_region`` reports
 how sure the estimate is. It only ever sees actions and costs.
 """
 
@@ -28,6 +29,25 @@ THOMPSON_DRAWS, THOMPSON_POINTS = 64, 300
 """Posterior draws and points behind one Thompson-sampling query."""
 RESTART_GROWTH = 1.25
 """The hyperparameters get random restarts each time the data has grown by this factor."""
+NOISE_MATERIAL = 1e-6
+"""Fitted noise variance, relative to the costs' variance, from which ``acquisition="auto"`` queries
+the local design (exact costs fit about 1e-13, the lower bound)."""
+NOISE_IMPLAUSIBLE = 0.25
+"""... and below which (a fit that calls a quarter of the costs' variance noise has failed)."""
+DESIGN_RADIUS_MAX = 0.25
+"""The local design's largest radius, in box widths."""
+DESIGN_SIGNAL = 4.0
+"""The design's radius along an eigenvector is at least where the bowl rises by this many noise
+standard deviations (lambda r^2 / 2 = 4 sigma_n): closer points say little about the minimiser."""
+SUPPORT_RADIUS = 0.1
+"""An estimate within this distance (box widths) of an observation is supported by it."""
+FACE_DISTANCE = 0.01
+"""An estimate within this distance (box widths) of a face is on it (it needs an observation near)."""
+REPEAT_DISTANCE = 1e-3
+"""A query within this distance (box widths, per coordinate) of an observed point repeats it."""
+ACQUISITIONS = ("auto", "lcb", "thompson")
+RADIUS_STEPS = 24
+"""Radii tried, up to ``DESIGN_RADIUS_MAX``, for where the model's quadratic holds."""
 
 
 @dataclass(frozen=True)
@@ -86,25 +106,39 @@ class QuadGP(Agent):
         noise_bounds: bounds of the fitted noise variance, relative to the costs' variance.
         kappa_estimate: the estimate minimises mu + kappa_estimate sigma; 0 (default): the
             posterior mean.
-        acquisition: ``"thompson"`` (default): the next query is the minimiser of one posterior
-            draw of the cost (Thompson sampling), which keeps informative queries coming under
-            noise; ``"lcb"``: the minimiser of mu - kappa sigma.
+        acquisition: ``"auto"`` (default): the minimiser of the lower confidence bound
+            mu - kappa sigma, until the fitted noise is material (``NOISE_MATERIAL``, from
+            (d + 1)(d + 2) trials on); then a local design around the estimate (``_design_point``:
+            +- r along the posterior mean's principal axes, r as far as the model's quadratic holds
+            to the noise level, the point that most lowers the minimiser's Cramér–Rao covariance),
+            so that repeated trials keep locating the minimiser instead of re-measuring the cost
+            at it. ``"lcb"``: the lower confidence bound only. ``"thompson"``: the minimiser of
+            one posterior draw of the cost (Thompson sampling). A lower-confidence-bound query that
+            repeats an observation on a face of the box becomes a Thompson draw.
         window: forgetting for a drifting truth: None (default, keep every observation) or
             the number of most recent observations the model is fitted on (a sliding window;
             the best point seen is taken from the window too).
+        estimate_confidence: the one-sided probability, in [0.5, 1), of the upper confidence
+            bounds that decide whether the data supports the estimate (default 0.9).
 
     The ``estimate`` is the minimiser of the posterior mean over the box (before any data: the
-    box centre). Costs beyond 1e6 in magnitude are modelled through ``agents.rewards.compress``
-    (logarithmic beyond 1e6, order-preserving), so that any finite cost keeps the fit finite.
+    box centre), where the data supports it: an observation lies within ``SUPPORT_RADIUS`` box
+    widths, or, off the box's faces, the model's upper confidence bound (at
+    ``estimate_confidence``) is no higher there than at the best observed point; else that point
+    (the observation with the lowest posterior mean), so that an estimate extrapolated to a box
+    edge before the bowl is pinned down does not reach the plant. Costs beyond 1e6 in magnitude
+    are modelled through ``agents.rewards.compress`` (logarithmic beyond 1e6, order-preserving),
+    so that any finite cost keeps the fit finite.
     Learned state: ``model_`` (the fitted ``QuadraticGP``), ``U_``/``y_`` (observations, unit
     cube), ``design_``, ``estimate_``.
     """
 
     def __init__(self, action_space, seed: int | None = None, n_init: int | None = None, kappa: float = 1.5,
                  n_starts: int = 5, gp_restarts: int = 1, length_scale_bounds=(0.02, 20.0),
-                 noise_bounds=NOISE_BOUNDS, kappa_estimate: float = 0.0, acquisition: str = "lcb",
-                 window: int | None = None):
+                 noise_bounds=NOISE_BOUNDS, kappa_estimate: float = 0.0, acquisition: str = "auto",
+                 window: int | None = None, estimate_confidence: float = 0.9):
         super().__init__(action_space, seed)
+        self.estimate_confidence = estimate_confidence
         self.window = window
         self.acquisition = acquisition
         self.kappa_estimate = kappa_estimate
@@ -120,8 +154,9 @@ class QuadGP(Agent):
             check_real(name, getattr(self, name), 0.0)
         check_int("n_starts", self.n_starts, 1)
         check_int("gp_restarts", self.gp_restarts, 0)
-        if self.acquisition not in ("thompson", "lcb"):
-            raise ValueError(f"acquisition must be 'thompson' or 'lcb', got {self.acquisition!r}")
+        if self.acquisition not in ACQUISITIONS:
+            raise ValueError(f"acquisition must be one of {', '.join(map(repr, ACQUISITIONS))}, got {self.acquisition!r}")
+        check_real("estimate_confidence", self.estimate_confidence, 0.5, 1.0, high_open=True)
         check_window(self.window)
         design = [np.full(d, 0.5)]
         if n_init > 1:
@@ -164,6 +199,98 @@ class QuadGP(Agent):
                 best_u, best_f = res.x, res.fun
         return self._to_box(best_u)
 
+    def _credible(self, x: np.ndarray) -> np.ndarray:
+        """The estimate x (box units) where data supports it: an observation lies within
+        ``SUPPORT_RADIUS`` of it, or, away from the box's faces (``FACE_DISTANCE``), the model's
+        upper confidence bound there is no higher than at the best observed point (the observation
+        with the lowest posterior mean). Otherwise (a minimiser extrapolated to a box edge, say,
+        where the posterior is wide) that point."""
+        from scipy.stats import norm
+
+        U = np.asarray(recent(self.U_, self.window))
+        u = self._to_unit(x)
+        if np.min(np.linalg.norm(U - u, axis=1)) <= SUPPORT_RADIUS:
+            return x
+        z = norm.ppf(self.estimate_confidence)
+        means = self.model_.mean(U)
+        b = int(np.argmin(means))
+        upper = self.model_.mean(u)[0] + z * self.model_.std(u)[0]
+        if self._on_face(u) or upper > means[b] + z * self.model_.std(U[b])[0]:
+            return self._to_box(U[b])
+        return x
+
+    def _repeats_exact_cost(self, x: np.ndarray) -> bool:
+        """Whether x (box units) is an observed point on a face of the box (within
+        ``REPEAT_DISTANCE`` and ``FACE_DISTANCE``): the lower confidence bound can stick to a box
+        face or corner so, repeating a cost that says little new; a Thompson draw is asked instead
+        (it still comes back there if the posterior puts the minimiser there)."""
+        U, u = np.asarray(recent(self.U_, self.window)), self._to_unit(x)
+        near = np.min(np.max(np.abs(U - u), axis=1)) <= REPEAT_DISTANCE
+        return bool(near) and self._on_face(u)
+
+    @staticmethod
+    def _on_face(u: np.ndarray) -> bool:
+        """Whether a unit-cube point lies within ``FACE_DISTANCE`` of a face of the box."""
+        return bool(np.any(np.minimum(u, 1.0 - u) <= FACE_DISTANCE))
+
+    def _noise_is_material(self) -> bool:
+        """Whether the queries should be the local design: the fitted noise is material (above
+        ``NOISE_MATERIAL``) but not most of the costs' variance (a fit that calls the bowl noise
+        has failed), from twice a quadratic's number of coefficients (d + 1)(d + 2) on, where the
+        noise level can be told from the bowl's shape."""
+        d = self._low.size
+        noise = self.model_.hyper_.noise_variance
+        return len(recent(self.U_, self.window)) >= (d + 1) * (d + 2) and NOISE_MATERIAL < noise < NOISE_IMPLAUSIBLE
+
+    def _design_point(self) -> np.ndarray | None:
+        """The next point (unit cube) of a design around the estimate for locating the minimiser
+        under noise, or None where the posterior mean is not a bowl there or the estimate is on a
+        face of the box.
+
+        Candidates: the estimate +- r_k v_k along the eigenvectors v_k of the posterior mean's
+        Hessian, r_k as far as the model's own quadratic holds to the fitted noise level. Of
+        those, the one that most lowers the trace of the minimiser's Cramér–Rao covariance given
+        the observations near the estimate (sequential A-optimal design: it balances the signs
+        and gives flatter directions more points)."""
+        c = self._to_unit(self.estimate_)
+        if self._on_face(c):  # a design around a minimiser on the box's edge is half outside it
+            return None
+        H = self.model_.mean_hessian(c)
+        values, vectors = np.linalg.eigh(H)
+        if values[0] <= 0:
+            return None
+        noise = self.model_.noise_std
+        slope = self.model_.bound_and_gradient(c, 0.0)[1]
+        radii = np.array([self._valid_radius(c, lam, v, slope, noise) for lam, v in zip(values, vectors.T)])
+        candidates = np.clip([c + sign * r * v for r, v in zip(radii, vectors.T) for sign in (1.0, -1.0)], 0, 1)
+        U = np.asarray(recent(self.U_, self.window))
+        near = U[np.linalg.norm(U - c, axis=1) <= 2.0 * radii.max()]
+        G = np.column_stack([np.ones(len(near)), -(near - c) @ H])
+        F = G.T @ G
+        F += 1e-9 * max(np.trace(F), 1.0) * np.eye(len(F))
+        scores = []
+        for x in candidates:
+            g = np.r_[1.0, -H @ (x - c)]
+            scores.append(np.trace(np.linalg.inv(F + np.outer(g, g))[1:, 1:]))
+        return candidates[int(np.argmin(scores))]
+
+    def _valid_radius(self, c, lam: float, v, slope, noise: float) -> float:
+        """How far from c along +-v (unit cube) the posterior mean stays within ``noise`` of its
+        quadratic model f(c) + slope.(r v) + lam r^2 / 2, up to ``DESIGN_RADIUS_MAX`` and the box;
+        at least where the bowl rises by ``DESIGN_SIGNAL`` noise levels."""
+        radii = np.linspace(DESIGN_RADIUS_MAX / RADIUS_STEPS, DESIGN_RADIUS_MAX, RADIUS_STEPS)
+        centre = self.model_.mean(c)[0]
+        valid = DESIGN_RADIUS_MAX
+        for sign in (1.0, -1.0):
+            points = c + sign * radii[:, None] * v
+            inside = np.all((points >= 0) & (points <= 1), axis=1)
+            model = centre + sign * radii * float(slope @ v) + 0.5 * lam * radii**2
+            ok = inside & (np.abs(self.model_.mean(points) - model) <= noise)
+            first_bad = int(np.argmin(ok)) if not ok.all() else RADIUS_STEPS
+            valid = min(valid, radii[first_bad - 1] if first_bad > 0 else 0.0)
+        informative = np.sqrt(2.0 * DESIGN_SIGNAL * noise / lam)
+        return float(min(max(valid, informative), DESIGN_RADIUS_MAX))
+
     def _minimiser_draws(self, rng: np.random.Generator, n_samples: int, n_points: int) -> np.ndarray:
         """Minimisers (n_samples, d), unit cube, of joint posterior draws of the cost on n_points
         points: a Gaussian cloud around the estimate, rescaled in a second pass to 3x the spread
@@ -184,7 +311,14 @@ class QuadGP(Agent):
         with one_blas_thread():
             if self.acquisition == "thompson":
                 return self._to_box(self._minimiser_draws(self.rng_, THOMPSON_DRAWS, THOMPSON_POINTS)[0])
-            return self._minimise(self.kappa)
+            if self.acquisition == "auto" and self._noise_is_material():
+                point = self._design_point()
+                if point is not None:
+                    return self._to_box(point)
+            x = self._minimise(self.kappa)
+            if self._repeats_exact_cost(x):
+                return self._to_box(self._minimiser_draws(self.rng_, THOMPSON_DRAWS, THOMPSON_POINTS)[0])
+            return x
 
     def _tell(self, action: np.ndarray, reward: float) -> None:
         self.U_.append(self._to_unit(action))
@@ -192,7 +326,7 @@ class QuadGP(Agent):
         if len(self.U_) >= 2:
             with one_blas_thread():
                 self._fit()
-                self.estimate_ = self._minimise(-float(self.kappa_estimate))
+                self.estimate_ = self._credible(self._minimise(-float(self.kappa_estimate)))
         else:
             self.estimate_ = action.copy()
 

@@ -207,14 +207,29 @@ class QuadraticGP:
         sd = np.sqrt(max(var, 1e-300))
         return value - kappa * self.y_scale_ * sd, grad - kappa * self.y_scale_ * dvar / (2.0 * sd)
 
-    def sample(self, U: np.ndarray, n_samples: int, rng: np.random.Generator) -> np.ndarray:
-        """Joint posterior draws of the latent cost at U (m, d): (n_samples, m)."""
+    def mean_hessian(self, u: np.ndarray) -> np.ndarray:
+        """Hessian (d, d) of the posterior mean at one unit-cube point u (d,), in closed form:
+        the squared-exponential part a^2 e_j (w_j w_j^T - diag(1/l^2)) with w_j = (c - c_j) / l^2,
+        the polynomial part 2 b^2 c_j c_j^T, weighted by alpha_j."""
+        h = self.hyper_
+        c = np.asarray(u, dtype=np.float64) - 0.5
+        _, rbf, _ = self._cross(c[None, :])
+        W = (c[None, :] - self.C_) / h.length_scale**2  # (n, d)
+        weights = self.alpha_ * rbf[0]
+        H = (W.T * weights) @ W - np.sum(weights) * np.diag(1.0 / h.length_scale**2)
+        H += 2.0 * h.poly_variance * (self.C_.T * self.alpha_) @ self.C_
+        return self.y_scale_ * 0.5 * (H + H.T)
+
+    def posterior_covariance(self, U: np.ndarray) -> np.ndarray:
+        """Joint posterior covariance (m, m) of the latent cost at unit-cube points U (m, d)."""
         C = np.atleast_2d(U) - 0.5
         K, _, _ = self._cross(C)
-        prior = covariance(self.hyper_, C, C)[0]
         v = solve_triangular(self.L_, K.T, lower=True)
-        cov = self.y_scale_**2 * (prior - v.T @ v)
-        values, vectors = np.linalg.eigh(0.5 * (cov + cov.T))
+        cov = self.y_scale_**2 * (covariance(self.hyper_, C, C)[0] - v.T @ v)
+        return 0.5 * (cov + cov.T)
+
+    def sample(self, U: np.ndarray, n_samples: int, rng: np.random.Generator) -> np.ndarray:
+        """Joint posterior draws of the latent cost at U (m, d): (n_samples, m)."""
+        values, vectors = np.linalg.eigh(self.posterior_covariance(U))
         root = vectors * np.sqrt(np.maximum(values, 0.0))
-        mean = self.y_mean_ + self.y_scale_ * (K @ self.alpha_)
-        return mean + rng.standard_normal((n_samples, len(C))) @ root.T
+        return self.mean(U) + rng.standard_normal((n_samples, len(root))) @ root.T

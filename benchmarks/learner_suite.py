@@ -45,11 +45,16 @@ import agents
 import plots
 from common import ResultsPage, TimedEnv, arg, markdown_row, markdown_table, page_field, parse_args, seeds_arg
 from external import EXTERNAL, NO_MODEL, run_external
+from minimiser_bound import crb_covariance, hessian, median_norm, quadratic_radius
 from runqueue import Job, QueueArgs, run_jobs
 
 ROOT = Path(__file__).resolve().parent.parent
 LEVEL = 0.9
 """Nominal probability of the credible regions whose coverage is reported."""
+NOISE_TRIALS = 40
+"""Trials at the truth (other noise seeds) that measure the cost's noise for the reference bound."""
+BOUND_WITHIN = 2.0
+"""Target on the noisy configurations: `best`'s median error at most this factor above the bound."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -131,6 +136,35 @@ def env_fingerprint(name: str) -> list[float]:
     env = make_env(CONFIGS[name]).unwrapped
     env.reset(seed=0)
     return [float(env.simulate(x)["J"]) for x in (np.zeros(env.action_space.shape), env.action_space.high)]
+
+
+@functools.lru_cache(maxsize=None)
+def reference_bound(name: str) -> dict:
+    """The Cramér–Rao reference bound (``minimiser_bound``) of noisy configuration ``name``: the
+    cost's noise sigma (standard deviation of J at the truth over ``NOISE_TRIALS`` noise seeds), the
+    Hessian of the noiseless J at the truth (central differences), the radius where J's quadratic
+    model holds to sigma, and the bound's median error after n trials for n = 1 .. the longest
+    budget. Reporting only: it reads the truth."""
+    config = CONFIGS[name]
+    noisy = make_env(config).unwrapped
+    clean = make_env(dataclasses.replace(config, kwargs={k: v for k, v in config.kwargs.items()
+                                                         if k != "noise_std"})).unwrapped
+    clean.reset(seed=0)
+    truth = noisy.true_parameters
+    costs = []
+    for seed in range(NOISE_TRIALS):
+        noisy.reset(seed=seed)
+        costs.append(-noisy.step(truth.astype(noisy.action_space.dtype))[1])
+    sigma = float(np.std(costs, ddof=1))
+
+    def cost(x):
+        return float(clean.simulate(np.asarray(x, dtype=np.float64))["J"])
+
+    H = hessian(cost, truth)
+    radius = quadratic_radius(cost, truth, H, sigma, noisy.action_space.low, noisy.action_space.high)
+    n_max = max(config.budgets + config.long_budgets)
+    return {"sigma": sigma, "eigenvalues": np.linalg.eigvalsh(H).tolist(), "radius": radius,
+            "median": [median_norm(crb_covariance(H, sigma, radius, n)) for n in range(1, n_max + 1)]}
 
 
 def code_version(learner: str) -> str:
@@ -286,6 +320,7 @@ def report(args: Args, results: dict) -> None:
             print(markdown_row([learner, kind, *(cell(cells[k]) if k in cells else "" for k in budgets)]))
         print()
     targets(args, results)
+    bounds(args, results)
     overheads(args, results)
     print()
     coverage(args, results)
@@ -327,6 +362,28 @@ def targets(args: Args, results: dict) -> None:
             at20, later = np.median(errors_at(runs, 20)), np.median(errors_at(runs, k))
             print(markdown_row([f"{name}, converges", k, cell(errors_at(runs, k)), "",
                                 f"{'met' if later < at20 else 'NOT MET'} ({later:.1e} vs {at20:.1e} at 20)"]))
+
+
+def bounds(args: Args, results: dict) -> None:
+    """On the noisy configurations: `best`'s median error against the reference bound."""
+    noisy = [name for name in args.configs if CONFIGS[name].noisy and (name, "best") in results]
+    if not noisy:
+        return
+    print(f"\nthe reference bound on the noisy configurations (`minimiser_bound.py`): sigma = the standard "
+          f"deviation of J at the truth over {NOISE_TRIALS} noise seeds, H = the Hessian of the noiseless J at the "
+          f"truth, r = where J's quadratic model departs from J by sigma; target: `best`'s median error within "
+          f"{BOUND_WITHIN:g}x of the bound at 50 and 100 trials\n")
+    print(markdown_table(["configuration", "sigma", "eig(H)", "r", "trials", "bound (median)", "`best` median",
+                          "ratio", "target"]))
+    for name in noisy:
+        b = reference_bound(name)
+        runs = results[(name, "best")]
+        for k in sorted({*CONFIGS[name].budgets, *CONFIGS[name].long_budgets}):
+            median, bound = float(np.median(errors_at(runs, k))), b["median"][k - 1]
+            verdict = "" if k < 50 else ("met" if median <= BOUND_WITHIN * bound else "NOT MET")
+            print(markdown_row([name, f"{b['sigma']:.2e}", ", ".join(f"{v:.2f}" for v in b["eigenvalues"]),
+                                f"{b['radius']:.3f}", k, f"{bound:.1e}", f"{median:.1e}", f"{median / bound:.1f}",
+                                verdict]))
 
 
 def overheads(args: Args, results: dict) -> None:
@@ -376,6 +433,9 @@ def plot(args: Args, results: dict, path: Path, page: ResultsPage | None = None)
                 ax.semilogy(np.arange(1, err.size + 1), np.maximum(err, 1e-12), label=learner,
                             color=plots.HIGHLIGHT.get(learner, others.get(learner)), lw=2.2 if bold else 1.0,
                             zorder=3 if bold else 2)
+        if config.noisy and (name, "best") in results:
+            bound = reference_bound(name)["median"]
+            ax.semilogy(np.arange(1, len(bound) + 1), bound, color="k", lw=1.0, ls=":", label="bound (CRB)")
         for k in sorted({*config.budgets, *config.long_budgets}):
             ax.axvline(k, color="0.5", lw=0.8, ls="--")
         ax.set_title(name, fontsize=9)
@@ -387,7 +447,8 @@ def plot(args: Args, results: dict, path: Path, page: ResultsPage | None = None)
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
     return plots.save(fig, path, page, "median estimate error against trials, per configuration; dashed: the "
-                                       "tables' trial counts")
+                                       "tables' trial counts; dotted (noisy configurations): the Cramér–Rao "
+                                       "reference bound")
 
 
 if __name__ == "__main__":

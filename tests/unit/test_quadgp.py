@@ -250,3 +250,39 @@ def test_with_a_window_the_inner_minimisation_starts_from_the_windows_best_point
     unit = lambda x: (np.asarray(x) + 1.0) / 2.0  # noqa: E731  the learner's unit cube
     assert np.allclose(starts[0], unit(window_best)), (starts, window_best)
     assert not any(np.allclose(s, unit(told[0][0])) for s in starts), starts
+
+
+@pytest.mark.slow
+def test_under_noise_the_error_keeps_falling_with_trials():
+    # Repeated costs at the estimate say nothing about where the minimiser is; the local design
+    # around it keeps the error falling: the median error at 4n trials at most 0.7x that at n
+    # (1/sqrt(n) would give 0.5x).
+    errors = np.array([[np.linalg.norm(e - X_STAR) for e in run(noisy_bowl(0.01), 2, 60, seed)[1][[14, 59]]]
+                       for seed in range(4)])
+    at_15, at_60 = np.median(errors, axis=0)
+    assert at_60 <= 0.7 * at_15, errors
+
+
+def test_no_estimate_on_a_face_of_the_box_that_no_observation_supports():
+    # Two bowls with an interior minimiser that a quadratic model extrapolates badly early on: the
+    # estimate may sit at a box face (within 0.02 of it) only where an observation lies within
+    # 0.2 (a tenth of the box's width).
+    def log_bowl(x, rng):
+        r = x - X_STAR
+        return float(np.log1p(r @ HESSIAN @ r) + 0.3 * np.sum(r**4))
+
+    def cone(x, rng):
+        r = x - X_STAR
+        return float(np.sqrt(0.01 + r @ HESSIAN @ r))
+
+    unsupported = []
+    for f in (log_bowl, cone):
+        for seed in range(6):
+            learner = agents.QuadGP(spaces.Box(-1.0, 1.0, (2,), np.float64), seed=seed)
+            for trial in range(1, 16):
+                x = learner.ask()
+                learner.tell(x, -f(x, None))
+                e, seen = learner.estimate, np.asarray(learner.U_) * 2.0 - 1.0
+                if np.any(1.0 - np.abs(e) <= 0.02) and np.min(np.linalg.norm(seen - e, axis=1)) > 0.2:
+                    unsupported.append((f.__name__, seed, trial, e.round(3).tolist()))
+    assert not unsupported, unsupported
