@@ -20,7 +20,8 @@ from .quadgp import QuadGP
 from .random_search import RandomSearch
 from .registry import BEST, make, names, register
 from .run import History, run
+from .safeopt import SafeOpt
 from .sb3 import SB3Agent
 
-__all__ = ["Agent", "BEST", "BatchLeastSquares", "GPUCB", "History", "MES", "OnlineIdentifier", "QuadGP", "RandomSearch", "SB3Agent", "make", "names",
+__all__ = ["Agent", "BEST", "BatchLeastSquares", "GPUCB", "History", "MES", "OnlineIdentifier", "QuadGP", "RandomSearch", "SB3Agent", "SafeOpt", "make", "names",
            "register", "run"]

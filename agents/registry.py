@@ -9,6 +9,7 @@ from .gpucb import GPUCB
 from .mes import MES
 from .quadgp import QuadGP
 from .random_search import RandomSearch
+from .safeopt import SafeOpt
 from .sb3 import SB3Agent
 
 BEST = "quadgp"
@@ -28,6 +29,7 @@ _REGISTRY: dict[str, Callable[..., Agent]] = {
     "gpucb": GPUCB,
     "random": RandomSearch,
     "quadgp": QuadGP,
+    "safeopt": SafeOpt,
     "ppo": _sb3("PPO"),
     "a2c": _sb3("A2C"),
     "sac": _sb3("SAC"),

@@ -6,6 +6,7 @@ from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 import agents
+from agents.safety import SafetyLimit
 from bandits import FunctionBandit, quadratic
 
 LEARNERS = [name for name in agents.names() if name != "best"]  # "best" is an alias (test_make_registry)
@@ -16,9 +17,13 @@ SMALL = {  # fast settings: SB3 trains within a few trials (short tests reach it
     "sac": dict(hyperparameters=dict(learning_starts=4, batch_size=4)),
     "td3": dict(hyperparameters=dict(learning_starts=4, batch_size=4)),
     "quadgp": dict(n_starts=2, gp_restarts=0),
+    # SafeOpt's limit on the cost itself (key "J"): these bandits give no info entries to observe
+    # (its observe/tell pairing for an info key is tested in test_safeopt.py)
+    "safeopt": dict(safety=SafetyLimit(10.0, key="J")),
 }
-RANDOMISED = {"random": {}, "quadgp": {}, "gpucb": dict(n_candidates=300), **{n: {} for n in SB3}}
-DETERMINISTIC = {"mes": {}, "gpucb": {}}  # their seed is unused
+RANDOMISED = {"random": {}, "quadgp": {}, "gpucb": dict(n_candidates=300), "safeopt": dict(n_candidates=300),
+              **{n: {} for n in SB3}}
+DETERMINISTIC = {"mes": {}, "gpucb": {}, "safeopt": {}}  # their seed is unused (on their grids)
 BATCH = {"gpucb", "random", *SB3}
 
 
