@@ -228,11 +228,12 @@ def stored_run(path: Path, key: dict) -> dict | None:
     return stored["result"] if stored.get("key") == key else None
 
 
-def save_run(path: Path, key: dict, result: dict) -> None:
-    """Store a run's result with its key, atomically (a killed benchmark never leaves half a file)."""
+def save_run(path: Path, key: dict, result: dict, run_id: str = "") -> None:
+    """Store a run's result with its key and the id of the benchmark run that computed it,
+    atomically (a killed benchmark never leaves half a file)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(f".{time.time_ns()}.tmp")
-    tmp.write_text(json.dumps({"key": key, "result": result}))
+    tmp.write_text(json.dumps({"key": key, "result": result, "run_id": run_id}))
     tmp.replace(path)
 
 
@@ -248,7 +249,7 @@ def main(args: Args, argv: list[str] | None = None) -> None:
     out = Path(args.out)
     page = ResultsPage("The learner suite", __file__, argv)
     with page.report(out / "report.txt"):
-        results = run_all(args, out)
+        results = run_all(args, out, page.run_id)
         report(args, results)
         plot(args, results, out / "suite.png", page)
         print(f"\nFinished runs reused: {args.resume} ({page.run_id}).")
@@ -262,19 +263,36 @@ def work(run: tuple) -> int:
     return max(config.budgets + config.long_budgets) * true_parameters(run[0]).size
 
 
-def run_all(args: Args, out: Path) -> dict:
+def run_all(args: Args, out: Path, run_id: str = "") -> dict:
     """{(config, learner): [result per seed]}: the stored runs reused (``--resume``), the others
-    computed through the run queue and stored as each finishes."""
+    computed through the run queue and stored as each finishes (with ``run_id``). Prints how many
+    runs were computed and which earlier runs computed the reused ones."""
     runs = [(c, l, int(s)) for c in args.configs for l in args.learners for s in CONFIGS[c].seeds(args.seeds)]
     keys = {run: run_key(*run) for run in runs}
     results = {run: stored_run(run_path(out, *run), keys[run]) if args.resume else None for run in runs}
     todo = sorted((run for run in runs if results[run] is None), key=work, reverse=True)
+    print(provenance(out, [run for run in runs if results[run] is not None], len(runs)))
     jobs = [Job(run, computed_run, run) for run in todo]  # (config, learner, seed): seeded per run
-    results.update(run_jobs(jobs, args, on_done=lambda run, result: save_run(run_path(out, *run), keys[run], result)))
+    results.update(run_jobs(jobs, args, on_done=lambda run, result: save_run(run_path(out, *run), keys[run], result,
+                                                                               run_id)))
     by_pair: dict = {}
     for (c, l, _), result in results.items():
         by_pair.setdefault((c, l), []).append(result)
     return by_pair
+
+
+def provenance(out: Path, reused: list[tuple], total: int) -> str:
+    """'N of M runs computed in this run', and the ids of the earlier runs that computed the rest."""
+    if not reused:
+        return f"All {total} runs computed in this run.\n"
+    by = {}
+    for run in reused:
+        run_id = json.loads(run_path(out, *run).read_text()).get("run_id") or "an earlier run (id not stored)"
+        by[run_id] = by.get(run_id, 0) + 1
+    earlier = ", ".join(f"{n} by `{run_id}`" if run_id.startswith("learner_suite") else f"{n} by {run_id}"
+                        for run_id, n in sorted(by.items()))
+    return (f"{total - len(reused)} of {total} runs computed in this run; {len(reused)} reused from `{out}/runs` "
+            f"(same configuration, budget, learner code or library version and environment), computed: {earlier}.\n")
 
 
 def errors_at(runs: list[dict], k: int, model: bool = False) -> np.ndarray | None:
@@ -313,7 +331,7 @@ def report(args: Args, results: dict) -> None:
         config = CONFIGS[name]
         truth = true_parameters(name)
         budgets = sorted({*config.budgets, *config.long_budgets})
-        print(f"### {name}: {config.env_id} {config.kwargs or '(defaults)'}, d = {truth.size}, "
+        print(f"## {name}: {config.env_id} {config.kwargs or '(defaults)'}, d = {truth.size}, "
               f"truth {np.round(truth, 3).tolist()}, {len(config.seeds(args.seeds))} seeds")
         print(markdown_table(["learner", "estimate", *(f"{k} trials" for k in budgets)]))
         for learner, kind, cells in rows(args, config, results, name):

@@ -65,6 +65,23 @@ def test_editing_agents_makes_a_finished_run_rerun(suite_in):
     assert len(calls) == 2
 
 
+def test_the_bound_table_judges_the_median_against_twice_the_bound(monkeypatch, capsys):
+    # A stand-in bound (1e-3 / sqrt(n)) and two seeds' errors: at 50 trials the median is 2.5x
+    # the bound (not met), at 100 1.5x (met); below 50 trials no verdict.
+    bound = [1e-3 / np.sqrt(n) for n in range(1, 101)]
+    monkeypatch.setattr(learner_suite, "reference_bound", lambda name: {"sigma": 1e-3, "eigenvalues": [5.0, 7.0],
+                                                                        "radius": 0.1, "median": bound})
+    errors = np.full(100, 1.0)
+    errors[49], errors[99] = 2.5 * bound[49], 1.5 * bound[99]
+    runs = [{"error": errors.tolist()}, {"error": errors.tolist()}]
+    args = learner_suite.Args(configs=["default", "noise-0.01"], learners=["best"], seeds=[0, 1])
+    learner_suite.bounds(args, {("noise-0.01", "best"): runs, ("default", "best"): runs})
+    lines = {line.split(" | ")[4]: line for line in capsys.readouterr().out.splitlines() if line.startswith("| noise-0.01")}
+    assert set(lines) == {"10", "15", "20", "50", "100"}  # the noisy configuration only, every budget
+    assert lines["50"].endswith("| 2.5 | NOT MET |") and lines["100"].endswith("| 1.5 | met |")
+    assert lines["20"].endswith(" |  |")
+
+
 # ---- model_based_vs_model_free: the number of trials until a target is reached -------------------
 
 def trials_until(values, level):
