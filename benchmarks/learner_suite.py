@@ -354,11 +354,22 @@ def peer_best(args: Args, config: SuiteConfig, results: dict, name: str, k: int)
     return best
 
 
+def peer_best_worst(args: Args, config: SuiteConfig, results: dict, name: str, k: int) -> tuple[float, str]:
+    """The lowest worst-seed error at k trials among the external rows, and whose."""
+    best = (np.inf, "none")
+    for learner, kind, cells in rows(args, config, results, name):
+        errors = cells.get(k)
+        if learner != "best" and errors is not None and errors.max() < best[0]:
+            best = (float(errors.max()), f"{learner} ({kind})")
+    return best
+
+
 def targets(args: Args, results: dict) -> None:
     """The targets as one table: best's median error against the lowest external median."""
     print("targets: `best`'s median error <= the lowest median among the external rows (at 20 trials for "
-          "d = 2, at every budget for d > 2); noisy: lower at 50 and 100 trials than at 20; default: worst seed "
-          "at 20 trials <= 5e-3\n")
+          "d = 2, at every budget for d > 2); its worst seed <= the lowest worst seed among them (\"worst\" rows: "
+          "at 10 and 15 trials for d = 2, at 5d for d > 2); noisy: lower at 50 and 100 trials than at 20; "
+          "default: worst seed at 20 trials <= 5e-3\n")
     print(markdown_table(["configuration", "trials", "`best` median / worst", "lowest external median (whose)",
                           "target"]))
     for name in args.configs:
@@ -372,6 +383,11 @@ def targets(args: Args, results: dict) -> None:
             peer, who = peer_best(args, config, results, name, k)
             verdict = "no external rows" if who == "none" else ("met" if np.median(errors) <= peer else "NOT MET")
             print(markdown_row([name, k, cell(errors), f"{peer:.1e} ({who})", verdict]))
+        for k in ((10, 15) if d == 2 else (5 * d,)):
+            worst = float(errors_at(runs, k).max())
+            peer, who = peer_best_worst(args, config, results, name, k)
+            verdict = "no external rows" if who == "none" else ("met" if worst <= peer else "NOT MET")
+            print(markdown_row([f"{name}, worst seed", k, f"{worst:.1e}", f"{peer:.1e} ({who}, its worst)", verdict]))
         if name == "default":
             worst = float(errors_at(runs, 20).max())
             print(markdown_row(["default, worst seed", 20, f"{worst:.1e}", "",

@@ -82,6 +82,26 @@ def test_the_bound_table_judges_the_median_against_twice_the_bound(monkeypatch, 
     assert lines["20"].endswith(" |  |")
 
 
+def test_the_targets_compare_the_worst_seeds_at_ten_and_fifteen_trials(capsys):
+    # best: worst seed 0.5 at 10 trials (the peer's worst 0.2: not met), 0.01 at 15 (0.1: met)
+    def runs(errors_by_trial, model=False):
+        out = []
+        for seed_errors in zip(*errors_by_trial):
+            error = np.full(20, 1e-3)
+            error[9], error[14] = seed_errors[0], seed_errors[1]
+            out.append({"error": error.tolist(), "model_error": {str(k): None for k in (10, 15, 20)}})
+        return out
+
+    results = {("default", "best"): runs([(0.5, 0.01), (0.01, 0.001)]),
+               ("default", "gp_minimize"): runs([(0.2, 0.1), (0.1, 0.05)])}
+    args = learner_suite.Args(configs=["default"], learners=["best", "gp_minimize"], seeds=[0, 1])
+    learner_suite.targets(args, results)
+    worst = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| default, worst seed | 1")]
+    assert [line.split(" | ")[1] for line in worst] == ["10", "15"]
+    assert worst[0].startswith("| default, worst seed | 10 | 5.0e-01 | 2.0e-01 (gp_minimize (best observed), its worst)")
+    assert worst[0].endswith("| NOT MET |") and worst[1].endswith("| met |")
+
+
 # ---- model_based_vs_model_free: the number of trials until a target is reached -------------------
 
 def trials_until(values, level):
