@@ -272,7 +272,12 @@ def test_learner_suite_reports_targets_and_reuses_finished_runs(tmp_path):
     stamps = {p: p.stat().st_mtime_ns for p in runs}
     second = script("learner_suite.py", *args)
     assert {p: p.stat().st_mtime_ns for p in runs} == stamps  # reused, not rerun
-    strip = lambda text: [l for l in text.splitlines() if not l.startswith(("Finished runs", "- default"))]  # noqa: E731
+    first_id = re.search(r"Finished runs reused: True \((learner_suite-[\w-]+)\)", first).group(1)
+    assert "All 3 runs computed in this run." in first
+    assert f"0 of 3 runs computed in this run; 3 reused from `{tmp_path}/runs`" in second
+    assert f"computed: 3 by `{first_id}`." in second  # each stored run names the run that computed it
+    strip = lambda text: [l for l in text.splitlines()  # noqa: E731
+                          if not l.startswith(("Finished runs", "- default", "All ", "0 of "))]
     assert strip(second) == strip(first)
     assert_png(tmp_path / "suite.png")
     page = (tmp_path / "index.md").read_text()
