@@ -12,6 +12,7 @@ import numpy as np
 from .base import Agent, check_int, check_point, check_real
 from .forgetting import check_window, recent
 from .rewards import compress
+from .safety import SafetyOption
 
 
 def box_grid(low: np.ndarray, high: np.ndarray, spacing: float) -> np.ndarray:
@@ -24,7 +25,7 @@ DEFAULT_RANDOM_CANDIDATES = 10_000
 """|D'| of the random candidate set used when the grid would exceed ``max_grid`` points."""
 
 
-class GPUCB(Agent):
+class GPUCB(SafetyOption, Agent):
     """GP-UCB for minimisation: query argmin over D' of mu - sqrt(beta_t) sigma.
 
     The paper's settings are the defaults: a zero-mean GP with the squared-exponential kernel
@@ -52,13 +53,17 @@ class GPUCB(Agent):
             the number of most recent observations the GP is fitted on (a sliding window).
 
     The ``estimate`` is the minimiser over D' of the posterior mean. Learned state: ``candidates_``
-    (D', (N, d)), ``candidate_set_`` ("grid" or "random"), the observations ``X_``, ``y_``.
+    (D', (N, d)), ``candidate_set_`` ("grid" or "random"), the observations ``X_``, ``y_``; with
+    ``safety`` also ``safe_`` (the ``SafeSet``), ``signals_`` and ``violations_`` (trials told
+    whose signal exceeded the limit). Invalid arguments raise ``ValueError`` naming them.
     """
 
     def __init__(self, action_space, seed: int | None = None, length_scale: float = 0.2,
                  noise_std: float = 0.1, delta: float = 0.05, grid_spacing: float = 0.02,
-                 n_candidates: int | None = None, x0=None, max_grid: int = 100_000, window: int | None = None):
+                 n_candidates: int | None = None, x0=None, max_grid: int = 100_000, window: int | None = None,
+                 safety=None, safety_model=None):
         super().__init__(action_space, seed)
+        self.safety, self.safety_model = safety, safety_model
         self.length_scale, self.noise_std, self.delta = length_scale, noise_std, delta
         self.grid_spacing, self.n_candidates, self.x0 = grid_spacing, n_candidates, x0
         self.max_grid = max_grid
@@ -85,6 +90,9 @@ class GPUCB(Agent):
         self.X_, self.y_ = [], []
         self.first_ = (0.5 * (self._low + self._high) if self.x0 is None
                        else check_point("x0", self.x0, self._low, self._high))
+        self._safety_setup(self.first_)
+        if self.safe_ is not None and not np.all(self.candidates_ == self.first_, axis=1).any():
+            self.candidates_ = np.vstack([self.candidates_, self.first_])  # x0 is always a safe candidate
 
     def beta(self, t: int) -> float:
         """beta_t = 2 log(|D'| t^2 pi^2 / (6 delta)) for round t = 1, 2, ..."""
@@ -99,7 +107,10 @@ class GPUCB(Agent):
             return self.first_
         mu, sigma = self._posterior(return_std=True)
         t = len(self.X_) + 1
-        return self.candidates_[int(np.argmin(mu - np.sqrt(self.beta(t)) * sigma))]
+        score = mu - np.sqrt(self.beta(t)) * sigma
+        if self.safe_ is not None:
+            score = np.where(self._safe_mask(self.candidates_), score, np.inf)
+        return self.candidates_[int(np.argmin(score))]
 
     def _ask_batch(self, n: int) -> np.ndarray:
         """GP-BUCB (Desautels, Krause, Burdick, JMLR 2014): hallucinated observations.
@@ -111,6 +122,8 @@ class GPUCB(Agent):
         """
         from sklearn.base import clone
 
+        if self.safe_ is not None:
+            raise ValueError("ask(n): GPUCB with safety proposes one point at a time (use ask() without n)")
         if n > len(self.candidates_):
             raise ValueError(f"ask(n) takes at most the {len(self.candidates_)} points of the candidate set (distinct "
                              f"points), got n = {n}; use a finer grid_spacing or more n_candidates")
@@ -136,11 +149,16 @@ class GPUCB(Agent):
     def _tell(self, action: np.ndarray, reward: float) -> None:
         self.X_.append(action)
         self.y_.append(float(compress(-reward)))  # the GP models the cost J (compressed beyond 1e6: no overflow)
+        if self.safe_ is not None:
+            self._safety_record(action, -float(reward))
         self.estimate_ = None
 
     def _estimate(self) -> np.ndarray:
         if not self.X_:
             return self.first_
         if getattr(self, "estimate_", None) is None:
-            self.estimate_ = self.candidates_[int(np.argmin(self._posterior(return_std=False)))]
+            mu = self._posterior(return_std=False)
+            if self.safe_ is not None:
+                mu = np.where(self._safe_mask(self.candidates_), mu, np.inf)
+            self.estimate_ = self.candidates_[int(np.argmin(mu))]
         return self.estimate_

@@ -20,9 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
-from .base import Agent, check_int, check_real
+from .base import Agent, check_int, check_point, check_real
 from .forgetting import check_window, recent
 from .rewards import compress
+from .safety import SafetyOption
 from .surrogate import NOISE_BOUNDS, QuadraticGP, one_blas_thread
 
 THOMPSON_DRAWS, THOMPSON_POINTS = 64, 300
@@ -48,6 +49,19 @@ REPEAT_DISTANCE = 1e-3
 ACQUISITIONS = ("auto", "lcb", "thompson")
 RADIUS_STEPS = 24
 """Radii tried, up to ``DESIGN_RADIUS_MAX``, for where the model's quadratic holds."""
+SAFE_GRID = {1: 201, 2: 51}
+"""Under ``safety``: points per parameter of the candidate grid for d <= 2 (201 and 51^2 = 2601)."""
+SAFE_RANDOM, SAFE_CLOUD, SAFE_CLOUD_STD = 2000, 500, 0.05
+"""Under ``safety``, d >= 3: the candidates are SAFE_RANDOM points drawn uniformly once from the
+seed, plus, each trial, SAFE_CLOUD points of a Gaussian cloud (std SAFE_CLOUD_STD box widths)
+around the estimate: at most 2,501 points (and x0)."""
+SAFE_STALL = 3
+"""Under ``safety``: an expander is queried when the safe set has not grown over this many trials
+and the lower confidence bound's minimiser is interior to it."""
+SAFE_INTERIOR = 0.1
+"""... interior: no unsafe candidate within this distance (box widths, per coordinate)."""
+SAFE_EXPANDER_CHECKS = 100
+"""... at most this many safe candidates (the widest signal posteriors first) are tested as expanders."""
 
 
 @dataclass(frozen=True)
@@ -86,7 +100,7 @@ class CredibleRegion:
         return (self.lower <= x) & (x <= self.upper)
 
 
-class QuadGP(Agent):
+class QuadGP(SafetyOption, Agent):
     """Bayesian optimisation with a quadratic-plus-squared-exponential GP prior and fitted noise.
 
     Args:
@@ -120,6 +134,32 @@ class QuadGP(Agent):
             the best point seen is taken from the window too).
         estimate_confidence: the one-sided probability, in [0.5, 1), of the upper confidence
             bounds that decide whether the data supports the estimate (default 0.9).
+        x0: the first query, box units (default the box centre, the design's first point).
+        safety: None (default: everything above, no safety code runs), or a limit on a per-trial
+            safety signal: an ``agents.safety.SafetyLimit`` or a number, the limit on
+            ``info["max_abs_e"]`` (rad). A safe variant of this learner, in the spirit of
+            SafeOpt's safe set with this learner's acquisition inside it: a ``SafeSet`` (a GP of
+            the signal, ``agents.safety``) is fitted on the signals seen; a point is safe if the
+            signal's upper bound there is within the limit at ``safety.probability``, and x0 (the
+            known-safe start, before any data the only safe point). The initial design is x0
+            alone; each query is the minimiser of the lower confidence bound mu - kappa sigma of
+            J over the safe points of a candidate set (a grid of ``SAFE_GRID`` points for d <= 2;
+            for d >= 3 ``SAFE_RANDOM`` points drawn once from the seed plus a cloud of
+            ``SAFE_CLOUD`` around the estimate), refined by L-BFGS-B from there and kept if still
+            safe; it is an expander (``SafeSet.expanders``: a safe point whose optimistic signal
+            would make an unsafe candidate safe, the widest signal posterior first) while no model
+            is fitted (one trial), and whenever that minimiser is interior to the safe set (no
+            unsafe candidate within ``SAFE_INTERIOR`` box widths) and the safe set has not grown
+            over the last ``SAFE_STALL`` trials. The estimate minimises the posterior mean over the
+            safe candidates the same way (then the support check below). ``acquisition`` and the
+            local design are not used under safety; one query at a time. ``info_keys`` is
+            ``(safety.key,)`` (empty for key ``"J"``): ``agents.run`` hands ``observe`` the signal
+            before each ``tell``.
+        safety_model: None (the ``SafeSet`` defaults: length scale 0.2 in normalised
+            coordinates, the box mapped to [-1, 1] per parameter; signal std ``|limit|``; noise
+            std a hundredth of that) or a dict of ``SafeSet`` keyword arguments (``length_scale``,
+            ``signal_std``, ``noise_std`` in the signal's units, ``fit_hyperparameters``,
+            ``beta``). Only used with ``safety``.
 
     The ``estimate`` is the minimiser of the posterior mean over the box (before any data: the
     box centre), where the data supports it: an observation lies within ``SUPPORT_RADIUS`` box
@@ -130,14 +170,18 @@ class QuadGP(Agent):
     are modelled through ``agents.rewards.compress`` (logarithmic beyond 1e6, order-preserving),
     so that any finite cost keeps the fit finite.
     Learned state: ``model_`` (the fitted ``QuadraticGP``), ``U_``/``y_`` (observations, unit
-    cube), ``design_``, ``estimate_``.
+    cube), ``design_``, ``estimate_``; with ``safety`` also ``safe_`` (the ``SafeSet``),
+    ``signals_``, ``violations_`` (trials told whose signal exceeded the limit) and
+    ``safe_candidates_`` (box units). Invalid arguments raise ``ValueError`` naming them.
     """
 
     def __init__(self, action_space, seed: int | None = None, n_init: int | None = None, kappa: float = 1.5,
                  n_starts: int = 5, gp_restarts: int = 1, length_scale_bounds=(0.02, 20.0),
                  noise_bounds=NOISE_BOUNDS, kappa_estimate: float = 0.0, acquisition: str = "auto",
-                 window: int | None = None, estimate_confidence: float = 0.9):
+                 window: int | None = None, estimate_confidence: float = 0.9, x0=None, safety=None,
+                 safety_model=None):
         super().__init__(action_space, seed)
+        self.x0, self.safety, self.safety_model = x0, safety, safety_model
         self.estimate_confidence = estimate_confidence
         self.window = window
         self.acquisition = acquisition
@@ -166,6 +210,19 @@ class QuadGP(Agent):
         self.model_ = None
         self.restarted_at_ = 0
         self.estimate_ = self._to_box(np.full(d, 0.5))
+        if self.x0 is not None:
+            self.design_[0] = self.estimate_ = check_point("x0", self.x0, self._low, self._high)
+        self._safety_setup(self.design_[0])
+        if self.safe_ is not None:
+            self.design_ = self.design_[:1]
+            if d in SAFE_GRID:
+                axis = np.linspace(0.0, 1.0, SAFE_GRID[d])
+                fixed = np.stack(np.meshgrid(*[axis] * d, indexing="ij"), axis=-1).reshape(-1, d)
+            else:
+                fixed = self.rng_.uniform(0.0, 1.0, (SAFE_RANDOM, d))
+            self.safe_fixed_ = np.vstack([self._to_box(fixed), self.design_[0]])
+            self.safe_sizes_ = []
+            self._safe_candidates_update()
 
     # Work in the unit cube u = (x - low) / (high - low).
     def _to_unit(self, x):
@@ -308,6 +365,9 @@ class QuadGP(Agent):
         k = len(self.U_)
         if k < len(self.design_):
             return self.design_[k]
+        if self.safe_ is not None:
+            with one_blas_thread():
+                return self._safe_ask()
         with one_blas_thread():
             if self.acquisition == "thompson":
                 return self._to_box(self._minimiser_draws(self.rng_, THOMPSON_DRAWS, THOMPSON_POINTS)[0])
@@ -323,12 +383,76 @@ class QuadGP(Agent):
     def _tell(self, action: np.ndarray, reward: float) -> None:
         self.U_.append(self._to_unit(action))
         self.y_.append(float(compress(-reward)))  # huge costs (e.g. -1e200) would overflow the fit
+        if self.safe_ is not None:
+            self._safety_record(action, -float(reward))
+            self._safe_candidates_update()
         if len(self.U_) >= 2:
             with one_blas_thread():
                 self._fit()
-                self.estimate_ = self._credible(self._minimise(-float(self.kappa_estimate)))
+                if self.safe_ is not None:
+                    x = self._safe_minimise(-float(self.kappa_estimate))
+                else:
+                    x = self._minimise(-float(self.kappa_estimate))
+                self.estimate_ = self._credible(x)
         else:
             self.estimate_ = action.copy()
+
+    # -- under safety ------------------------------------------------------------------------------
+    def _safe_candidates_update(self) -> None:
+        """The candidates of this trial (box units) and which are safe: the fixed set, plus for
+        d >= 3 a cloud around the estimate."""
+        C = self.safe_fixed_
+        d = self._low.size
+        if d not in SAFE_GRID:
+            cloud = self._to_unit(self.estimate_) + SAFE_CLOUD_STD * self.rng_.standard_normal((SAFE_CLOUD, d))
+            C = np.vstack([C, self._to_box(np.clip(cloud, 0.0, 1.0))])
+        self.safe_candidates_ = C
+        self.safe_now_ = self._safe_mask(C)
+        self.safe_sizes_.append(int(self.safe_now_[: len(self.safe_fixed_)].sum()))
+
+    def _safe_minimise(self, kappa: float) -> np.ndarray:
+        """The minimiser of mu - kappa sigma over the safe candidates, refined by L-BFGS-B from
+        there and kept if the refined point is safe too (box units)."""
+        C, safe = self.safe_candidates_, self.safe_now_
+        idx = np.flatnonzero(safe)
+        U = self._to_unit(C[idx])
+        values = self.model_.mean(U) - (kappa * self.model_.std(U) if kappa != 0 else 0.0)
+        u0 = U[int(np.argmin(values))]
+        res = minimize(self.model_.bound_and_gradient, u0, args=(kappa,), jac=True, method="L-BFGS-B",
+                       bounds=[(0.0, 1.0)] * self._low.size)
+        x = self._to_box(u0)
+        if res.fun < float(np.min(values)):
+            refined = self._to_box(np.clip(res.x, 0.0, 1.0))
+            if self._safe_mask(refined[None, :])[0]:
+                x = refined
+        return x
+
+    def _safe_expander(self) -> np.ndarray | None:
+        """A safe candidate that would make an unsafe one safe (``SafeSet.expanders``), testing
+        at most ``SAFE_EXPANDER_CHECKS`` safe candidates, the widest signal posterior first."""
+        C, safe = self.safe_candidates_, self.safe_now_
+        idx, outside = np.flatnonzero(safe), np.flatnonzero(~safe)
+        if len(outside) == 0:
+            return None
+        width = self.safe_.relative_std(C[idx])
+        order = idx[np.argsort(-width, kind="stable")][:SAFE_EXPANDER_CHECKS]
+        found = self.safe_.expanders(C[order], C[outside], first_only=True)
+        return C[order[int(np.argmax(found))]] if found.any() else None
+
+    def _safe_ask(self) -> np.ndarray:
+        if self.model_ is None:  # one observation: no model of J yet, grow the safe set
+            x = self._safe_expander()
+            return self.design_[0] if x is None else x
+        x = self._safe_minimise(float(self.kappa))
+        sizes, unsafe = self.safe_sizes_, self.safe_candidates_[~self.safe_now_]
+        stalled = len(sizes) > SAFE_STALL and sizes[-1] <= sizes[-1 - SAFE_STALL]
+        width = self._high - self._low
+        interior = len(unsafe) > 0 and np.min(np.max(np.abs(unsafe - x) / width, axis=1)) > SAFE_INTERIOR
+        if stalled and interior:
+            expander = self._safe_expander()
+            if expander is not None:
+                return expander
+        return x
 
     def _estimate(self) -> np.ndarray:
         return self.estimate_

@@ -353,3 +353,80 @@ class SafeSet:
                 return found
         return found
 
+
+
+class SafetyOption:
+    """The ``safety=`` option of a learner (``GPUCB``, ``QuadGP``): a mixin for ``agents.base.Agent``.
+
+    The learner stores ``safety`` (None, a ``SafetyLimit`` or a number: the limit on
+    ``max_abs_e``, rad), ``x0`` (the known-safe start) and ``safety_model`` (None or a dict of
+    ``SafeSet`` keyword arguments: ``length_scale``, ``signal_std``, ``noise_std``,
+    ``fit_hyperparameters``, ``beta``). With ``safety=None`` nothing here runs: ``info_keys`` is
+    empty and ``observe``/``tell`` are the base class's. With a limit, ``observe`` stores the
+    trial's signal, ``tell`` pairs it with the action (``_safety_record``), and ``_safe_mask``
+    says which points the ``SafeSet`` fitted on all signals so far deems safe (x0 included).
+    """
+
+    safety = None
+    safety_model = None
+
+    @property
+    def info_keys(self) -> tuple[str, ...]:
+        """``(safety.key,)`` with a limit on an info entry; empty without ``safety`` or for key "J"."""
+        if self.safety is None:
+            return ()
+        limit = as_limit(self.safety)
+        return () if limit.key == "J" else (limit.key,)
+
+    def _safety_setup(self, x0: np.ndarray) -> None:
+        """Create ``safe_`` (the ``SafeSet``, None without ``safety``) seeded at x0 (box units)."""
+        self.safe_ = None
+        if self.safety is None:
+            return
+        options = {} if self.safety_model is None else self.safety_model
+        if not isinstance(options, dict) or not set(options) <= {"length_scale", "signal_std", "noise_std",
+                                                                 "fit_hyperparameters", "beta"}:
+            raise ValueError("safety_model must be None or a dict with keys among length_scale, signal_std, "
+                             f"noise_std, fit_hyperparameters, beta; got {options!r:.100}")
+        self.safe_ = SafeSet(as_limit(self.safety), self._low, self._high, x0=x0, **options)
+        self.safe_X_, self.signals_ = [], []
+        self.violations_ = 0
+        self.observed_ = None
+        self.safe_fitted_ = 0
+
+    def observe(self, info: dict) -> None:
+        """Store the trial's safety signal ``info[safety.key]`` (the largest of its entries) for the
+        ``tell`` that follows (only with ``safety`` on an info entry)."""
+        self._ensure_setup()
+        if self.safe_ is None or self.safe_.limit.key == "J":
+            return super().observe(info)
+        if not self.pending_:
+            raise RuntimeError("observe() reports the trial of the last ask(): call ask() first")
+        key = self.safe_.limit.key
+        if not isinstance(info, dict) or key not in info:
+            raise ValueError(f"observe() needs info[{key!r}], the safety signal; got {info!r:.200}")
+        self.observed_ = self.safe_.limit.signal(info[key])
+
+    def tell(self, action, reward) -> None:
+        self._ensure_setup()
+        if self.safe_ is not None and self.info_keys and self.observed_ is None and self.pending_:
+            raise RuntimeError(f"{type(self).__name__} with safety needs observe({{{self.safe_.limit.key!r}: ...}}) "
+                               f"before each tell() (agents.run does that)")
+        super().tell(action, reward)
+
+    def _safety_record(self, action: np.ndarray, cost: float) -> None:
+        """Pair the observed signal (or the cost, for key "J") with the action told."""
+        limit = self.safe_.limit
+        signal = cost if limit.key == "J" else self.observed_
+        self.safe_X_.append(np.asarray(action, dtype=np.float64))
+        self.signals_.append(float(signal))
+        self.observed_ = None
+        if not signal <= limit.limit:
+            self.violations_ += 1
+
+    def _safe_mask(self, points) -> np.ndarray:
+        """Which of ``points`` (N, d, box units) are safe under the signals told so far."""
+        if self.safe_fitted_ != len(self.signals_):
+            self.safe_.fit(np.asarray(self.safe_X_), np.asarray(self.signals_))
+            self.safe_fitted_ = len(self.signals_)
+        return self.safe_.safe_mask(points)
