@@ -49,12 +49,15 @@ REPEAT_DISTANCE = 1e-3
 ACQUISITIONS = ("auto", "lcb", "thompson")
 RADIUS_STEPS = 24
 """Radii tried, up to ``DESIGN_RADIUS_MAX``, for where the model's quadratic holds."""
-SAFE_GRID = {1: 201, 2: 51}
-"""Under ``safety``: points per parameter of the candidate grid for d <= 2 (201 and 51^2 = 2601)."""
-SAFE_RANDOM, SAFE_CLOUD, SAFE_CLOUD_STD = 2000, 500, 0.05
+SAFE_GRID = {1: 1001, 2: 101}
+"""Under ``safety``: points per parameter of the candidate grid for d <= 2 (spacing 0.001 and 0.01
+box widths: 1,001 and 10,201 points). A point is only deemed safe within about 0.02 normalised
+units of a trial at the default ``SafeSet`` length scale and a margin of a third of the limit, so
+the grid must be that fine for the safe set to grow."""
+SAFE_RANDOM, SAFE_CLOUD, SAFE_CLOUD_STD = 5000, 1000, 0.03
 """Under ``safety``, d >= 3: the candidates are SAFE_RANDOM points drawn uniformly once from the
-seed, plus, each trial, SAFE_CLOUD points of a Gaussian cloud (std SAFE_CLOUD_STD box widths)
-around the estimate: at most 2,501 points (and x0)."""
+seed, plus, each trial, SAFE_CLOUD points of Gaussian clouds (std SAFE_CLOUD_STD box widths, per
+coordinate), half around the estimate and half around the last query: at most 6,001 points (with x0)."""
 SAFE_STALL = 3
 """Under ``safety``: an expander is queried when the safe set has not grown over this many trials
 and the lower confidence bound's minimiser is interior to it."""
@@ -144,8 +147,8 @@ class QuadGP(SafetyOption, Agent):
             known-safe start, before any data the only safe point). The initial design is x0
             alone; each query is the minimiser of the lower confidence bound mu - kappa sigma of
             J over the safe points of a candidate set (a grid of ``SAFE_GRID`` points for d <= 2;
-            for d >= 3 ``SAFE_RANDOM`` points drawn once from the seed plus a cloud of
-            ``SAFE_CLOUD`` around the estimate), refined by L-BFGS-B from there and kept if still
+            for d >= 3 ``SAFE_RANDOM`` points drawn once from the seed plus clouds of
+            ``SAFE_CLOUD`` around the estimate and the last query), refined by L-BFGS-B from there and kept if still
             safe; it is an expander (``SafeSet.expanders``: a safe point whose optimistic signal
             would make an unsafe candidate safe, the widest signal posterior first) while no model
             is fitted (one trial), and whenever that minimiser is interior to the safe set (no
@@ -404,7 +407,8 @@ class QuadGP(SafetyOption, Agent):
         C = self.safe_fixed_
         d = self._low.size
         if d not in SAFE_GRID:
-            cloud = self._to_unit(self.estimate_) + SAFE_CLOUD_STD * self.rng_.standard_normal((SAFE_CLOUD, d))
+            centres = [self._to_unit(self.estimate_), self.U_[-1] if self.U_ else self._to_unit(self.design_[0])]
+            cloud = np.vstack([c + SAFE_CLOUD_STD * self.rng_.standard_normal((SAFE_CLOUD // 2, d)) for c in centres])
             C = np.vstack([C, self._to_box(np.clip(cloud, 0.0, 1.0))])
         self.safe_candidates_ = C
         self.safe_now_ = self._safe_mask(C)

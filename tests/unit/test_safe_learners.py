@@ -93,3 +93,16 @@ def test_invalid_safety_arguments_are_refused_naming_them(name, kwargs, arg):
 def test_gpucb_with_safety_refuses_a_batch():
     with pytest.raises(ValueError, match="one point at a time"):
         agents.make("gpucb", BOX, seed=0, safety=0.1).ask(2)
+
+
+@pytest.mark.parametrize("name", ["gpucb", "best"])
+def test_3d_the_random_candidates_stay_safe_and_approach_the_safe_optimum(name):
+    x0, centre, limit = np.array([-0.3, -0.3, -0.3]), np.array([0.1, 0.0, 0.05]), 0.7
+    env = SafetyBandit(lambda x: np.sum((np.asarray(x) - centre) ** 2, axis=-1),
+                       lambda x: np.linalg.norm(np.asarray(x) - x0, axis=-1), 3)
+    learner = agents.make(name, env.action_space, seed=0, safety=limit, x0=x0,
+                          safety_model=dict(length_scale=0.5, noise_std=0.008))
+    history = agents.run(learner, env, 40, seed=0)
+    assert learner.candidate_set_ == "random" if name == "gpucb" else len(learner.safe_candidates_) == 6001
+    assert max(env.true_signals) <= limit, "an unsafe point was evaluated"
+    assert np.linalg.norm(history.estimates[-1] - centre) <= 0.15, history.estimates[-1]
