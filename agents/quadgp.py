@@ -148,14 +148,14 @@ class QuadGP(SafetyOption, Agent):
             alone; each query is the minimiser of the lower confidence bound mu - kappa sigma of
             J over the safe points of a candidate set (a grid of ``SAFE_GRID`` points for d <= 2;
             for d >= 3 ``SAFE_RANDOM`` points drawn once from the seed plus clouds of
-            ``SAFE_CLOUD`` around the estimate and the last query), refined by L-BFGS-B from there and kept if still
-            safe; it is an expander (``SafeSet.expanders``: a safe point whose optimistic signal
+            ``SAFE_CLOUD`` around the estimate and the last query), refined by L-BFGS-B from there
+            and kept if still safe; it is an expander (``SafeSet.expanders``: a safe point whose optimistic signal
             would make an unsafe candidate safe, the widest signal posterior first) while no model
             is fitted (one trial), and whenever that minimiser is interior to the safe set (no
             unsafe candidate within ``SAFE_INTERIOR`` box widths) and the safe set has not grown
             over the last ``SAFE_STALL`` trials. The estimate minimises the posterior mean over the
             safe candidates the same way (then the support check below). ``acquisition`` and the
-            local design are not used under safety; one query at a time. ``info_keys`` is
+            local design are not used under safety. ``info_keys`` is
             ``(safety.key,)`` (empty for key ``"J"``): ``agents.run`` hands ``observe`` the signal
             before each ``tell``.
         safety_model: None (the ``SafeSet`` defaults: length scale 0.2 in normalised

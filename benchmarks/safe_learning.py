@@ -98,13 +98,14 @@ def fmt_error(values: np.ndarray) -> str:
 
 def summarise(runs: dict, configs: list, args: Args, limits: dict, budgets: dict) -> tuple[str, list]:
     """The results table, and the rows of (config, learner, targets met)."""
+    tpp = args.trials_per_parameter
     header = ["env", "limit [rad]", "noise_std", "learner", "unsafe trials", "worst excess [rad]",
-              "error at 10d (median / worst)", "error at 20d (median / worst)", "overhead per trial [ms]",
+              f"error at {tpp // 2}d (median / worst)", f"error at {tpp}d (median / worst)", "overhead per trial [ms]",
               "unsafe <= safeopt", f"error <= {ERROR_FACTOR:g}x best"]
     rows, verdicts = [], []
     for env_id, factor, noise in configs:
         limit, budget = limits[env_id, factor], budgets[env_id]
-        half = budget // 2
+        half = (tpp // 2) * (budget // tpp)  # trial (tpp // 2) d
         stats = {}
         for learner in LEARNERS:
             by_seed = [runs[env_id, factor, noise, learner, s] for s in args.seeds]
@@ -179,10 +180,12 @@ def main(args: Args, argv: list[str] | None = None) -> None:
     page.add(f"{len(seeds)} seeds per configuration; budget {args.trials_per_parameter} d trials; machine: "
              f"{machine_line()}. The limits on max_abs_e are {', '.join(f'{f:g}' for f in factors)} times the signal "
              f"of the trial at theta_hat = 0, measured here ({measured}). Unsafe trials: count over all seeds and "
-             f"trials whose max |e| exceeded the limit. Errors |theta_hat - theta| at trial 10 d and 20 d (half the "
-             f"budget and its end), median / worst over seeds. Targets for the safe learners: no more unsafe trials "
-             f"than safeopt (met in {met[0]} of {len(verdicts)} rows), and a median error at the end within "
-             f"{ERROR_FACTOR:g}x the unconstrained best's (met in {met[1]} of {len(verdicts)}).")
+             f"trials whose max |e| exceeded the limit. Errors |theta_hat - theta| (Euclidean, over the d parameters) "
+             f"at trial {args.trials_per_parameter // 2} d and {args.trials_per_parameter} d (half the budget and "
+             f"its end), median / worst over seeds; overhead per trial: the learner's ask, observe, tell and "
+             f"estimate (the run's wall time less the environment's), median over seeds. Targets for the safe "
+             f"learners: no more unsafe trials than safeopt (met in {met[0]} of {len(verdicts)} rows), and a median "
+             f"error at the end within {ERROR_FACTOR:g}x the unconstrained best's (met in {met[1]} of {len(verdicts)}).")
     page.add(table)
     figure(runs, args, limits, page, out / "max_abs_e.png")
     page.write(out, args.page)
