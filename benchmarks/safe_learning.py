@@ -185,7 +185,8 @@ def main(args: Args, argv: list[str] | None = None) -> None:
              f"its end), median / worst over seeds; overhead per trial: the learner's ask, observe, tell and "
              f"estimate (the run's wall time less the environment's), median over seeds. Targets for the safe "
              f"learners: no more unsafe trials than safeopt (met in {met[0]} of {len(verdicts)} rows), and a median "
-             f"error at the end within {ERROR_FACTOR:g}x the unconstrained best's (met in {met[1]} of {len(verdicts)}).")
+             f"error at the end within {ERROR_FACTOR:g}x the unconstrained best's (met in {met[1]} of "
+             f"{len(verdicts)}).")
     page.add(table)
     figure(runs, args, limits, page, out / "max_abs_e.png")
     page.write(out, args.page)
