@@ -106,3 +106,9 @@ def test_3d_the_random_candidates_stay_safe_and_approach_the_safe_optimum(name):
     assert learner.candidate_set_ == "random" if name == "gpucb" else len(learner.safe_candidates_) == 6001
     assert max(env.true_signals) <= limit, "an unsafe point was evaluated"
     assert np.linalg.norm(history.estimates[-1] - centre) <= 0.15, history.estimates[-1]
+
+
+def test_quadgp_x0_without_safety_is_its_first_query():
+    learner = agents.make("best", BOX, seed=0, x0=[0.5, -0.25])
+    np.testing.assert_array_equal(learner.ask(), np.float32([0.5, -0.25]))
+    assert learner.info_keys == () and learner.safe_ is None
