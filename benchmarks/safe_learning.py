@@ -133,9 +133,8 @@ def figure(runs: dict, args: Args, limits: dict, page: ResultsPage, path: Path) 
     tightest limit and the first noise level; the limit dashed."""
     factor, noise = min(args.limit_factors), args.noise[0]
     fig, axes = plots.new_figure(6.0 * len(args.envs), 4.0, rows=1, cols=len(args.envs))
-    others = iter(plots.MUTED)
-    colours = {name: plots.HIGHLIGHT.get(name, next(others)) for name in LEARNERS}
-    colours["best"] = "0.4"
+    colours = {"best": "0.45", "best-safe": plots.HIGHLIGHT["best"], "gpucb-safe": plots.HIGHLIGHT["gpucb"],
+               "safeopt": plots.MUTED[0]}
     for ax, env_id in zip(axes[0], args.envs):
         for i, learner in enumerate(LEARNERS):
             signal = np.stack([runs[env_id, factor, noise, learner, s]["signal"] for s in args.seeds])
