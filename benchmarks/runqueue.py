@@ -1,7 +1,7 @@
 """The run queue of the sweep scripts: independent runs as jobs on local workers or a Dask / Ray cluster.
 
 A sweep (``compare_agents.py``, ``learner_suite.py``, ``sample_efficiency.py``,
-``model_based_vs_model_free.py``, ``realism.py``) lists its independent runs as ``Job``s, each
+``model_based_vs_model_free.py``, ``realism.py``, ``safe_learning.py``) lists its independent runs as ``Job``s, each
 a function, its arguments (the run's seed among them) and a key naming it, and hands them to
 ``run_jobs``, which runs them through joblib on the back-end its ``QueueArgs`` choose and returns
 their results keyed and ordered as the jobs were listed, whatever order they finished in, so the

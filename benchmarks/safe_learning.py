@@ -31,6 +31,8 @@ per environment, at the tightest limit without noise, the limit dashed) and the 
 
     python benchmarks/safe_learning.py --page docs/measured/safe-learning   # 10 seeds, everything
     python benchmarks/safe_learning.py --envs TwoLinkISS-v0 --seeds 0 --trials-per-parameter 3 --noise 0
+    python benchmarks/safe_learning.py --backend dask --scheduler tcp://HOST:8786   # on a Dask cluster
+    python benchmarks/safe_learning.py --backend ray --scheduler auto              # on a Ray cluster
 """
 
 from __future__ import annotations

@@ -149,6 +149,8 @@ INVALID = {
         "--seeds": count(0), "--change-at": count(1), "--trials": count(2), "--window": count(1),
         "--episode-trials": count(1), "--timesteps": count(1), "--curve-points": count(1), "--eval-truths": count(1)},
     "reproduce_paper": {**COMMON, "--mes-iterations": count(1), "--gpucb-iterations": count(1), "--seed": count(0)},
+    "safe_learning": {**QUEUE, "--envs": ENV, "--seeds": count(0), "--limit-factors": POSITIVE, "--noise": NONNEGATIVE,
+                      "--trials-per-parameter": count(2)},
     "sample_efficiency": {**COMMON, **QUEUE, "--env": ENV, "--seeds": count(0), "--budgets": count(1),
                           "--learners": name_not_in(AGENTS), "--gpucb-observations": count(0)},
     "sim_speed": {
@@ -235,6 +237,8 @@ EXAMPLES = [  # script, argv, the option named
     ("model_based_vs_model_free", "--viscous -1"), ("model_based_vs_model_free", "--payload nan"),
     ("model_based_vs_model_free", "--payload 1.7e308"), ("model_based_vs_model_free", "--methods nope"),
     ("model_based_vs_model_free", "--seeds -1"), ("model_based_vs_model_free", "--ls-gain 0"),
+    ("safe_learning", "--trials-per-parameter 1"), ("safe_learning", "--limit-factors 0"),
+    ("safe_learning", "--noise -0.01"), ("safe_learning", "--envs Nope-v0"), ("safe_learning", "--seeds 2 2"),
     ("build_speed", "--rounds 0"), ("build_speed", "--other /nonexistent"), ("compile_time", "--repeats 0"),
     ("compile_time", "--source /nonexistent"), ("system_configs", "--step 0"), ("system_configs", "--repeats 0"),
 ]
@@ -271,7 +275,8 @@ QUEUED = [s for s in INVALID if "--backend" in INVALID[s]]
 
 
 def test_the_sweeps_take_the_run_queue_arguments():
-    assert QUEUED == ["compare_agents", "learner_suite", "model_based_vs_model_free", "realism", "sample_efficiency"]
+    assert QUEUED == ["compare_agents", "learner_suite", "model_based_vs_model_free", "realism", "safe_learning",
+                      "sample_efficiency"]
 
 
 @pytest.mark.parametrize("script", QUEUED)
@@ -305,7 +310,9 @@ CHECKOUT = names([str(ROOT), str(BENCH.parent)])
 VALID = {
     "--out": TEXT, "--page": TEXT, "--scheduler": names([""]),  # an address: with --backend dask or ray only
     "--noise-std": floats(0.0, 1.0),
-    "--env": names(iac_gym.ENV_IDS),
+    "--env": names(iac_gym.ENV_IDS), "--envs": names(iac_gym.ENV_IDS),
+    "--limit-factors": floats(0.0, 100.0, positive=True), "--noise": floats(0.0, 1.0),
+    "--trials-per-parameter": ints(2),
     "--seeds": ints(0), "--seed": ints(0), "--budget": ints(1), "--budgets": ints(1), "--n-jobs": ints(1, 64),
     "--env-kwargs": ENV_KWARGS, "--estimates": ESTIMATE, "--rates": floats(1.0, 1e6),
     "--tau-max": floats(0.0, 1e4, positive=True), "--loop-noise": floats(0.0, 1.0),
