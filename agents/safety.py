@@ -7,7 +7,8 @@ entry over the outputs), or ``"J"``, the trial's cost itself. ``SafetyLimit`` st
 which points are safe: those where the signal's upper confidence bound is within the limit,
 plus the known-safe seed ``x0`` (SafeOpt's S0), which is safe before any data.
 
-Both are shared by the safe learners (``agents.safeopt.SafeOpt``); a learner with a limit names
+Both are shared by the safe learners (``agents.safeopt.SafeOpt``, and ``GPUCB`` and ``QuadGP``
+with their ``safety=`` option, through ``SafetyOption``); a learner with a limit names
 ``limit.key`` in its ``info_keys`` and never sees the true parameters.
 """
 
