@@ -135,8 +135,6 @@ class QuadGP(SafetyOption, Agent):
         window: forgetting for a drifting truth: None (default, keep every observation) or
             the number of most recent observations the model is fitted on (a sliding window;
             the best point seen is taken from the window too).
-        estimate_confidence: the one-sided probability, in [0.5, 1), of the upper confidence
-            bounds that decide whether the data supports the estimate (default 0.9).
         x0: the first query, box units (default the box centre, the design's first point).
         safety: None (default: everything above, no safety code runs), or a limit on a per-trial
             safety signal: an ``agents.safety.SafetyLimit`` or a number, the limit on
@@ -165,11 +163,10 @@ class QuadGP(SafetyOption, Agent):
             ``beta``). Only used with ``safety``.
 
     The ``estimate`` is the minimiser of the posterior mean over the box (before any data: the
-    box centre), where the data supports it: an observation lies within ``SUPPORT_RADIUS`` box
-    widths, or, off the box's faces, the model's upper confidence bound (at
-    ``estimate_confidence``) is no higher there than at the best observed point; else that point
-    (the observation with the lowest posterior mean), so that an estimate extrapolated to a box
-    edge before the bowl is pinned down does not reach the plant. Costs beyond 1e6 in magnitude
+    box centre), unless it lies on a face of the box with no observation within
+    ``SUPPORT_RADIUS`` box widths: then the best observed point (the observation with the lowest
+    posterior mean), so that an estimate extrapolated to a box edge before the bowl is pinned
+    down does not reach the plant. Costs beyond 1e6 in magnitude
     are modelled through ``agents.rewards.compress`` (logarithmic beyond 1e6, order-preserving),
     so that any finite cost keeps the fit finite.
     Learned state: ``model_`` (the fitted ``QuadraticGP``), ``U_``/``y_`` (observations, unit
@@ -181,11 +178,10 @@ class QuadGP(SafetyOption, Agent):
     def __init__(self, action_space, seed: int | None = None, n_init: int | None = None, kappa: float = 1.5,
                  n_starts: int = 5, gp_restarts: int = 1, length_scale_bounds=(0.02, 20.0),
                  noise_bounds=NOISE_BOUNDS, kappa_estimate: float = 0.0, acquisition: str = "auto",
-                 window: int | None = None, estimate_confidence: float = 0.9, x0=None, safety=None,
+                 window: int | None = None, x0=None, safety=None,
                  safety_model=None):
         super().__init__(action_space, seed)
         self.x0, self.safety, self.safety_model = x0, safety, safety_model
-        self.estimate_confidence = estimate_confidence
         self.window = window
         self.acquisition = acquisition
         self.kappa_estimate = kappa_estimate
@@ -203,7 +199,6 @@ class QuadGP(SafetyOption, Agent):
         check_int("gp_restarts", self.gp_restarts, 0)
         if self.acquisition not in ACQUISITIONS:
             raise ValueError(f"acquisition must be one of {', '.join(map(repr, ACQUISITIONS))}, got {self.acquisition!r}")
-        check_real("estimate_confidence", self.estimate_confidence, 0.5, 1.0, high_open=True)
         check_window(self.window)
         design = [np.full(d, 0.5)]
         if n_init > 1:
@@ -260,23 +255,18 @@ class QuadGP(SafetyOption, Agent):
         return self._to_box(best_u)
 
     def _credible(self, x: np.ndarray) -> np.ndarray:
-        """The estimate x (box units) where data supports it: an observation lies within
-        ``SUPPORT_RADIUS`` of it, or, away from the box's faces (``FACE_DISTANCE``), the model's
-        upper confidence bound there is no higher than at the best observed point (the observation
-        with the lowest posterior mean). Otherwise (a minimiser extrapolated to a box edge, say,
-        where the posterior is wide) that point."""
-        from scipy.stats import norm
-
+        """The estimate x (box units), unless it lies on a face of the box (``FACE_DISTANCE``)
+        with no observation within ``SUPPORT_RADIUS``: then the best observed point (the
+        observation with the lowest posterior mean). A minimiser extrapolated to a box edge before
+        the bowl is pinned down is no estimate to hand to the plant. Interior estimates are kept:
+        in d >= 3 the nearest observation is rarely that close, and replacing them by observed
+        points made the final estimates worse."""
         U = np.asarray(recent(self.U_, self.window))
         u = self._to_unit(x)
         if np.min(np.linalg.norm(U - u, axis=1)) <= SUPPORT_RADIUS:
             return x
-        z = norm.ppf(self.estimate_confidence)
-        means = self.model_.mean(U)
-        b = int(np.argmin(means))
-        upper = self.model_.mean(u)[0] + z * self.model_.std(u)[0]
-        if self._on_face(u) or upper > means[b] + z * self.model_.std(U[b])[0]:
-            return self._to_box(U[b])
+        if self._on_face(u):
+            return self._to_box(U[int(np.argmin(self.model_.mean(U)))])
         return x
 
     def _repeats_exact_cost(self, x: np.ndarray) -> bool:
