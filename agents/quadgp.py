@@ -261,15 +261,15 @@ class QuadGP(SafetyOption, Agent):
         the bowl is pinned down is no estimate to hand to the plant. Interior estimates are kept:
         in d >= 3 the nearest observation is rarely that close, and replacing them by observed
         points made the final estimates worse."""
-        U = np.asarray(recent(self.U_, self.window))
         u = self._to_unit(x)
+        if not self._on_face(u):
+            return x
+        U = np.asarray(recent(self.U_, self.window))
         if np.min(np.linalg.norm(U - u, axis=1)) <= SUPPORT_RADIUS:
             return x
-        if self._on_face(u):
-            return self._to_box(U[int(np.argmin(self.model_.mean(U)))])
-        return x
+        return self._to_box(U[int(np.argmin(self.model_.mean(U)))])
 
-    def _repeats_exact_cost(self, x: np.ndarray) -> bool:
+    def _repeats_face_point(self, x: np.ndarray) -> bool:
         """Whether x (box units) is an observed point on a face of the box (within
         ``REPEAT_DISTANCE`` and ``FACE_DISTANCE``): the lower confidence bound can stick to a box
         face or corner so, repeating a cost that says little new; a Thompson draw is asked instead
@@ -369,7 +369,7 @@ class QuadGP(SafetyOption, Agent):
                 if point is not None:
                     return self._to_box(point)
             x = self._minimise(self.kappa)
-            if self._repeats_exact_cost(x):
+            if self._repeats_face_point(x):
                 return self._to_box(self._minimiser_draws(self.rng_, THOMPSON_DRAWS, THOMPSON_POINTS)[0])
             return x
 
