@@ -1,8 +1,11 @@
 """GP-UCB (Srinivas et al.) as in the paper's Sec. GP-UCB: a lower confidence bound on a finite D'.
 
-D' is the paper's uniform grid (0.02 spacing) when it has at most ``max_grid`` points (d <= 2 on
-[-1, 1]^d), else, by default, a random subset of the box (the paper's other option) of 10,000
-points drawn once from the seed: a 101^4 grid does not fit in memory.
+Lengths (the kernel's length scale, the grid's spacing) are in normalised coordinates, the box
+mapped to [-1, 1] per parameter, so the paper's settings mean the same on any box (on the
+paper's [-1, 1]^d they are its numbers). D' is the paper's uniform grid (spacing 0.02: 101 points
+per parameter) when it has at most ``max_grid`` points (d <= 2), else, by default, a random
+subset of the box (the paper's other option) of 10,000 points drawn once from the seed: a 101^4
+grid does not fit in memory.
 """
 
 from __future__ import annotations
@@ -12,35 +15,58 @@ import numpy as np
 from .base import Agent, check_int, check_point, check_real
 from .forgetting import check_window, recent
 from .rewards import compress
-from .safety import SafetyOption
+from .safety import SafetyOption, check_length_scale
+
+
+def grid_counts(low: np.ndarray, high: np.ndarray, spacing: float) -> np.ndarray:
+    """Points per parameter of the grid of ``spacing`` in normalised coordinates (the box mapped
+    to [-1, 1] per parameter: 2 / spacing intervals, ends included; one point where low == high),
+    (d,) float (a tiny spacing gives inf, not an overflow)."""
+    with np.errstate(over="ignore", divide="ignore"):
+        count = np.round(2.0 / float(spacing)) + 1.0
+    return np.where(np.asarray(high) > np.asarray(low), count, 1.0)
 
 
 def box_grid(low: np.ndarray, high: np.ndarray, spacing: float) -> np.ndarray:
-    """All points of a uniform grid over the box with the given spacing, (N, d); ends included."""
-    axes = [np.linspace(lo, hi, int(round((hi - lo) / spacing)) + 1) for lo, hi in zip(low, high)]
+    """All points (N, d) of the uniform grid over the box of ``spacing`` in normalised
+    coordinates (``grid_counts``), in action units; ends included."""
+    axes = [np.linspace(lo, hi, int(n)) for lo, hi, n in zip(low, high, grid_counts(low, high, spacing))]
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(axes))
+
+
+def half_widths(low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """Half the box's width per parameter (1 where low == high): a normalised length times this
+    is the length in action units."""
+    return np.where(high > low, (high - low) / 2.0, 1.0)
 
 
 DEFAULT_RANDOM_CANDIDATES = 10_000
 """|D'| of the random candidate set used when the grid would exceed ``max_grid`` points."""
+SUPPORTED_STD = 0.5
+"""The estimate is only taken where the posterior standard deviation is at most this (the prior's
+is 1): where the data have explained three quarters of the prior variance. Further out the
+posterior mean is mostly the prior's zero, below any positive cost, and no evidence of one."""
 
 
 class GPUCB(SafetyOption, Agent):
     """GP-UCB for minimisation: query argmin over D' of mu - sqrt(beta_t) sigma.
 
     The paper's settings are the defaults: a zero-mean GP with the squared-exponential kernel
-    ``exp(-|x - x'|^2 / (2 l^2))``, ``l = 0.2``, observation noise ``sigma = 0.1``, fixed (not
-    fitted) hyperparameters, ``beta_t = 2 log(|D'| t^2 pi^2 / (6 delta))``, ``delta = 0.05``.
-    The GP is scikit-learn's ``GaussianProcessRegressor``. Costs beyond 1e6 in magnitude are
-    modelled through ``agents.rewards.compress`` (order-preserving), so that a huge cost cannot
-    overflow the posterior.
+    ``exp(-|z - z'|^2 / (2 l^2))``, ``l = 0.2``, observation noise ``sigma = 0.1``, fixed (not
+    fitted) hyperparameters, ``beta_t = 2 log(|D'| t^2 pi^2 / (6 delta))``, ``delta = 0.05``, with
+    ``z`` the action in normalised coordinates (the box mapped to [-1, 1] per parameter; on the
+    paper's [-1, 1]^d, z is the action). The GP is scikit-learn's ``GaussianProcessRegressor``.
+    Costs beyond 1e6 in magnitude are modelled through ``agents.rewards.compress``
+    (order-preserving), so that a huge cost cannot overflow the posterior.
 
     Args:
         action_space: Box of the estimates.
         seed: seeds the random candidate set (only used with ``n_candidates``).
-        length_scale: l, in action units. noise_std: sigma, in units of J. delta: confidence.
-        grid_spacing: spacing of the uniform grid D' over the box (0.02: 101 x 101 points on
-            [-1, 1]^2).
+        length_scale: l, in normalised coordinates (a number, or one per parameter, in
+            [1e-3, 1e3]; 0.2 is a tenth of the box's width). noise_std: sigma, in units of J.
+            delta: confidence.
+        grid_spacing: spacing of the uniform grid D' over the box, in normalised coordinates
+            (0.02: 101 points per parameter, 101 x 101 at d = 2).
         n_candidates: if given, D' is this many points drawn uniformly from the box instead
             (the paper's other option, a random subset of the box), once, from ``seed``.
         max_grid: the largest grid used. A grid of more points (d >= 3 at spacing 0.02: 101^3
@@ -52,10 +78,15 @@ class GPUCB(SafetyOption, Agent):
         window: forgetting for a drifting truth: None (default, keep every observation) or
             the number of most recent observations the GP is fitted on (a sliding window).
 
-    The ``estimate`` is the minimiser over D' of the posterior mean. Learned state: ``candidates_``
-    (D', (N, d)), ``candidate_set_`` ("grid" or "random"), the observations ``X_``, ``y_``; with
-    ``safety`` also ``safe_`` (the ``SafeSet``), ``signals_`` and ``violations_`` (trials told
-    whose signal exceeded the limit). Invalid arguments raise ``ValueError`` naming them.
+    The ``estimate`` is the minimiser of the posterior mean over the points of D' where the data
+    support the model (posterior standard deviation at most ``SUPPORTED_STD``, half the prior's)
+    and over the observed points: so by the model's own posterior it is never worse than the best
+    observation, and it is never a point where the mean is only the prior's zero (far from the
+    data a zero-mean GP's mean is 0, below any positive cost). Learned state: ``candidates_``
+    (D', (N, d), action units), ``candidate_set_`` ("grid" or "random"), the observations ``X_``,
+    ``y_``; with ``safety`` also ``safe_`` (the ``SafeSet``), ``signals_`` and ``violations_``
+    (trials told whose signal exceeded the limit). Invalid arguments raise ``ValueError`` naming
+    them.
     """
 
     def __init__(self, action_space, seed: int | None = None, length_scale: float = 0.2,
@@ -73,19 +104,21 @@ class GPUCB(SafetyOption, Agent):
         from sklearn.gaussian_process import GaussianProcessRegressor
         from sklearn.gaussian_process.kernels import RBF
 
-        for name in ("length_scale", "noise_std", "grid_spacing"):
+        length_scale = check_length_scale(self.length_scale, self._low.size)
+        for name in ("noise_std", "grid_spacing"):
             check_real(name, getattr(self, name), 0.0, low_open=True)
         check_window(self.window)
         check_real("delta", self.delta, 0.0, 1.0, low_open=True, high_open=True)
         check_int("max_grid", self.max_grid, 1)
-        grid_size = np.prod([round((hi - lo) / self.grid_spacing) + 1.0 for lo, hi in zip(self._low, self._high)])
+        grid_size = np.prod(grid_counts(self._low, self._high, self.grid_spacing))
         if self.n_candidates is None and grid_size <= self.max_grid:
             self.candidates_, self.candidate_set_ = box_grid(self._low, self._high, self.grid_spacing), "grid"
         else:
             n = DEFAULT_RANDOM_CANDIDATES if self.n_candidates is None else check_int("n_candidates", self.n_candidates, 1)
             self.candidates_ = self.rng_.uniform(self._low, self._high, (int(n), self._low.size))
             self.candidate_set_ = "random"
-        self.gp_ = GaussianProcessRegressor(kernel=RBF(self.length_scale, length_scale_bounds="fixed"),
+        self.gp_ = GaussianProcessRegressor(kernel=RBF(length_scale * half_widths(self._low, self._high),
+                                                                       length_scale_bounds="fixed"),
                                             alpha=self.noise_std ** 2, optimizer=None, normalize_y=False)
         self.X_, self.y_ = [], []
         self.first_ = (0.5 * (self._low + self._high) if self.x0 is None
@@ -157,8 +190,21 @@ class GPUCB(SafetyOption, Agent):
         if not self.X_:
             return self.first_
         if getattr(self, "estimate_", None) is None:
-            mu = self._posterior(return_std=False)
-            if self.safe_ is not None:
-                mu = np.where(self._safe_mask(self.candidates_), mu, np.inf)
-            self.estimate_ = self.candidates_[int(np.argmin(mu))]
+            self.estimate_ = self._supported_minimiser()
         return self.estimate_
+
+    def _supported_minimiser(self) -> np.ndarray:
+        """The minimiser of the posterior mean over the points of D' and the observed points
+        where the data support the model (posterior std at most ``SUPPORTED_STD`` of the prior's;
+        safe points only, under safety). The observed points always qualify, so by the model the
+        estimate is never worse than the best of them."""
+        X = np.asarray(recent(self.X_, self.window))
+        points = np.vstack([self.candidates_, X])
+        mu, sd = self.gp_.fit(X, np.asarray(recent(self.y_, self.window))).predict(points, return_std=True)
+        supported = sd <= SUPPORTED_STD
+        supported[len(self.candidates_):] = True
+        if self.safe_ is not None:
+            safe = self._safe_mask(points)
+            # a window can drop every observation near the safe set: then any safe point (x0 is one)
+            supported = supported & safe if np.any(supported & safe) else safe
+        return points[int(np.argmin(np.where(supported, mu, np.inf)))]

@@ -32,7 +32,7 @@ import warnings
 import numpy as np
 
 from .base import Agent, check_int, check_point, check_real
-from .gpucb import DEFAULT_RANDOM_CANDIDATES, box_grid
+from .gpucb import DEFAULT_RANDOM_CANDIDATES, box_grid, grid_counts
 from .rewards import compress
 from .safety import FIT_MIN, GPModel, SafeSet, SafetyLimit, as_limit, check_length_scale, normalise
 
@@ -78,8 +78,8 @@ class SafeOpt(Agent):
         fit_hyperparameters: fit both GPs' amplitude, length scales and noise by the marginal
             likelihood (from max(5, 2 d + 1) trials on) instead of keeping the values above
             (default False: the papers assume them known).
-        grid_spacing: spacing of the grid D, in action units (default 0.02: 101 points per
-            parameter on [-1, 1]).
+        grid_spacing: spacing of the grid D in normalised coordinates (the box mapped to
+            [-1, 1] per parameter; default 0.02: 101 points per parameter).
         n_candidates: if given, D is this many points drawn uniformly from the box once from
             ``seed`` instead of the grid; also the size of D when the grid would exceed
             ``max_grid`` (default 10,000 then); at most 1,000,000.
@@ -130,8 +130,7 @@ class SafeOpt(Agent):
         check_int("max_expander_checks", self.max_expander_checks, 1)
         if self.n_candidates is not None:
             check_int("n_candidates", self.n_candidates, 1, MAX_CANDIDATES)
-        with np.errstate(over="ignore"):  # a tiny spacing: an infinite grid, so the random set
-            grid_size = np.prod(np.round((high - low) / spacing) + 1.0)
+        grid_size = np.prod(grid_counts(low, high, spacing))  # a tiny spacing: inf, so the random set
         if self.n_candidates is None and grid_size <= self.max_grid:
             candidates, self.candidate_set_ = box_grid(low, high, spacing), "grid"
         else:

@@ -48,5 +48,6 @@ def test_every_query_minimises_the_paper_lower_confidence_bound():
         learner.tell(a, reward)
         X.append(GRID[i])
         y.append(-reward)
-    mu, _ = posterior(np.array(X), np.array(y))
-    np.testing.assert_allclose(learner.estimate, GRID[np.argmin(mu)], atol=1e-12)
+    mu, sd = posterior(np.array(X), np.array(y))
+    supported = sd <= 0.5  # the estimate: the posterior-mean minimiser where the data explain 3/4 of the prior
+    np.testing.assert_allclose(learner.estimate, GRID[np.argmin(np.where(supported, mu, np.inf))], atol=1e-12)
