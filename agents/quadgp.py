@@ -30,6 +30,11 @@ THOMPSON_DRAWS, THOMPSON_POINTS = 64, 300
 """Posterior draws and points behind one Thompson-sampling query."""
 RESTART_GROWTH = 1.25
 """The hyperparameters get random restarts each time the data has grown by this factor."""
+FIT_EVERY_TRIAL_UNTIL = 100
+"""Up to this many observations the hyperparameters are fitted anew after every trial (each fit
+O(n^3)); beyond, only when the data has grown by ``RESTART_GROWTH`` since the last fit, and in
+between the posterior takes each new trial with the hyperparameters kept (``QuadraticGP.append``,
+O(n^2)): the work per trial then grows as n^2 (amortised), not n^3. Not with a ``window``."""
 NOISE_MATERIAL = 1e-6
 """Fitted noise variance, relative to the costs' variance, from which ``acquisition="auto"`` queries
 the local design (exact costs fit about 1e-13, the lower bound)."""
@@ -234,6 +239,9 @@ class QuadGP(SafetyOption, Agent):
         # Random restarts of the hyperparameter fit when the data has grown by a quarter since the
         # last ones (a geometric schedule); in between the fit starts from the previous optimum only.
         restart = self.model_ is None or n >= RESTART_GROWTH * self.restarted_at_
+        if not restart and n > FIT_EVERY_TRIAL_UNTIL and self.window is None:
+            self.model_.append(self.U_[-1], self.y_[-1])
+            return
         if restart:
             self.restarted_at_ = n
         model = QuadraticGP(self.length_scale_bounds, self.noise_bounds)

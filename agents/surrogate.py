@@ -162,7 +162,28 @@ class QuadraticGP:
             low, high = self.noise_bounds
             self.noise_bounds = (100 * low, max(high, 100 * low))
             return self.fit(U, y, random_state, previous=None, restarts=restarts)
-        self.C_, self.alpha_ = C, cho_solve((self.L_, True), z)
+        self.C_, self.z_, self.alpha_ = C, z, cho_solve((self.L_, True), z)
+        return self
+
+    def append(self, u: np.ndarray, y: float) -> "QuadraticGP":
+        """Condition on one more cost ``y`` at unit-cube point ``u`` (d,) with the hyperparameters
+        and the cost normalisation kept: the Cholesky factor grows by one row (O(n^2), not a new
+        O(n^3) factorisation). Should the new pivot not be positive (u repeats a point of exact
+        costs), the factor is computed anew."""
+        c = np.asarray(u, dtype=np.float64)[None, :] - 0.5
+        k = covariance(self.hyper_, c, self.C_)[0][0]
+        prior = covariance(self.hyper_, c, c)[0][0, 0] + self.hyper_.noise_variance
+        row = solve_triangular(self.L_, k, lower=True)
+        pivot = prior - row @ row
+        C, z = np.vstack([self.C_, c]), np.r_[self.z_, (float(y) - self.y_mean_) / self.y_scale_]
+        if pivot > 1e-12 * prior:
+            n = len(z)
+            L = np.zeros((n, n))
+            L[:-1, :-1], L[-1, :-1], L[-1, -1] = self.L_, row, np.sqrt(pivot)
+        else:
+            L = np.linalg.cholesky(covariance(self.hyper_, C, C)[0] + self.hyper_.noise_variance * np.eye(len(z)))
+        self.C_, self.z_, self.L_ = C, z, L
+        self.alpha_ = cho_solve((L, True), z)
         return self
 
     @property

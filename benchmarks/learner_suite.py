@@ -96,7 +96,15 @@ CONFIGS = {
     "noise-0.01": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.01}, D2, (50, 100)),
     "noise-0.05": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.05}, D2, (50, 100)),
     "noise-0.01-corner": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.01, "true_delta": (-0.9, 0.9)}, D2, (50, 100)),
+    "truth-edge-2": SuiteConfig("TwoLinkISS-v0", {"true_delta": (-0.15, -0.95)}, D2),
+    "actuator": SuiteConfig("SoftLandingISS-v0", {}, D2),
+    "actuator-noise-0.01": SuiteConfig("SoftLandingISS-v0", {"noise_std": 0.01}, D2, (50, 100)),
+    "three-link-d3": SuiteConfig("ThreeLinkISS-v0", {}, (15, 30, 60)),
+    "three-link-d3-noise-0.01": SuiteConfig("ThreeLinkISS-v0", {"noise_std": 0.01}, (15, 30, 60)),
+    "three-link-d3-noise-0.05": SuiteConfig("ThreeLinkISS-v0", {"noise_std": 0.05}, (15, 30, 60)),
     "full-E-d4": SuiteConfig("TwoLinkISSFull-v0", {}, (20, 40, 80)),
+    "full-E-d4-noise-0.01": SuiteConfig("TwoLinkISSFull-v0", {"noise_std": 0.01}, (20, 40, 80)),
+    "full-E-d4-noise-0.05": SuiteConfig("TwoLinkISSFull-v0", {"noise_std": 0.05}, (20, 40, 80)),
     # 20d = 180 trials and seeds beyond 5 left out: one 90-trial run of BoTorch takes 197 s on
     # this machine, of gp_minimize 113 s.
     "three-link-d9": SuiteConfig("ThreeLinkISSFull-v0", {}, (45, 90), max_seeds=5),
@@ -428,7 +436,7 @@ def overheads(args: Args, results: dict) -> None:
         for learner in args.learners:
             runs = results.get((name, learner))
             if runs:
-                k = 20 if learner == "best" and 20 in config.budgets else max(int(b) for b in runs[0]["overhead"])
+                k = max(config.budgets)  # every learner's run reaches it (`best` also has the long budgets)
                 parts.append(f"{learner} {np.median([r['overhead'][str(k)] for r in runs]):.2f} ({k} trials)")
         print(f"- {name}: " + ", ".join(parts))
 

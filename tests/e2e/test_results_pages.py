@@ -108,6 +108,19 @@ def test_sample_efficiency_page_table_and_figure_are_one_run(tmp_path):
 
 
 @pytest.mark.e2e
+def test_learner_overhead_page_table_and_figure_are_one_run(tmp_path):
+    out, page_dir = tmp_path / "out", tmp_path / "page"
+    stdout = run("learner_overhead.py", "--out", str(out), "--dims", "2", "--trials", "30", "--seeds", "0", "1",
+                 "--page", str(page_dir))
+    check_one_run(out, page_dir)
+    text = (out / "index.md").read_text()
+    assert "| d | trials | per trial, median [ms] | per trial, largest [ms] | cumulative [s] | error |" in text
+    assert re.search(r"^\| 2 \| 25 \| [\d.]+ \| \d+ \| [\d.]+ \| \d\.\de[-+]\d\d \|$", text, re.M)
+    assert re.search(r"^\| 2 \| 30 \| ", text, re.M) and "growth of the mean time" not in text  # too short
+    assert (out / "report.txt").read_text() in stdout
+
+
+@pytest.mark.e2e
 def test_sim_speed_writes_its_tables_as_a_page(tmp_path):
     out, page_dir = tmp_path / "out", tmp_path / "page"
     stdout = run("sim_speed.py", "--out", str(out), "--sections", "single", "batched", "--env-repeats", "2",

@@ -15,6 +15,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
+import learner_overhead  # noqa: E402
 import learner_suite  # noqa: E402
 import model_based_vs_model_free  # noqa: E402
 
@@ -134,3 +135,10 @@ def test_summary_reports_the_trials_to_the_targets():
     J = np.median([r["J_eval"] for r in runs], axis=0)
     assert row["to_error_005"] == trials_until(err, 0.05)
     assert row["to_J_1pct"] == trials_until(J, 0.01)
+
+
+@pytest.mark.parametrize("power", [1.0, 2.0, 3.0])
+def test_the_growth_exponent_of_a_power_law_is_its_power(power):
+    n = np.arange(1, 501, dtype=float)
+    times = 1e-3 * n**power * (1 + 0.05 * np.sin(n))  # a little ripple, as refits make
+    assert learner_overhead.growth_exponent(times) == pytest.approx(power, abs=0.05)

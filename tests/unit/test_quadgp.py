@@ -286,3 +286,55 @@ def test_no_estimate_on_a_face_of_the_box_that_no_observation_supports():
                 if np.any(1.0 - np.abs(e) <= 0.02) and np.min(np.linalg.norm(seen - e, axis=1)) > 0.2:
                     unsupported.append((f.__name__, seed, trial, e.round(3).tolist()))
     assert not unsupported, unsupported
+
+
+@pytest.mark.parametrize("noise", [0.3, 0.0])
+def test_a_trial_appended_gives_the_posterior_of_a_fit_with_the_hyperparameters_kept(noise):
+    """``QuadraticGP.append`` (one Cholesky row) against scikit-learn's GP refitted on all the data
+    with the first fit's hyperparameters and cost normalisation; with exact costs one appended
+    point repeats an observed one (the factor is computed anew)."""
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, DotProduct, Exponentiation
+
+    from agents.surrogate import QuadraticGP
+
+    rng = np.random.default_rng(11)
+    U = rng.uniform(0, 1, (16, 2))
+    if noise == 0.0:
+        U[-1] = U[3]
+    y = 2.0 + np.sum((U - 0.4) ** 2, axis=1) * 5 + noise * rng.standard_normal(16)
+    model = QuadraticGP().fit(U[:12], y[:12], random_state=0, restarts=1)
+    for u, v in zip(U[12:], y[12:]):
+        model.append(u, v)
+    h = model.hyper_
+    kernel = (ConstantKernel(h.rbf_variance) * RBF(h.length_scale)
+              + ConstantKernel(h.poly_variance) * Exponentiation(DotProduct(h.poly_offset), 2))
+    reference = GaussianProcessRegressor(kernel, alpha=h.noise_variance, optimizer=None, normalize_y=False)
+    reference.fit(U - 0.5, (y - model.y_mean_) / model.y_scale_)
+    V = rng.uniform(0, 1, (9, 2))
+    mu, sd = reference.predict(V - 0.5, return_std=True)
+    np.testing.assert_allclose(model.mean(V), model.y_mean_ + model.y_scale_ * mu, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(model.std(V), model.y_scale_ * sd, rtol=1e-5, atol=1e-7)
+
+
+def test_past_a_hundred_trials_the_hyperparameters_are_refitted_on_a_geometric_schedule(monkeypatch):
+    """Beyond ``FIT_EVERY_TRIAL_UNTIL`` observations a marginal-likelihood fit only when the data
+    has grown by ``RESTART_GROWTH`` (the work per trial then grows as n^2, not n^3)."""
+    from agents import quadgp
+    from agents.surrogate import QuadraticGP
+
+    fits, restarts = [], []  # sizes of the data at every fit, and at the fits with random restarts
+    original = QuadraticGP.fit
+
+    def counted(self, U, *args, **kwargs):
+        fits.append(len(U))
+        if kwargs.get("restarts"):
+            restarts.append(len(U))
+        return original(self, U, *args, **kwargs)
+
+    monkeypatch.setattr(QuadraticGP, "fit", counted)
+    run(noisy_bowl(0.02), 2, 160, seed=0)
+    late = [n for n in fits if n > quadgp.FIT_EVERY_TRIAL_UNTIL]
+    assert [n for n in fits if n <= quadgp.FIT_EVERY_TRIAL_UNTIL] == list(range(2, quadgp.FIT_EVERY_TRIAL_UNTIL + 1))
+    assert 1 <= len(late) <= 3 and set(late) <= set(restarts)
+    assert all(b >= quadgp.RESTART_GROWTH * a for a, b in zip(restarts, restarts[1:]))

@@ -1,0 +1,150 @@
+"""How does the recommended learner's own work per trial grow with the number of trials and d?
+
+Runs ``"best"`` (QuadGP) with its defaults on a synthetic noisy quadratic bowl (no environment:
+every second measured is the learner's) for ``--trials`` trials at each d of ``--dims``, and
+times each ``ask`` and ``tell``. Prints per d, at trial counts up to the longest run: the median
+and the largest time of one trial (ask + tell) over the trials since the previous count (the
+largest shows the hyperparameter refits), the cumulative time, and the estimate's error; then
+how fast the mean time per trial grows past 100 trials (the exponent of a power law fitted on a
+log-log scale), against the target of at most quadratic growth.
+
+    python benchmarks/learner_overhead.py                          # d = 2 to 500 trials, d = 9 to 200: a few minutes
+    python benchmarks/learner_overhead.py --dims 2 --trials 200 --seeds 0
+
+Each (d, seed) run is one process in turn (timings on an otherwise idle machine mean most). The
+report (Markdown) goes to ``--out``/report.txt and, with the figure (``overhead.png``), to the
+run's results page ``--out``/index.md; ``--page DIR`` copies it there (e.g.
+docs/measured/learner-overhead).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+from gymnasium import spaces
+
+import agents
+from common import CommonArgs, ResultsPage, arg, markdown_row, markdown_table, page_field, parse_args, seeds_arg
+
+GROWTH_FROM = 100
+"""The growth exponent is fitted on the trials from this count on."""
+GROWTH_TARGET = 2.0
+"""Target: the time per trial grows no faster than n^GROWTH_TARGET past ``GROWTH_FROM`` trials."""
+CHECKPOINTS = (25, 50, 100, 150, 200, 300, 400, 500)
+"""Trial counts of the table (those up to each d's length)."""
+
+
+@dataclasses.dataclass
+class Args(CommonArgs):
+    out: str = arg("results/learner_overhead", "output folder (results/ is git-ignored)")
+    noise_std: float = arg(0.01, "standard deviation of the synthetic cost's noise (units of the cost)", low=0)
+    dims: list = arg([2, 9], "numbers of parameters d", low=1, distinct=True)
+    trials: list = arg([500, 200], "trials of the run at each d (one number per --dims)", low=2)
+    seeds: list = seeds_arg(range(3))
+    page: str = page_field()
+
+
+def bowl(d: int) -> tuple[np.ndarray, np.ndarray]:
+    """The synthetic cost's minimiser (d,) in [-0.6, 0.6]^d and Hessian (d, d): eigenvalues 0.5 to 2
+    along a rotation, both fixed (seed 0) so that every run solves the same problem."""
+    rng = np.random.default_rng(0)
+    rotation = np.linalg.qr(rng.standard_normal((d, d)))[0]
+    return rng.uniform(-0.6, 0.6, d), rotation @ np.diag(np.linspace(0.5, 2.0, d)) @ rotation.T
+
+
+def run(d: int, n: int, seed: int, noise_std: float) -> dict:
+    """One run: the time of each trial (ask + tell, s) and the estimate's error after each."""
+    x_star, H = bowl(d)
+    learner = agents.make("best", spaces.Box(-1.0, 1.0, (d,), np.float64), seed=seed)
+    rng = np.random.default_rng(1000 + seed)
+    times, errors = [], []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        x = learner.ask()
+        t1 = time.perf_counter()
+        cost = 0.5 * (x - x_star) @ H @ (x - x_star) + 0.1 + noise_std * rng.standard_normal()
+        t2 = time.perf_counter()
+        learner.tell(x, -cost)
+        times.append(time.perf_counter() - t2 + (t1 - t0))
+        errors.append(float(np.linalg.norm(learner.estimate - x_star)))
+    learner.close()
+    return {"time": np.asarray(times), "error": np.asarray(errors)}
+
+
+def growth_exponent(times: np.ndarray, start: int = GROWTH_FROM) -> float:
+    """The exponent p of mean time per trial ~ n^p past ``start`` trials: a least-squares line
+    through log(mean time over each of 8 geometric bins of trials) against log(n)."""
+    edges = np.unique(np.geomspace(start, len(times), 9).astype(int))
+    centres = np.sqrt(edges[:-1] * edges[1:])
+    means = [times[a:b].mean() for a, b in zip(edges[:-1], edges[1:])]
+    return float(np.polyfit(np.log(centres), np.log(means), 1)[0])
+
+
+def main(args: Args, argv: list[str] | None = None) -> None:
+    if len(args.trials) != len(args.dims):
+        raise SystemExit(f"--trials takes one number per --dims ({len(args.dims)}), got {len(args.trials)}")
+    out = Path(args.out)
+    page = ResultsPage("The recommended learner's work per trial", __file__, argv)
+    with page.report(out / "report.txt"):
+        runs = {(d, s): run(d, n, s, args.noise_std) for d, n in zip(args.dims, args.trials) for s in args.seeds}
+        report(args, runs)
+        plot(args, runs, out / "overhead.png", page)
+    page.write(out, args.page)
+
+
+def report(args: Args, runs: dict) -> None:
+    print(f"`best` (QuadGP, defaults) on a noisy quadratic bowl (noise std {args.noise_std:g}; minimiser in "
+          f"[-0.6, 0.6]^d, Hessian eigenvalues 0.5 to 2), seeds {[int(s) for s in args.seeds]}: the time of one "
+          f"trial (ask + tell) over the trials since the previous row, median / largest over trials and seeds; "
+          f"cumulative time and error |theta_hat - theta|, medians over seeds\n")
+    print(markdown_table(["d", "trials", "per trial, median [ms]", "per trial, largest [ms]", "cumulative [s]",
+                          "error"]))
+    verdicts = []
+    for d, n in zip(args.dims, args.trials):
+        seeds = [runs[(d, s)] for s in args.seeds]
+        counts = [k for k in CHECKPOINTS if k < n] + [n]
+        for previous, k in zip([0, *counts], counts):
+            window = np.concatenate([r["time"][previous:k] for r in seeds])
+            cumulative = np.median([r["time"][:k].sum() for r in seeds])
+            error = np.median([r["error"][k - 1] for r in seeds])
+            print(markdown_row([d, k, f"{1e3 * np.median(window):.1f}", f"{1e3 * window.max():.0f}",
+                                f"{cumulative:.1f}", f"{error:.1e}"]))
+        if n >= 2 * GROWTH_FROM:
+            exponent = float(np.median([growth_exponent(r["time"]) for r in seeds]))
+            verdicts.append((d, n, exponent))
+    if verdicts:
+        print(f"\ngrowth of the mean time per trial past {GROWTH_FROM} trials (exponent p of n^p, a line through "
+              f"8 geometric bins on log-log axes, median over seeds); target p <= {GROWTH_TARGET:g}\n")
+        print(markdown_table(["d", "trials", "p", "target"],
+                             [[d, n, f"{p:.2f}", "met" if p <= GROWTH_TARGET else "NOT MET"] for d, n, p in verdicts]))
+
+
+def plot(args: Args, runs: dict, path: Path, page: ResultsPage) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    for d, n in zip(args.dims, args.trials):
+        edges = np.unique(np.geomspace(5, n, 25).astype(int))
+        means = [np.median([runs[(d, s)]["time"][a:b].mean() for s in args.seeds]) for a, b in zip(edges[:-1], edges[1:])]
+        centres = np.sqrt(edges[:-1] * edges[1:])
+        line, = ax.loglog(centres, 1e3 * np.asarray(means), "o-", ms=3, label=f"d = {d}")
+        k = np.searchsorted(centres, GROWTH_FROM)
+        if k < len(centres):
+            ref = 1e3 * means[k] * (centres[k:] / centres[k]) ** GROWTH_TARGET
+            ax.loglog(centres[k:], ref, ":", color=line.get_color(), label=f"n^{GROWTH_TARGET:g} from {GROWTH_FROM}")
+    ax.set_xlabel("trials n")
+    ax.set_ylabel("mean time per trial [ms]")
+    ax.legend(frameon=False)
+    ax.set_title("`best`: learner's own time per trial (ask + tell)")
+    page.figure(fig, path, "Mean time per trial against trials, with n^2 from 100 trials on for scale")
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main(parse_args(Args, __doc__.splitlines()[0]))
