@@ -35,9 +35,11 @@ FIT_EVERY_TRIAL_UNTIL = 100
 O(n^3)); beyond, only when the data has grown by ``RESTART_GROWTH`` since the last fit, and in
 between the posterior takes each new trial with the hyperparameters kept (``QuadraticGP.append``,
 O(n^2)): the work per trial then grows as n^2 (amortised), not n^3. Not with a ``window``."""
-NOISE_MATERIAL = 1e-6
+NOISE_MATERIAL = 1e-8
 """Fitted noise variance, relative to the costs' variance, from which ``acquisition="auto"`` queries
-the local design (exact costs fit about 1e-13, the lower bound)."""
+the local design. Exact costs fit the lower bound, 1e-13, in over 90 % of the fits (at most 4e-8
+measured on TwoLinkISS-v0); noise of std 0.01 on it fits 2e-7 to 1e-5 (10 % and 90 % quantiles),
+the costs' variance being that of the whole box's: at 1e-6 half of those trials missed the design."""
 NOISE_IMPLAUSIBLE = 0.25
 """... and below which (a fit that calls a quarter of the costs' variance noise has failed)."""
 DESIGN_RADIUS_MAX = 0.25
