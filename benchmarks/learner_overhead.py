@@ -9,7 +9,7 @@ how fast the mean time per trial grows past 100 trials (the exponent of a power 
 log-log scale), against the target of at most quadratic growth.
 
     python benchmarks/learner_overhead.py                          # d = 2 to 500 trials, d = 9 to 200: a few minutes
-    python benchmarks/learner_overhead.py --dims 2 --trials 200 --seeds 0
+    python benchmarks/learner_overhead.py --runs 2:200 --seeds 0
 
 Each (d, seed) run is one process in turn (timings on an otherwise idle machine mean most). The
 report (Markdown) goes to ``--out``/report.txt and, with the figure (``overhead.png``), to the
@@ -37,12 +37,30 @@ CHECKPOINTS = (25, 50, 100, 150, 200, 300, 400, 500)
 """Trial counts of the table (those up to each d's length)."""
 
 
+def dim_and_trials(text: str) -> tuple[int, int]:
+    """``--runs``'s parse: ``D:N``, N trials at d = D (D >= 1, N >= 2)."""
+    parts = text.split(":")
+    try:
+        d, n = (int(p) for p in parts)
+    except ValueError:
+        raise ValueError(f"takes D:N (parameters, trials), e.g. 2:500, got {text!r}") from None
+    if d < 1 or n < 2:
+        raise ValueError(f"takes D >= 1 parameters and N >= 2 trials, got {text!r}")
+    return d, n
+
+
+def one_run_per_d(run: tuple[int, int], args) -> None:
+    """``--runs``'s check: each d once."""
+    if sum(d == run[0] for d, _ in args.runs) > 1:
+        raise ValueError(f"takes each d once, got d = {run[0]} more than once")
+
+
 @dataclasses.dataclass
 class Args(CommonArgs):
     out: str = arg("results/learner_overhead", "output folder (results/ is git-ignored)")
     noise_std: float = arg(0.01, "standard deviation of the synthetic cost's noise (units of the cost)", low=0)
-    dims: list = arg([2, 9], "numbers of parameters d", low=1, distinct=True)
-    trials: list = arg([500, 200], "trials of the run at each d (one number per --dims)", low=2)
+    runs: list = arg([(2, 500), (9, 200)], "D:N: N trials at d = D parameters, one per d", parse=dim_and_trials,
+                     check=one_run_per_d)
     seeds: list = seeds_arg(range(3))
     page: str = page_field()
 
@@ -84,12 +102,10 @@ def growth_exponent(times: np.ndarray, start: int = GROWTH_FROM) -> float:
 
 
 def main(args: Args, argv: list[str] | None = None) -> None:
-    if len(args.trials) != len(args.dims):
-        raise SystemExit(f"--trials takes one number per --dims ({len(args.dims)}), got {len(args.trials)}")
     out = Path(args.out)
     page = ResultsPage("The recommended learner's work per trial", __file__, argv)
     with page.report(out / "report.txt"):
-        runs = {(d, s): run(d, n, s, args.noise_std) for d, n in zip(args.dims, args.trials) for s in args.seeds}
+        runs = {(d, s): run(d, n, s, args.noise_std) for d, n in args.runs for s in args.seeds}
         report(args, runs)
         plot(args, runs, out / "overhead.png", page)
     page.write(out, args.page)
@@ -103,7 +119,7 @@ def report(args: Args, runs: dict) -> None:
     print(markdown_table(["d", "trials", "per trial, median [ms]", "per trial, largest [ms]", "cumulative [s]",
                           "error"]))
     verdicts = []
-    for d, n in zip(args.dims, args.trials):
+    for d, n in args.runs:
         seeds = [runs[(d, s)] for s in args.seeds]
         counts = [k for k in CHECKPOINTS if k < n] + [n]
         for previous, k in zip([0, *counts], counts):
@@ -129,7 +145,7 @@ def plot(args: Args, runs: dict, path: Path, page: ResultsPage) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    for d, n in zip(args.dims, args.trials):
+    for d, n in args.runs:
         edges = np.unique(np.geomspace(5, n, 25).astype(int))
         means = [np.median([runs[(d, s)]["time"][a:b].mean() for s in args.seeds]) for a, b in zip(edges[:-1], edges[1:])]
         centres = np.sqrt(edges[:-1] * edges[1:])

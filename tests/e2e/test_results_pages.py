@@ -110,7 +110,7 @@ def test_sample_efficiency_page_table_and_figure_are_one_run(tmp_path):
 @pytest.mark.e2e
 def test_learner_overhead_page_table_and_figure_are_one_run(tmp_path):
     out, page_dir = tmp_path / "out", tmp_path / "page"
-    stdout = run("learner_overhead.py", "--out", str(out), "--dims", "2", "--trials", "30", "--seeds", "0", "1",
+    stdout = run("learner_overhead.py", "--out", str(out), "--runs", "2:30", "--seeds", "0", "1",
                  "--page", str(page_dir))
     check_one_run(out, page_dir)
     text = (out / "index.md").read_text()

@@ -134,7 +134,12 @@ INVALID = {
                                                                         "botorch"]),
                       "--configs": name_not_in(["default", "truth-edge", "noise-0.01", "three-link-d9"] + [
                           "truth-corner", "truth-corner-2", "truth-interior", "stiff-gains", "soft-gains-weights",
-                          "weights-velocity", "noise-0.05", "noise-0.01-corner", "full-E-d4"])},
+                          "weights-velocity", "noise-0.05", "noise-0.01-corner", "full-E-d4", "truth-edge-2", "actuator",
+                          "actuator-noise-0.01", "three-link-d3", "three-link-d3-noise-0.01", "three-link-d3-noise-0.05",
+                          "full-E-d4-noise-0.01", "full-E-d4-noise-0.05"])},
+    "learner_overhead": {**COMMON, "--seeds": count(0), "--runs": one(st.sampled_from(
+        ["2", "2:", ":5", "a:5", "0:10", "2:1", "2:-5", "2:5:7", "2.5:10", "x"]))
+        | st.just(["--runs", "2:10", "2:20"])},
     "model_based_vs_model_free": {
         **COMMON, **QUEUE, "--trials": count(1), "--seeds": count(0), "--viscous": NONNEGATIVE, "--coulomb": NONNEGATIVE,
         "--payload": NONNEGATIVE | one(st.just("1.7e308")),  # the arm's lc2 overflows
@@ -217,7 +222,8 @@ EXAMPLES = [  # script, argv, the option named
     ("sample_efficiency", "--n-jobs 0"), ("model_based_vs_model_free", "--methods mes mes"),
     ("model_based_vs_model_free", "--scheduler auto"), ("realism", "--seeds 0 0"), ("realism", "--backend Dask"),
     ("learner_suite", "--seeds -1"), ("learner_suite", "--n-jobs 0"), ("learner_suite", "--learners mes"),
-    ("learner_suite", "--configs nope"),
+    ("learner_suite", "--configs nope"), ("learner_overhead", "--runs 2"), ("learner_overhead", "--runs 2:10 2:20"),
+    ("learner_overhead", "--runs 0:10"),
     ("sample_efficiency", "--gpucb-observations -3"), ("sample_efficiency", "--seeds -1"),
     ("sample_efficiency", "--budgets -1"), ("sample_efficiency", "--learners nope"),
     ("sample_efficiency", "--budgets 0"), ("sample_efficiency", "--env Nope-v0"),
@@ -313,6 +319,7 @@ VALID = {
     "--env": names(iac_gym.ENV_IDS), "--envs": names(iac_gym.ENV_IDS),
     "--limit-factors": floats(0.0, 100.0, positive=True), "--noise": floats(0.0, 1.0),
     "--trials-per-parameter": ints(2),
+    "--runs": st.tuples(st.integers(1, 12), st.integers(2, 600)).map(lambda t: (f"{t[0]}:{t[1]}", t)),
     "--seeds": ints(0), "--seed": ints(0), "--budget": ints(1), "--budgets": ints(1), "--n-jobs": ints(1, 64),
     "--env-kwargs": ENV_KWARGS, "--estimates": ESTIMATE, "--rates": floats(1.0, 1e6),
     "--tau-max": floats(0.0, 1e4, positive=True), "--loop-noise": floats(0.0, 1.0),
