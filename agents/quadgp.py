@@ -35,13 +35,18 @@ FIT_EVERY_TRIAL_UNTIL = 100
 O(n^3)); beyond, only when the data has grown by ``RESTART_GROWTH`` since the last fit, and in
 between the posterior takes each new trial with the hyperparameters kept (``QuadraticGP.append``,
 O(n^2)): the work per trial then grows as n^2 (amortised), not n^3. Not with a ``window``."""
-NOISE_MATERIAL = 1e-8
+NOISE_MATERIAL = 1e-6
 """Fitted noise variance, relative to the costs' variance, from which ``acquisition="auto"`` queries
-the local design. Exact costs fit the lower bound, 1e-13, in over 90 % of the fits (at most 4e-8
-measured on TwoLinkISS-v0); noise of std 0.01 on it fits 2e-7 to 1e-5 (10 % and 90 % quantiles),
-the costs' variance being that of the whole box's: at 1e-6 half of those trials missed the design."""
+the local design, from (d + 1)(d + 2) trials on (exact costs fit the lower bound, 1e-13, once the
+bowl is pinned down, but up to about 1e-6 before: a misfit called noise)."""
+NOISE_PERSISTENT = 1e-8
+"""... or, from 1.5 (d + 1)(d + 2) trials on, this level in each of the last ``NOISE_PERSISTENCE`` fits:
+measured on TwoLinkISS-v0, noise of std 0.01 fits 2e-7 to 1e-5 (10 % and 90 % quantiles), the
+costs' variance being that of the whole box, so at 1e-6 alone half of those trials missed the design."""
 NOISE_IMPLAUSIBLE = 0.25
 """... and below which (a fit that calls a quarter of the costs' variance noise has failed)."""
+NOISE_PERSISTENCE = 3
+"""Consecutive fits behind ``NOISE_PERSISTENT``."""
 DESIGN_RADIUS_MAX = 0.25
 """The local design's largest radius, in box widths."""
 DESIGN_SIGNAL = 4.0
@@ -177,7 +182,7 @@ class QuadGP(SafetyOption, Agent):
     are modelled through ``agents.rewards.compress`` (logarithmic beyond 1e6, order-preserving),
     so that any finite cost keeps the fit finite.
     Learned state: ``model_`` (the fitted ``QuadraticGP``), ``U_``/``y_`` (observations, unit
-    cube), ``design_``, ``estimate_``; with ``safety`` also ``safe_`` (the ``SafeSet``),
+    cube), ``design_``, ``estimate_``, ``noise_fits_`` (the fitted noise variance after each trial); with ``safety`` also ``safe_`` (the ``SafeSet``),
     ``signals_``, ``violations_`` (trials told whose signal exceeded the limit) and
     ``safe_candidates_`` (box units). Invalid arguments raise ``ValueError`` naming them.
     """
@@ -214,6 +219,7 @@ class QuadGP(SafetyOption, Agent):
         self.U_, self.y_ = [], []
         self.model_ = None
         self.restarted_at_ = 0
+        self.noise_fits_ = []
         self.estimate_ = self._to_box(np.full(d, 0.5))
         if self.x0 is not None:
             self.design_[0] = self.estimate_ = check_point("x0", self.x0, self._low, self._high)
@@ -294,13 +300,17 @@ class QuadGP(SafetyOption, Agent):
         return bool(np.any(np.minimum(u, 1.0 - u) <= FACE_DISTANCE))
 
     def _noise_is_material(self) -> bool:
-        """Whether the queries should be the local design: the fitted noise is material (above
-        ``NOISE_MATERIAL``) but not most of the costs' variance (a fit that calls the bowl noise
-        has failed), from twice a quadratic's number of coefficients (d + 1)(d + 2) on, where the
-        noise level can be told from the bowl's shape."""
-        d = self._low.size
-        noise = self.model_.hyper_.noise_variance
-        return len(recent(self.U_, self.window)) >= (d + 1) * (d + 2) and NOISE_MATERIAL < noise < NOISE_IMPLAUSIBLE
+        """Whether the queries should be the local design: from twice a quadratic's number of
+        coefficients, (d + 1)(d + 2), on, the fitted noise is above ``NOISE_MATERIAL``, or from
+        1.5 times as many trials on (when exact costs no longer fit as noise) it has been above ``NOISE_PERSISTENT`` in each of the last
+        ``NOISE_PERSISTENCE`` fits; and it is not most of the costs' variance (a fit that calls the
+        bowl noise has failed)."""
+        n, m = len(recent(self.U_, self.window)), (self._low.size + 1) * (self._low.size + 2)
+        noise = self.noise_fits_[-1]
+        if n < m or noise >= NOISE_IMPLAUSIBLE:
+            return False
+        last = self.noise_fits_[-NOISE_PERSISTENCE:]
+        return noise > NOISE_MATERIAL or (2 * n >= 3 * m and min(last) > NOISE_PERSISTENT)
 
     def _design_point(self) -> np.ndarray | None:
         """The next point (unit cube) of a design around the estimate for locating the minimiser
@@ -392,6 +402,7 @@ class QuadGP(SafetyOption, Agent):
         if len(self.U_) >= 2:
             with one_blas_thread():
                 self._fit()
+                self.noise_fits_.append(self.model_.hyper_.noise_variance)
                 if self.safe_ is not None:
                     x = self._safe_minimise(-float(self.kappa_estimate))
                 else:

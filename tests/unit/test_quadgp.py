@@ -338,3 +338,15 @@ def test_past_a_hundred_trials_the_hyperparameters_are_refitted_on_a_geometric_s
     assert [n for n in fits if n <= quadgp.FIT_EVERY_TRIAL_UNTIL] == list(range(2, quadgp.FIT_EVERY_TRIAL_UNTIL + 1))
     assert 1 <= len(late) <= 3 and set(late) <= set(restarts)
     assert all(b >= quadgp.RESTART_GROWTH * a for a, b in zip(restarts, restarts[1:]))
+
+
+def test_noise_far_below_the_costs_spread_still_gets_the_local_design():
+    """Noise of std 1e-4 on a bowl whose costs spread over about 1 fits at about 1e-7 of the
+    costs' variance: below ``NOISE_MATERIAL`` but in every fit, so the design takes over."""
+    from agents import quadgp
+
+    for seed in range(3):
+        learner, _ = run(noisy_bowl(1e-4), 2, 40, seed=seed)
+        assert all(quadgp.NOISE_PERSISTENT < v < quadgp.NOISE_MATERIAL for v in learner.noise_fits_[-3:]), seed
+        assert learner._noise_is_material(), seed
+
