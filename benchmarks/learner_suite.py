@@ -2,18 +2,20 @@
 
 Runs ``"best"`` (QuadGP) and the external Bayesian optimisers (``external.py``: scikit-optimize's
 ``gp_minimize``, ``bayes_opt``, Optuna's ``GPSampler``, a standard BoTorch loop, each with its
-defaults) on every configuration of ``CONFIGS`` (``TwoLinkISS-v0`` with truths across the box,
-other gains and cost weights, measurement noise; ``TwoLinkISSFull-v0``, d = 4;
-``ThreeLinkISSFull-v0``, d = 9), 10 seeds each, and prints per configuration the median and the
-worst estimate error ``|theta_hat - theta|`` over the seeds at its budgets (d = 2: 10, 15, 20
-trials; d > 2: 5d, 10d, 20d). Each library's estimate is given twice: its best observed point,
+defaults) on every configuration of ``CONFIGS`` (``TwoLinkISS-v0`` with six truths across the
+box, other gains and cost weights, noise of std 0.01 and 0.05; ``SoftLandingISS-v0``, the
+actuator, with and without noise; ``ThreeLinkISS-v0``, d = 3, and ``TwoLinkISSFull-v0``, d = 4,
+each without noise and at both noise levels; ``ThreeLinkISSFull-v0``, d = 9), 10 seeds each (5
+at d = 9), and prints per configuration the median and the worst estimate error
+``|theta_hat - theta|`` over the seeds at its budgets (d = 2: 10, 15, 20 trials; d > 2: 5d, 10d,
+20d; d = 9: 5d and 10d). Each library's estimate is given twice: its best observed point,
 and the minimiser of its own model's posterior mean fitted on the same trials. QuadGP's
-estimate is always its posterior-mean minimiser; on the noisy configurations it also runs to 50
+estimate is always its posterior-mean minimiser; on the noisy d = 2 configurations it also runs to 50
 and 100 trials (does it converge?). Then the targets, each met or not with the figures,
 the learners' overhead (wall time minus time in the environment) and the coverage of QuadGP's
 90 % credible regions (``QuadGP.credible_region``) of the truth.
 
-    python benchmarks/learner_suite.py                       # everything: about an hour on 2 cores
+    python benchmarks/learner_suite.py                       # everything: about 2 hours on 2 cores
     python benchmarks/learner_suite.py --configs default noise-0.01 --seeds 0 1 2
     python benchmarks/learner_suite.py --backend dask --scheduler tcp://HOST:8786   # on a Dask cluster
     python benchmarks/learner_suite.py --backend ray --scheduler auto              # on a Ray cluster
