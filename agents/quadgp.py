@@ -178,7 +178,9 @@ class QuadGP(SafetyOption, Agent):
     box centre), unless it lies on a face of the box with no observation within
     ``SUPPORT_RADIUS`` box widths: then the best observed point (the observation with the lowest
     posterior mean), so that an estimate extrapolated to a box edge before the bowl is pinned
-    down does not reach the plant. Costs beyond 1e6 in magnitude
+    down does not reach the plant. A fit that calls most of the costs' variance noise
+    (``NOISE_IMPLAUSIBLE``, from (d + 1)(d + 2) observations on: e.g. a sliding window that holds
+    only near-identical costs at the minimiser) leaves the estimate where it was. Costs beyond 1e6 in magnitude
     are modelled through ``agents.rewards.compress`` (logarithmic beyond 1e6, order-preserving),
     so that any finite cost keeps the fit finite.
     Learned state: ``model_`` (the fitted ``QuadraticGP``), ``U_``/``y_`` (observations, unit
@@ -307,10 +309,18 @@ class QuadGP(SafetyOption, Agent):
         bowl noise has failed)."""
         n, m = len(recent(self.U_, self.window)), (self._low.size + 1) * (self._low.size + 2)
         noise = self.noise_fits_[-1]
-        if n < m or noise >= NOISE_IMPLAUSIBLE:
+        if n < m or self._fit_has_failed():
             return False
         last = self.noise_fits_[-NOISE_PERSISTENCE:]
         return noise > NOISE_MATERIAL or (2 * n >= 3 * m and min(last) > NOISE_PERSISTENT)
+
+    def _fit_has_failed(self) -> bool:
+        """Whether the fit calls most of the costs' variance noise (``NOISE_IMPLAUSIBLE``) with
+        at least (d + 1)(d + 2) observations: its posterior mean is then nearly flat and its
+        minimiser says nothing, so the estimate stays where the last credible fit put it. A
+        sliding window full of near-identical costs at the minimiser fits so."""
+        n, m = len(recent(self.U_, self.window)), (self._low.size + 1) * (self._low.size + 2)
+        return n >= m and self.noise_fits_[-1] >= NOISE_IMPLAUSIBLE
 
     def _design_point(self) -> np.ndarray | None:
         """The next point (unit cube) of a design around the estimate for locating the minimiser
@@ -407,7 +417,8 @@ class QuadGP(SafetyOption, Agent):
                     x = self._safe_minimise(-float(self.kappa_estimate))
                 else:
                     x = self._minimise(-float(self.kappa_estimate))
-                self.estimate_ = self._credible(x)
+                if not self._fit_has_failed():
+                    self.estimate_ = self._credible(x)
         else:
             self.estimate_ = action.copy()
 

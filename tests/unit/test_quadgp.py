@@ -350,3 +350,27 @@ def test_noise_far_below_the_costs_spread_still_gets_the_local_design():
         assert all(quadgp.NOISE_PERSISTENT < v < quadgp.NOISE_MATERIAL for v in learner.noise_fits_[-3:]), seed
         assert learner._noise_is_material(), seed
 
+
+
+def test_a_fit_that_calls_the_costs_noise_leaves_the_estimate_where_it_was():
+    """With a sliding window, a run that has converged on a noiseless bowl holds near-identical
+    costs, and some fits then call most of their variance noise (``NOISE_IMPLAUSIBLE``): the
+    posterior mean is nearly flat and its minimiser arbitrary, so on those trials the estimate
+    must stay where the last credible fit put it."""
+    from agents import quadgp
+
+    def bowl(x):
+        r = x - X_STAR
+        return float(np.log1p(r @ HESSIAN @ r) + 0.3 * np.sum(r**4))
+
+    window, d, failed = 15, 2, 0
+    for seed in range(4):
+        learner = agents.QuadGP(spaces.Box(-1.0, 1.0, (d,), np.float64), seed=seed, window=window)
+        for _ in range(40):
+            before = learner.estimate
+            x = learner.ask()
+            learner.tell(x, -bowl(x))
+            if len(learner.U_) >= (d + 1) * (d + 2) and learner.noise_fits_[-1] >= quadgp.NOISE_IMPLAUSIBLE:
+                failed += 1
+                np.testing.assert_array_equal(learner.estimate, before)
+    assert failed > 0  # the case arises, so the rule was exercised
