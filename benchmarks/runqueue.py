@@ -26,6 +26,7 @@ also in the middle of a job (``guard_worker``).
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import dataclasses
 import os
@@ -216,7 +217,7 @@ def run_jobs(jobs: Sequence[Job], queue: QueueArgs, desc: str = "runs",
     from tqdm.auto import tqdm
 
     keys = [job.key for job in jobs]
-    repeated = sorted({repr(k) for k in keys if keys.count(k) > 1})
+    repeated = sorted(repr(k) for k, count in collections.Counter(keys).items() if count > 1)
     if repeated:
         raise ValueError(f"job keys must be unique, repeated: {', '.join(repeated)}")
     if not jobs:
