@@ -257,7 +257,7 @@ class SafeSet:
             raise ValueError(f"fit_hyperparameters must be True or False, got {fit_hyperparameters!r:.100}")
         self.beta = self.limit.beta if beta is None else check_real("beta", beta, 0.0, BETA_MAX, low_open=True)
         with np.errstate(over="ignore", under="ignore"):  # a tiny or huge ratio: the jitter floor or 1e300
-            noise_var = float(np.clip((self.noise_std / self.signal_std) ** 2, 1e-12, 1e300))
+            noise_var = float(np.clip(np.square(np.float64(self.noise_std) / self.signal_std), 1e-12, 1e300))
         self.gp = GPModel(self.length_scale, noise_var, bool(fit_hyperparameters), max(FIT_MIN, 2 * d + 1))
         self.z0 = normalise(self.x0, self.low, self.high)
         self.n_observations = 0

@@ -7,7 +7,7 @@ here from the true functions on dense grids or in closed form, never through the
 import gymnasium as gym
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 import agents
@@ -268,6 +268,9 @@ FINITE = st.one_of(st.floats(allow_nan=False, allow_infinity=False), st.sampled_
        cost_noise=st.floats(1e-6, 10), fit=st.booleans(), spacing=st.floats(0.1, 3.0),
        n_candidates=st.one_of(st.none(), st.integers(1, 200)), checks=st.integers(1, 50),
        trials=st.lists(st.tuples(FINITE, st.floats()), min_size=1, max_size=7))
+@example(limit=1.2e-228, probability=0.75, key="max_abs_e", beta=None, length_scale=1.0, signal_std=None,
+         noise_std=1.0, cost_noise=1.0, fit=False, spacing=1.0, n_candidates=None, checks=1,
+         trials=[(0.0, 0.0)])  # noise_std / signal_std = 1e228: its square overflows a Python float
 def test_valid_input_never_raises_and_stays_finite(limit, probability, key, beta, length_scale, signal_std, noise_std,
                                                     cost_noise, fit, spacing, n_candidates, checks, trials):
     learner = SafeOpt(BOX2, seed=0, safety=SafetyLimit(limit, key, probability), beta=beta,
