@@ -362,6 +362,7 @@ def valid_argv(draw, script: str):
         elif isinstance(default, list):
             n = field.metadata.get("nargs")
             unique = (lambda item: item[1]) if field.metadata.get("distinct") else None  # a run each
+            unique = (lambda item: item[1][0]) if option == "--runs" else unique  # D:N: each d once
             items = draw(st.lists(valid_value(script, option), min_size=n or 1, max_size=n or 3, unique_by=unique))
             if option == "--estimates":  # a value starting with '-' must follow '='
                 items = items[:1]
