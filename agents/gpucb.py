@@ -15,7 +15,7 @@ import numpy as np
 from .base import Agent, check_int, check_point, check_real
 from .forgetting import check_window, recent
 from .rewards import compress
-from .safety import SafetyOption, check_length_scale
+from .safety import STD_MAX, SafetyOption, check_length_scale
 
 
 def grid_counts(low: np.ndarray, high: np.ndarray, spacing: float) -> np.ndarray:
@@ -25,6 +25,12 @@ def grid_counts(low: np.ndarray, high: np.ndarray, spacing: float) -> np.ndarray
     with np.errstate(over="ignore", divide="ignore"):
         count = np.round(2.0 / float(spacing)) + 1.0
     return np.where(np.asarray(high) > np.asarray(low), count, 1.0)
+
+
+def grid_size(low: np.ndarray, high: np.ndarray, spacing: float) -> float:
+    """The number of points of that grid (inf for a spacing so tiny that it overflows)."""
+    with np.errstate(over="ignore"):
+        return float(np.prod(grid_counts(low, high, spacing)))
 
 
 def box_grid(low: np.ndarray, high: np.ndarray, spacing: float) -> np.ndarray:
@@ -42,6 +48,8 @@ def half_widths(low: np.ndarray, high: np.ndarray) -> np.ndarray:
 
 DEFAULT_RANDOM_CANDIDATES = 10_000
 """|D'| of the random candidate set used when the grid would exceed ``max_grid`` points."""
+MAX_CANDIDATES = 1_000_000
+"""The largest candidate set (``n_candidates``, ``max_grid``): one ask holds a few (N, n) arrays."""
 SUPPORTED_STD = 0.5
 """The estimate is only taken where the posterior standard deviation is at most this (the prior's
 is 1): where the data have explained three quarters of the prior variance. Further out the
@@ -63,8 +71,8 @@ class GPUCB(SafetyOption, Agent):
         action_space: Box of the estimates.
         seed: seeds the random candidate set (only used with ``n_candidates``).
         length_scale: l, in normalised coordinates (a number, or one per parameter, in
-            [1e-3, 1e3]; 0.2 is a tenth of the box's width). noise_std: sigma, in units of J.
-            delta: confidence.
+            [1e-3, 1e3]; 0.2 is a tenth of the box's width). noise_std: sigma, in units of J
+            (positive, at most ``agents.safety.STD_MAX``). delta: confidence.
         grid_spacing: spacing of the uniform grid D' over the box, in normalised coordinates
             (0.02: 101 points per parameter, 101 x 101 at d = 2).
         n_candidates: if given, D' is this many points drawn uniformly from the box instead
@@ -105,16 +113,16 @@ class GPUCB(SafetyOption, Agent):
         from sklearn.gaussian_process.kernels import RBF
 
         length_scale = check_length_scale(self.length_scale, self._low.size)
-        for name in ("noise_std", "grid_spacing"):
-            check_real(name, getattr(self, name), 0.0, low_open=True)
+        check_real("noise_std", self.noise_std, 0.0, STD_MAX, low_open=True)
+        check_real("grid_spacing", self.grid_spacing, 0.0, low_open=True)
         check_window(self.window)
         check_real("delta", self.delta, 0.0, 1.0, low_open=True, high_open=True)
-        check_int("max_grid", self.max_grid, 1)
-        grid_size = np.prod(grid_counts(self._low, self._high, self.grid_spacing))
-        if self.n_candidates is None and grid_size <= self.max_grid:
+        check_int("max_grid", self.max_grid, 1, MAX_CANDIDATES)
+        if self.n_candidates is None and grid_size(self._low, self._high, self.grid_spacing) <= self.max_grid:
             self.candidates_, self.candidate_set_ = box_grid(self._low, self._high, self.grid_spacing), "grid"
         else:
-            n = DEFAULT_RANDOM_CANDIDATES if self.n_candidates is None else check_int("n_candidates", self.n_candidates, 1)
+            n = DEFAULT_RANDOM_CANDIDATES if self.n_candidates is None else self.n_candidates
+            n = check_int("n_candidates", n, 1, MAX_CANDIDATES)
             self.candidates_ = self.rng_.uniform(self._low, self._high, (int(n), self._low.size))
             self.candidate_set_ = "random"
         self.gp_ = GaussianProcessRegressor(kernel=RBF(length_scale * half_widths(self._low, self._high),

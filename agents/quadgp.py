@@ -47,6 +47,15 @@ NOISE_IMPLAUSIBLE = 0.25
 """... and below which (a fit that calls a quarter of the costs' variance noise has failed)."""
 NOISE_PERSISTENCE = 3
 """Consecutive fits behind ``NOISE_PERSISTENT``."""
+MAX_INIT = 10_000
+"""The largest initial design (``n_init``): it is drawn, and held, up front."""
+MAX_STARTS = 100
+"""The most ``n_starts`` and ``gp_restarts``: each is a local optimisation in every trial."""
+MAX_REGION_SAMPLES = 10_000
+"""The most posterior draws of ``credible_region`` (``n_samples``)."""
+MAX_REGION_POINTS = 4_000
+"""The most points of ``credible_region``'s draws (``n_points``): each draw needs their (n, n)
+covariance's Cholesky factor."""
 DESIGN_RADIUS_MAX = 0.25
 """The local design's largest radius, in box widths."""
 DESIGN_SIGNAL = 4.0
@@ -122,15 +131,15 @@ class QuadGP(SafetyOption, Agent):
         action_space: Box of the estimates (any dimension d).
         seed: seeds the initial design, the hyperparameter restarts and the random starts of
             the inner minimisations.
-        n_init: size of the initial design; default 2d + 1 (5 at d = 2, 19 at d = 9): the box
-            centre plus a scrambled Latin hypercube. The polynomial prior lets the model start
+        n_init: size of the initial design, 2 to ``MAX_INIT``; default 2d + 1 (5 at d = 2, 19 at
+            d = 9): the box centre plus a scrambled Latin hypercube. The polynomial prior lets the model start
             before a quadratic's (d + 1)(d + 2) / 2 points.
         kappa: weight of the posterior standard deviation in the lower confidence bound
             mu - kappa sigma of the next query (small: the bowl is found early; the rest refines).
         n_starts: L-BFGS-B starts for each inner minimisation (best observed point, current
-            estimate, the rest uniform in the box).
+            estimate, the rest uniform in the box), 1 to ``MAX_STARTS``.
         gp_restarts: random restarts of the marginal-likelihood fit, besides the start from the
-            previous fit.
+            previous fit, 0 to ``MAX_STARTS``.
         length_scale_bounds: bounds of the fitted length scales, in units of the box width.
         noise_bounds: bounds of the fitted noise variance, relative to the costs' variance.
         kappa_estimate: the estimate minimises mu + kappa_estimate sigma; 0 (default): the
@@ -206,11 +215,11 @@ class QuadGP(SafetyOption, Agent):
         from scipy.stats import qmc
 
         d = self._low.size
-        n_init = 2 * d + 1 if self.n_init is None else check_int("n_init", self.n_init, 2)  # a GP needs 2 points
+        n_init = 2 * d + 1 if self.n_init is None else check_int("n_init", self.n_init, 2, MAX_INIT)  # a GP needs 2
         for name in ("kappa", "kappa_estimate"):
             check_real(name, getattr(self, name), 0.0)
-        check_int("n_starts", self.n_starts, 1)
-        check_int("gp_restarts", self.gp_restarts, 0)
+        check_int("n_starts", self.n_starts, 1, MAX_STARTS)
+        check_int("gp_restarts", self.gp_restarts, 0, MAX_STARTS)
         if self.acquisition not in ACQUISITIONS:
             raise ValueError(f"acquisition must be one of {', '.join(map(repr, ACQUISITIONS))}, got {self.acquisition!r}")
         check_window(self.window)
@@ -487,16 +496,16 @@ class QuadGP(SafetyOption, Agent):
                         random_state: int | None = None) -> CredibleRegion:
         """How sure the estimate is: the posterior distribution of the cost's minimiser.
 
-        Draws ``n_samples`` functions jointly from the posterior of the latent cost on
-        ``n_points`` points (a Gaussian cloud around the estimate, scaled in a second pass to
+        Draws ``n_samples`` (2 to ``MAX_REGION_SAMPLES``) functions jointly from the posterior of
+        the latent cost on ``n_points`` (2 to ``MAX_REGION_POINTS``) points (a Gaussian cloud around the estimate, scaled in a second pass to
         the spread of the first pass's minimisers, plus uniform points of the box) and takes
         each draw's minimiser. Before two observations there is no model: a ``RuntimeError``.
         ``random_state`` seeds the draws (default: from ``seed`` and the number of trials told),
         so calling this does not change what the learner asks next.
         """
         level = check_real("level", level, 0.0, 1.0, low_open=True, high_open=True)
-        for name, value in (("n_samples", n_samples), ("n_points", n_points)):
-            check_int(name, value, 2)
+        check_int("n_samples", n_samples, 2, MAX_REGION_SAMPLES)
+        check_int("n_points", n_points, 2, MAX_REGION_POINTS)
         self._ensure_setup()
         if self.model_ is None:
             raise RuntimeError("credible_region needs a fitted model: tell at least two trials first")

@@ -32,12 +32,10 @@ import warnings
 import numpy as np
 
 from .base import Agent, check_int, check_point, check_real
-from .gpucb import DEFAULT_RANDOM_CANDIDATES, box_grid, grid_counts
+from .gpucb import DEFAULT_RANDOM_CANDIDATES, MAX_CANDIDATES, box_grid, grid_size
 from .rewards import compress
 from .safety import FIT_MIN, GPModel, SafeSet, SafetyLimit, as_limit, check_length_scale, normalise
 
-MAX_CANDIDATES = 1_000_000
-"""The largest candidate set (``n_candidates``, ``max_grid``): one ask holds a few (N, n) arrays."""
 DEFAULT_SAFETY = SafetyLimit(0.1, key="max_abs_e", probability=0.95)
 """The default limit: the trial's largest tracking error at most 0.1 rad with probability 0.95."""
 
@@ -130,8 +128,7 @@ class SafeOpt(Agent):
         check_int("max_expander_checks", self.max_expander_checks, 1)
         if self.n_candidates is not None:
             check_int("n_candidates", self.n_candidates, 1, MAX_CANDIDATES)
-        grid_size = np.prod(grid_counts(low, high, spacing))  # a tiny spacing: inf, so the random set
-        if self.n_candidates is None and grid_size <= self.max_grid:
+        if self.n_candidates is None and grid_size(low, high, spacing) <= self.max_grid:  # a tiny spacing: inf
             candidates, self.candidate_set_ = box_grid(low, high, spacing), "grid"
         else:
             n = DEFAULT_RANDOM_CANDIDATES if self.n_candidates is None else int(self.n_candidates)

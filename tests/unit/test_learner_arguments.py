@@ -21,7 +21,10 @@ OUT_OF_RANGE = [("quadgp", "n_init", 1), ("quadgp", "n_init", 2.5), ("quadgp", "
                 ("gpucb", "length_scale", 0.0), ("gpucb", "noise_std", -1.0), ("gpucb", "delta", 1.0),
                 ("gpucb", "grid_spacing", 0.0), ("gpucb", "n_candidates", 0), ("gpucb", "max_grid", 0),
                 ("mes", "sample_period", 0.0), ("mes", "gain", -1.0), ("mes", "washout", 1.5),
-                ("mes", "dither_decay", 0.0)]
+                ("mes", "dither_decay", 0.0),
+                # the upper ends: work and memory per call are bounded up front
+                ("quadgp", "n_init", 10_001), ("quadgp", "n_starts", 101), ("quadgp", "gp_restarts", 101),
+                ("gpucb", "noise_std", 1.1e100), ("gpucb", "n_candidates", 10**6 + 1), ("gpucb", "max_grid", 10**6 + 1)]
 SCALARS = sorted({(name, arg) for name, arg, _ in OUT_OF_RANGE})
 
 
@@ -99,3 +102,26 @@ def test_a_gpucb_batch_larger_than_its_candidate_set_is_refused_and_a_full_one_i
         learner.ask(7)
     batch = learner.ask(5)
     assert len(np.unique(batch, axis=0)) == 5
+
+
+INTEGER_ARGS = {"n_init", "n_starts", "gp_restarts", "n_candidates", "max_grid", "washout"}
+
+
+@settings(max_examples=60, deadline=None)
+@given(case=st.sampled_from(SCALARS), data=st.data())
+def test_any_number_is_either_refused_naming_it_or_runs_finite(case, data):
+    # Every scalar argument at any finite value, the extremes included: refused with a ValueError
+    # naming it, or three trials on a bowl whose queries and estimate are finite points of the box.
+    name, arg = case
+    numbers = st.integers(-10**12, 10**12) if arg in INTEGER_ARGS else st.floats(allow_nan=False, allow_infinity=False)
+    value = data.draw(st.one_of(numbers, st.sampled_from([1e-300, 1e300, -1e300])), label="value")
+    learner = agents.make(name, BOX, seed=0, **{arg: value})
+    try:
+        for _ in range(3):
+            x = learner.ask()
+            learner.tell(x, -float(np.sum((np.asarray(x, dtype=np.float64) - 0.3) ** 2)))
+    except ValueError as error:
+        assert arg in str(error), error
+        return
+    for point in (x, learner.estimate):
+        assert np.all(np.isfinite(point)) and BOX.contains(np.asarray(point, dtype=np.float32)), point

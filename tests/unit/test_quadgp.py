@@ -122,6 +122,14 @@ def test_credible_region_refuses_a_level_outside_zero_one(bad):
         learner.credible_region(level=bad)
 
 
+@pytest.mark.parametrize("name, bad", [("n_samples", 1), ("n_samples", 10_001), ("n_samples", 2.5),
+                                       ("n_points", 1), ("n_points", 4_001), ("n_points", None)])
+def test_credible_region_refuses_draws_beyond_its_bounds_naming_them(name, bad):
+    learner, _ = run(noisy_bowl(0.0), 2, 3, seed=0)
+    with pytest.raises(ValueError, match=name):
+        learner.credible_region(**{name: bad})
+
+
 def test_credible_region_before_a_model_says_so():
     learner = agents.QuadGP(spaces.Box(-1.0, 1.0, (2,), np.float64), seed=0)
     with pytest.raises(RuntimeError, match="at least two trials"):
