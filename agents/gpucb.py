@@ -139,9 +139,10 @@ class GPUCB(SafetyOption, Agent):
         """beta_t = 2 log(|D'| t^2 pi^2 / (6 delta)) for round t = 1, 2, ..."""
         return 2.0 * np.log(len(self.candidates_) * t ** 2 * np.pi ** 2 / (6.0 * self.delta))
 
-    def _posterior(self, return_std: bool):
+    def _posterior(self, return_std: bool, points: np.ndarray | None = None):
+        """The GP fitted on the (windowed) observations, its mean (and std) at ``points`` (default D')."""
         self.gp_.fit(np.asarray(recent(self.X_, self.window)), np.asarray(recent(self.y_, self.window)))
-        return self.gp_.predict(self.candidates_, return_std=return_std)
+        return self.gp_.predict(self.candidates_ if points is None else points, return_std=return_std)
 
     def _ask(self) -> np.ndarray:
         if not self.X_:
@@ -206,9 +207,8 @@ class GPUCB(SafetyOption, Agent):
         where the data support the model (posterior std at most ``SUPPORTED_STD`` of the prior's;
         safe points only, under safety). The observed points always qualify, so by the model the
         estimate is never worse than the best of them."""
-        X = np.asarray(recent(self.X_, self.window))
-        points = np.vstack([self.candidates_, X])
-        mu, sd = self.gp_.fit(X, np.asarray(recent(self.y_, self.window))).predict(points, return_std=True)
+        points = np.vstack([self.candidates_, np.asarray(recent(self.X_, self.window))])
+        mu, sd = self._posterior(return_std=True, points=points)
         supported = sd <= SUPPORTED_STD
         supported[len(self.candidates_):] = True
         if self.safe_ is not None:

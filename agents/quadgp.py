@@ -132,8 +132,8 @@ class QuadGP(SafetyOption, Agent):
         seed: seeds the initial design, the hyperparameter restarts and the random starts of
             the inner minimisations.
         n_init: size of the initial design, 2 to ``MAX_INIT``; default 2d + 1 (5 at d = 2, 19 at
-            d = 9): the box centre plus a scrambled Latin hypercube. The polynomial prior lets the model start
-            before a quadratic's (d + 1)(d + 2) / 2 points.
+            d = 9): the box centre plus a scrambled Latin hypercube. The polynomial prior lets
+            the model start before a quadratic's (d + 1)(d + 2) / 2 points.
         kappa: weight of the posterior standard deviation in the lower confidence bound
             mu - kappa sigma of the next query (small: the bowl is found early; the rest refines).
         n_starts: L-BFGS-B starts for each inner minimisation (best observed point, current
@@ -310,17 +310,23 @@ class QuadGP(SafetyOption, Agent):
         """Whether a unit-cube point lies within ``FACE_DISTANCE`` of a face of the box."""
         return bool(np.any(np.minimum(u, 1.0 - u) <= FACE_DISTANCE))
 
+    def _fitted_and_needed(self) -> tuple[int, int]:
+        """The number of observations the model is fitted on (a window's, with one) and twice a
+        quadratic's number of coefficients, (d + 1)(d + 2): from that many on, the noise level
+        can be told from the bowl's shape."""
+        d = self._low.size
+        return len(recent(self.U_, self.window)), (d + 1) * (d + 2)
+
     def _noise_is_material(self) -> bool:
-        """Whether the queries should be the local design: from twice a quadratic's number of
-        coefficients, (d + 1)(d + 2), on, the fitted noise is above ``NOISE_MATERIAL``, or from
-        1.5 times as many trials on (when exact costs no longer fit as noise) it has been above ``NOISE_PERSISTENT`` in each of the last
-        ``NOISE_PERSISTENCE`` fits; and it is not most of the costs' variance (a fit that calls the
-        bowl noise has failed)."""
-        n, m = len(recent(self.U_, self.window)), (self._low.size + 1) * (self._low.size + 2)
-        noise = self.noise_fits_[-1]
+        """Whether the queries should be the local design: from (d + 1)(d + 2) observations on,
+        the fitted noise is above ``NOISE_MATERIAL``, or from 1.5 times as many on (when exact
+        costs no longer fit as noise) it has been above ``NOISE_PERSISTENT`` in each of the last
+        ``NOISE_PERSISTENCE`` fits; and the fit has not failed (``_fit_has_failed``)."""
+        n, m = self._fitted_and_needed()
         if n < m or self._fit_has_failed():
             return False
         last = self.noise_fits_[-NOISE_PERSISTENCE:]
+        noise = self.noise_fits_[-1]
         return noise > NOISE_MATERIAL or (2 * n >= 3 * m and min(last) > NOISE_PERSISTENT)
 
     def _fit_has_failed(self) -> bool:
@@ -328,7 +334,7 @@ class QuadGP(SafetyOption, Agent):
         at least (d + 1)(d + 2) observations: its posterior mean is then nearly flat and its
         minimiser says nothing, so the estimate stays where the last credible fit put it. A
         sliding window full of near-identical costs at the minimiser fits so."""
-        n, m = len(recent(self.U_, self.window)), (self._low.size + 1) * (self._low.size + 2)
+        n, m = self._fitted_and_needed()
         return n >= m and self.noise_fits_[-1] >= NOISE_IMPLAUSIBLE
 
     def _design_point(self) -> np.ndarray | None:
@@ -497,11 +503,12 @@ class QuadGP(SafetyOption, Agent):
         """How sure the estimate is: the posterior distribution of the cost's minimiser.
 
         Draws ``n_samples`` (2 to ``MAX_REGION_SAMPLES``) functions jointly from the posterior of
-        the latent cost on ``n_points`` (2 to ``MAX_REGION_POINTS``) points (a Gaussian cloud around the estimate, scaled in a second pass to
-        the spread of the first pass's minimisers, plus uniform points of the box) and takes
-        each draw's minimiser. Before two observations there is no model: a ``RuntimeError``.
-        ``random_state`` seeds the draws (default: from ``seed`` and the number of trials told),
-        so calling this does not change what the learner asks next.
+        the latent cost on ``n_points`` (2 to ``MAX_REGION_POINTS``) points (a Gaussian cloud
+        around the estimate, scaled in a second pass to the spread of the first pass's
+        minimisers, plus uniform points of the box) and takes each draw's minimiser. Before two
+        observations there is no model: a ``RuntimeError``. ``random_state`` seeds the draws
+        (default: from ``seed`` and the number of trials told), so calling this does not change
+        what the learner asks next.
         """
         level = check_real("level", level, 0.0, 1.0, low_open=True, high_open=True)
         check_int("n_samples", n_samples, 2, MAX_REGION_SAMPLES)

@@ -92,12 +92,17 @@ def run(d: int, n: int, seed: int, noise_std: float) -> dict:
     return {"time": np.asarray(times), "error": np.asarray(errors)}
 
 
+def binned_means(times: np.ndarray, start: int, bins: int) -> tuple[np.ndarray, np.ndarray]:
+    """The mean time per trial over (at most) ``bins`` geometric bins of the trials from ``start``
+    to the last: the bins' geometric centres (trial counts) and their means, each (bins,)."""
+    edges = np.unique(np.geomspace(start, len(times), bins + 1).astype(int))
+    return np.sqrt(edges[:-1] * edges[1:]), np.array([times[a:b].mean() for a, b in zip(edges[:-1], edges[1:])])
+
+
 def growth_exponent(times: np.ndarray, start: int = GROWTH_FROM) -> float:
     """The exponent p of mean time per trial ~ n^p past ``start`` trials: a least-squares line
     through log(mean time over each of 8 geometric bins of trials) against log(n)."""
-    edges = np.unique(np.geomspace(start, len(times), 9).astype(int))
-    centres = np.sqrt(edges[:-1] * edges[1:])
-    means = [times[a:b].mean() for a, b in zip(edges[:-1], edges[1:])]
+    centres, means = binned_means(times, start, 8)
     return float(np.polyfit(np.log(centres), np.log(means), 1)[0])
 
 
@@ -146,9 +151,8 @@ def plot(args: Args, runs: dict, path: Path, page: ResultsPage) -> None:
 
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     for d, n in args.runs:
-        edges = np.unique(np.geomspace(5, n, 25).astype(int))
-        means = [np.median([runs[(d, s)]["time"][a:b].mean() for s in args.seeds]) for a, b in zip(edges[:-1], edges[1:])]
-        centres = np.sqrt(edges[:-1] * edges[1:])
+        binned = [binned_means(runs[(d, s)]["time"], 5, 24) for s in args.seeds]
+        centres, means = binned[0][0], np.median([m for _, m in binned], axis=0)
         line, = ax.loglog(centres, 1e3 * np.asarray(means), "o-", ms=3, label=f"d = {d}")
         k = np.searchsorted(centres, GROWTH_FROM)
         if k < len(centres):

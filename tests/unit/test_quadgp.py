@@ -359,7 +359,6 @@ def test_noise_far_below_the_costs_spread_still_gets_the_local_design():
         assert learner._noise_is_material(), seed
 
 
-
 def test_a_fit_that_calls_the_costs_noise_leaves_the_estimate_where_it_was():
     """With a sliding window, a run that has converged on a noiseless bowl holds near-identical
     costs, and some fits then call most of their variance noise (``NOISE_IMPLAUSIBLE``): the
