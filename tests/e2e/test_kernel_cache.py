@@ -26,9 +26,9 @@ J_ZERO = 1.2520349949  # J of the paper's arm at the estimate (0, 0)
 OTHER_UID = 65534  # nobody
 
 PROBE = """
-import json, sys, warnings
+import json, os, sys, warnings
 import numpy as np
-with warnings.catch_warnings(record=True) as caught:
+with warnings.catch_warnings(record=True) as caught:  # the folder is checked at the first compilation
     warnings.simplefilter("always")
     from iac_gym.engine.cache import KernelCacheWarning, active_folder
     from iac_gym.engine.kernel import entry
@@ -43,12 +43,12 @@ with warnings.catch_warnings(record=True) as caught:
     import kernel_standin
     if "standin" in sys.argv:
         out["standin"] = kernel_standin.call()
-for name, point in (("trial", entry.trial), ("standin", kernel_standin.entry)):
-    stats = point.dispatcher.stats
-    out[name + "_hits"] = sum(stats.cache_hits.values())
-    out[name + "_misses"] = sum(stats.cache_misses.values())
-    out[name + "_cache"] = str(stats.cache_path)
-folder = active_folder()
+    for name, point in (("trial", entry.trial), ("standin", kernel_standin.entry)):
+        stats = point.dispatcher.stats
+        out[name + "_hits"] = sum(stats.cache_hits.values())
+        out[name + "_misses"] = sum(stats.cache_misses.values())
+        out[name + "_cache"] = str(stats.cache_path) if stats.cache_path is None else os.path.realpath(stats.cache_path)
+    folder = active_folder()
 out["folder"] = None if folder is None else str(folder)
 out["warnings"] = [str(w.message) for w in caught if issubclass(w.category, KernelCacheWarning)]
 print(json.dumps(out))
@@ -305,6 +305,72 @@ def test_group_accessible_folder_with_a_group_writable_file_is_refused(cache):
     out = probe(cache)
     assert out["folder"] is None and not marker.exists()
     assert len(out["warnings"]) == 1 and str(index) in out["warnings"][0]
+
+
+def test_a_folder_reached_through_a_symbolic_link_is_checked_at_its_real_path(cache, tmp_path):
+    """The folder's real parent is world-writable without the sticky bit, behind a link from a
+    private folder: refused (a lexical walk of the given path's ancestors sees only the link's)."""
+    real = tmp_path / "ww" / "sub" / "k"
+    real.parent.mkdir(parents=True)
+    shutil.move(cache, real)
+    (tmp_path / "ww").chmod(0o777)
+    real.parent.chmod(0o700)
+    (tmp_path / "link").symlink_to(real.parent)
+    marker = plant_traps(real, STANDIN)
+    out = probe(tmp_path / "link" / "k", "standin")
+    assert out["folder"] is None and out["standin"] == 6.0 and not marker.exists()
+    assert len(out["warnings"]) == 1 and "world-writable without the sticky bit" in out["warnings"][0]
+    assert str(real) in out["warnings"][0] and "symbolic link" in out["warnings"][0]
+
+
+SWAP = """
+import json, shutil, sys, warnings
+from pathlib import Path
+if sys.argv[3] == "no descriptor":
+    import iac_gym.engine.cache as engine_cache
+    engine_cache._descriptor_path = lambda fd: None
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    from iac_gym.engine.cache import KernelCacheWarning, active_folder
+    import kernel_standin
+    checked = active_folder()  # the folder is checked here, before numba reads anything
+    swapped, planted = Path(sys.argv[1]), Path(sys.argv[2])
+    swapped.rename(swapped.with_name(swapped.name + "-checked"))
+    planted.rename(swapped)  # the same path now names a folder with planted pickles
+    value = kernel_standin.call()  # numba reads the function's index now
+stats = kernel_standin.entry.dispatcher.stats
+print(json.dumps({"standin": value, "hits": sum(stats.cache_hits.values()), "checked": checked is not None,
+                  "warnings": [str(w.message) for w in caught if issubclass(w.category, KernelCacheWarning)]}))
+"""
+
+
+@pytest.mark.parametrize("held", ["descriptor", "no descriptor"])
+@pytest.mark.parametrize("swapped", ["folder", "parent"])
+def test_a_folder_swapped_after_the_check_is_never_read(cache, tmp_path, held, swapped):
+    """The folder, or its parent, replaced between the trust check and numba's first read: the
+    process reads the folder it checked (held open), or, where it cannot hold it, checks it again
+    before the read and compiles in memory."""
+    home = tmp_path / "home"
+    home.mkdir()
+    shutil.move(cache, home / "kernels")
+    planted_home = tmp_path / "planted-home"
+    shutil.copytree(home, planted_home)
+    marker = plant_traps(planted_home / "kernels", STANDIN)
+    if swapped == "folder":
+        target, planted = home / "kernels", tmp_path / "planted-kernels"
+        shutil.move(planted_home / "kernels", planted)
+    else:
+        target, planted = home, planted_home
+    if held == "no descriptor":  # a planted folder of the user's own passes the checks: give it away
+        for path in [planted, *planted.rglob("*")]:
+            path.chmod(0o777) if path.is_dir() else path.chmod(0o666)
+    out = json.loads(run(SWAP, str(target), str(planted), held,
+                         IAC_GYM_KERNEL_DIR=str(home / "kernels")).splitlines()[-1])
+    assert out["checked"] and out["standin"] == 6.0 and not marker.exists()
+    if held == "descriptor":
+        assert out["hits"] == 1 and out["warnings"] == []  # loaded from the folder that was checked
+    else:
+        assert out["hits"] == 0 and len(out["warnings"]) == 1 and "changed after it was checked" in out["warnings"][0]
 
 
 @needs_root

@@ -48,6 +48,22 @@ def test_private_dir_checks(tmp_path):
     check_private_dir(loose / "a" / "b" / "k")
 
 
+def test_private_dir_checks_follow_symbolic_links_to_the_real_path(tmp_path):
+    real = tmp_path / "ww" / "sub" / "k"
+    real.mkdir(parents=True, mode=0o700)
+    (tmp_path / "ww").chmod(0o777)
+    (tmp_path / "link").symlink_to(real.parent)
+    with pytest.raises(UntrustedCache, match=r"ww, a parent of .*sub/k \(reached through a symbolic link from"):
+        check_private_dir(tmp_path / "link" / "k")
+    (tmp_path / "ww").chmod(0o755)
+    assert check_private_dir(tmp_path / "link" / "k") == real  # every check is on the real path
+    (tmp_path / "to-loose").symlink_to(tmp_path / "ww")
+    (tmp_path / "ww").chmod(0o777)
+    real.parent.chmod(0o777)
+    with pytest.raises(UntrustedCache, match="world-writable without the sticky bit"):
+        check_private_dir(tmp_path / "to-loose" / "sub" / "k")
+
+
 @needs_root
 def test_private_dir_checks_owners(tmp_path):
     folder = tmp_path / "grand" / "parent" / "k"
