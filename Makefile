@@ -1,6 +1,7 @@
 # The two commands of the README: `make demo` (a first comparison of the learners) and `make test`
 # (the whole test suite, on every core); `make test-fast` runs the unit and the fast integration
-# tests (no end-to-end runs), `make docs` builds the documentation site into docs/_build/html.
+# tests (no end-to-end runs), `make lint` runs ruff (also part of `make test`), `make docs` builds the documentation
+# site into docs/_build/html.
 # Each creates the virtual environment .venv if it is missing and installs what it needs, once per
 # version of pyproject.toml (a stamp file in .venv keyed on its hash); a second run goes straight
 # to the job.
@@ -22,12 +23,15 @@ DEMO := benchmarks/compare_agents.py --quick --agents best mes gpucb random --ou
 # pytest's workers: one per core (pytest-xdist); `make test JOBS=0` runs in one process.
 JOBS ?= auto
 
-.PHONY: demo test test-fast docs install install-demo
+.PHONY: demo test test-fast lint docs install install-demo
 demo: $(DEMO_STAMP)
 	$(PY) $(DEMO) $(ARGS)
 
-test: $(STAMP)
+test: $(STAMP) lint
 	$(PY) -m pytest -q -n $(JOBS) --dist loadgroup $(ARGS)
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
 
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -n $(JOBS) --dist loadgroup -m "not e2e and not slow" $(ARGS)

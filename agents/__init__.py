@@ -23,5 +23,5 @@ from .run import History, run
 from .safeopt import SafeOpt
 from .sb3 import SB3Agent
 
-__all__ = ["Agent", "BEST", "BatchLeastSquares", "GPUCB", "History", "MES", "OnlineIdentifier", "QuadGP", "RandomSearch", "SB3Agent", "SafeOpt", "make", "names",
-           "register", "run"]
+__all__ = ["Agent", "BEST", "BatchLeastSquares", "GPUCB", "History", "MES", "OnlineIdentifier", "QuadGP",
+           "RandomSearch", "SB3Agent", "SafeOpt", "make", "names", "register", "run"]

@@ -34,7 +34,8 @@ def check_frequencies(omega: np.ndarray, sample_period: float, tol: float = 1e-9
                                  f"{name} {i} + {j} = {k} ({w[i]:.6g} + {w[j]:.6g} = {w[k]:.6g})")
     if np.any(folded < tol) or np.any(np.abs(folded - np.pi) < tol):
         raise ValueError("a dither frequency is sampled at a multiple of pi / sample_period: its sampled "
-                         f"dither does not oscillate usefully (omega * sample_period = {(omega * sample_period).tolist()})")
+                         "dither does not oscillate usefully "
+                         f"(omega * sample_period = {(omega * sample_period).tolist()})")
 
 
 PAPER_OMEGA = (7.0, 5.0)

@@ -116,7 +116,8 @@ def unsupported(distribution) -> str | None:
         return "must not be log-scaled (log=True): suggest the logarithm on a plain range instead"
     if distribution.step is not None:
         return f"must have no step (got step={distribution.step!r}): the learners propose any real point"
-    if not (np.isfinite(distribution.low) and np.isfinite(distribution.high)) or not distribution.low < distribution.high:
+    low, high = distribution.low, distribution.high
+    if not (np.isfinite(low) and np.isfinite(high)) or not low < high:
         return f"must have finite bounds with low < high, got [{distribution.low!r}, {distribution.high!r}]"
     return None
 

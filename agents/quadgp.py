@@ -193,9 +193,10 @@ class QuadGP(SafetyOption, Agent):
     are modelled through ``agents.rewards.compress`` (logarithmic beyond 1e6, order-preserving),
     so that any finite cost keeps the fit finite.
     Learned state: ``model_`` (the fitted ``QuadraticGP``), ``U_``/``y_`` (observations, unit
-    cube), ``design_``, ``estimate_``, ``noise_fits_`` (the fitted noise variance after each trial); with ``safety`` also ``safe_`` (the ``SafeSet``),
-    ``signals_``, ``violations_`` (trials told whose signal exceeded the limit) and
-    ``safe_candidates_`` (box units). Invalid arguments raise ``ValueError`` naming them.
+    cube), ``design_``, ``estimate_``, ``noise_fits_`` (the fitted noise variance after each
+    trial); with ``safety`` also ``safe_`` (the ``SafeSet``), ``signals_``, ``violations_``
+    (trials told whose signal exceeded the limit) and ``safe_candidates_`` (box units). Invalid
+    arguments raise ``ValueError`` naming them.
     """
 
     def __init__(self, action_space, seed: int | None = None, n_init: int | None = None, kappa: float = 1.5,
@@ -221,7 +222,8 @@ class QuadGP(SafetyOption, Agent):
         check_int("n_starts", self.n_starts, 1, MAX_STARTS)
         check_int("gp_restarts", self.gp_restarts, 0, MAX_STARTS)
         if self.acquisition not in ACQUISITIONS:
-            raise ValueError(f"acquisition must be one of {', '.join(map(repr, ACQUISITIONS))}, got {self.acquisition!r}")
+            raise ValueError(f"acquisition must be one of {', '.join(map(repr, ACQUISITIONS))}, "
+                             f"got {self.acquisition!r}")
         check_window(self.window)
         design = [np.full(d, 0.5)]
         if n_init > 1:
@@ -523,7 +525,8 @@ class QuadGP(SafetyOption, Agent):
         samples = self._to_box(minimisers)
         tail = (1 - level) / 2
         mean, cov = samples.mean(axis=0), np.atleast_2d(np.cov(samples.T))
-        distances = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", samples - mean, np.linalg.pinv(cov), samples - mean), 0))
+        centred = samples - mean
+        distances = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", centred, np.linalg.pinv(cov), centred), 0))
         return CredibleRegion(level=float(level), samples=samples, lower=np.quantile(samples, tail, axis=0),
                               upper=np.quantile(samples, 1 - tail, axis=0), centre=mean, scale=cov,
                               radius=float(np.quantile(distances, level)))

@@ -213,9 +213,10 @@ class SafeSet:
     Hyperparameters: fixed by default (the papers assume them known): ``length_scale`` in
     normalised coordinates (in [1e-3, 1e3]), ``signal_std`` the prior std of the signal about the
     limit (signal units, at most 1e100; default ``|limit|``, or 1 if the limit is 0) and
-    ``noise_std`` its measurement noise (default ``signal_std / 100``). With ``fit_hyperparameters=True`` all three are fitted by the
-    marginal likelihood (``GPModel``), which with few observations tends to overconfident length
-    scales: prefer fixed, prior-informed values when a violation is costly.
+    ``noise_std`` its measurement noise (default ``signal_std / 100``). With
+    ``fit_hyperparameters=True`` all three are fitted by the marginal likelihood (``GPModel``),
+    which with few observations tends to overconfident length scales: prefer fixed,
+    prior-informed values when a violation is costly.
 
     Confidence bounds: ``mean -+ beta * std`` with ``beta = Phi^-1(probability)`` (the standard
     normal quantile; ``beta`` in (0, 100] overrides it), a bound that holds pointwise with that probability

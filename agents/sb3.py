@@ -151,7 +151,8 @@ class _Trainer:
         try:
             batch = self.actions.get(timeout=self.timeout)
         except queue.Empty:
-            raise TimeoutError(f"{self.algo}'s training thread gave no action within timeout={self.timeout} s") from None
+            raise TimeoutError(f"{self.algo}'s training thread gave no action within "
+                               f"timeout={self.timeout} s") from None
         if batch is None:
             self.check()
             raise RuntimeError(f"{self.algo}'s training thread ended")

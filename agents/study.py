@@ -117,7 +117,8 @@ def _config(args, stored: dict | None) -> dict:
     if args.low is None or args.high is None:
         raise StudyError(f"the study {args.study!r} does not exist yet: --low and --high (its box) make it")
     if len(args.low) != len(args.high):
-        raise StudyError(f"--low and --high must have one bound per parameter, got {len(args.low)} and {len(args.high)}")
+        raise StudyError(f"--low and --high must have one bound per parameter, "
+                         f"got {len(args.low)} and {len(args.high)}")
     names = args.names or [f"x{i}" for i in range(len(args.low))]
     if len(names) != len(args.low) or len(set(names)) != len(names):
         raise StudyError(f"--names must be {len(args.low)} distinct names, got {names}")
@@ -187,7 +188,8 @@ def ask(args) -> dict:
     else:
         trial = study.ask(fixed_distributions=space)
         params = {name: trial.params[name] for name in space}
-    return {"study": args.study, "trial": trial.number, "params": params, "reissued": bool(running and not args.concurrent)}
+    return {"study": args.study, "trial": trial.number, "params": params,
+            "reissued": bool(running and not args.concurrent)}
 
 
 def _safety(pairs: list[str]) -> dict[str, float]:
@@ -211,7 +213,8 @@ def tell(args) -> dict:
     if args.value is not None and not math.isfinite(args.value):
         raise StudyError(f"--value must be a finite number, got {args.value}")
     if trial.state == TrialState.COMPLETE and not args.fail:
-        if trial.value == args.value and all(trial.user_attrs.get(SAFETY_ATTR, {}).get(k) == v for k, v in safety.items()):
+        told = trial.user_attrs.get(SAFETY_ATTR, {})
+        if trial.value == args.value and all(told.get(k) == v for k, v in safety.items()):
             return {"study": args.study, "trial": args.trial, "state": "COMPLETE", "value": trial.value,
                     "already": True}
         raise StudyError(f"--trial: trial {args.trial} is already COMPLETE with value {trial.value}, got {args.value}")

@@ -81,7 +81,8 @@ def main(args: Args) -> None:
     for name, rows in runs.items():
         med = {k: statistics.median(r[k] for r in rows) for k in rows[0]}
         print(f"{name:>5}: plain {1e3 * med['plain']:.3f} ms, env.step {1e3 * med['step']:.3f} ms "
-              f"({med['step'] / med['plain'] - 1:+.0%} over the trial), least squares {1e3 * med['least_squares']:.3f} ms "
+              f"({med['step'] / med['plain'] - 1:+.0%} over the trial), "
+              f"least squares {1e3 * med['least_squares']:.3f} ms "
               f"({med['least_squares'] / med['plain']:.2f}x plain)")
     for key in ("plain", "step", "least_squares"):
         ratios = [a[key] / b[key] for a, b in zip(runs["this"], runs["other"])]

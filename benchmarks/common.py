@@ -243,8 +243,8 @@ def parse_args(cls: type[T], description: str, argv: list[str] | None = None) ->
 
     A class with a ``quick`` field and a ``QUICK`` dict of presets gets them with ``--quick``,
     for the options not given on the command line: explicit options win. Then each field's
-    ``check`` runs (and a ``distinct`` list is checked for repeats); a value it refuses exits as argparse does (usage, ``error: argument --name:
-    ...``, status 2). Parsing runs no trial and writes nothing.
+    ``check`` runs (and a ``distinct`` list is checked for repeats); a value it refuses exits as
+    argparse does (usage, ``error: argument --name: ...``, status 2). Parsing runs no trial and writes nothing.
     """
     parser = _parser(cls, description)
     args = cls(**vars(parser.parse_args(argv)))

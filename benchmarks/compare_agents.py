@@ -39,15 +39,28 @@ from typing import ClassVar
 
 import gymnasium as gym
 import numpy as np
+import plots
+from common import (
+    DEFAULT_ENV,
+    EnvArgs,
+    ResultsPage,
+    arg,
+    check_env_id,
+    env_accepts,
+    env_settings,
+    first_trial,
+    json_object,
+    machine_line,
+    page_field,
+    parse_args,
+    seeds_arg,
+)
+from external import EXTERNAL, run_external
+from runqueue import Job, QueueArgs, run_jobs
 
 import agents
 import iac_gym  # noqa: F401
-import plots
 from agents.sb3 import default_hyperparameters
-from common import (DEFAULT_ENV, EnvArgs, ResultsPage, arg, check_env_id, env_accepts, env_settings, first_trial,
-                    json_object, machine_line, page_field, parse_args, seeds_arg)
-from external import EXTERNAL, run_external
-from runqueue import Job, QueueArgs, run_jobs
 
 ALL_AGENTS = ["mes", "gpucb", "best", "random", "ppo", "a2c", "sac", "td3", "gp_minimize"]
 

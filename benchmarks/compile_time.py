@@ -36,7 +36,6 @@ import textwrap
 from pathlib import Path
 
 import numpy as np
-
 from common import ResultsPage, arg, checkout, markdown_row, markdown_table, page_field, parse_args
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -107,7 +106,8 @@ def timed(code: str, folder: Path, source: Path, *argv: str, path: str | None = 
     env = dict(os.environ, IAC_GYM_KERNEL_DIR=str(folder),
                PYTHONPATH=os.pathsep.join(filter(None, [str(source), path])))
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    out = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True, env=env, cwd=folder.parent)
+    out = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True, env=env,
+                         cwd=folder.parent)
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if out.returncode:
         raise RuntimeError(out.stderr[-2000:])

@@ -16,7 +16,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 from common import DEFAULT_ENV, CommonArgs, arg, make_env, parse_args, seed_arg, tee_stdout, vector_text
 
 

@@ -124,7 +124,8 @@ def _optuna(record, low, high, n_trials, seed):
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(sampler=optuna.samplers.GPSampler(seed=seed))
-    study.optimize(lambda trial: record([trial.suggest_float(f"x{i}", lo, hi) for i, (lo, hi) in enumerate(zip(low, high))]),
+    bounds = list(enumerate(zip(low, high)))
+    study.optimize(lambda trial: record([trial.suggest_float(f"x{i}", lo, hi) for i, (lo, hi) in bounds]),
                    n_trials=n_trials)
     return None
 

@@ -24,10 +24,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+from common import CommonArgs, ResultsPage, arg, markdown_row, markdown_table, page_field, parse_args, seeds_arg
 from gymnasium import spaces
 
 import agents
-from common import CommonArgs, ResultsPage, arg, markdown_row, markdown_table, page_field, parse_args, seeds_arg
 
 GROWTH_FROM = 100
 """The growth exponent is fitted on the trials from this count on."""

@@ -42,13 +42,13 @@ from importlib import metadata
 from pathlib import Path
 
 import numpy as np
-
-import agents
 import plots
 from common import ResultsPage, TimedEnv, arg, markdown_row, markdown_table, page_field, parse_args, seeds_arg
 from external import EXTERNAL, NO_MODEL, run_external
 from minimiser_bound import crb_covariance, hessian, median_norm, quadratic_radius
 from runqueue import Job, QueueArgs, run_jobs
+
+import agents
 
 ROOT = Path(__file__).resolve().parent.parent
 LEVEL = 0.9

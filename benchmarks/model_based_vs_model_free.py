@@ -36,14 +36,23 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+import plots
+from common import (
+    CommonArgs,
+    ResultsPage,
+    arg,
+    env_accepts,
+    machine_line,
+    markdown_table,
+    page_field,
+    parse_args,
+    seeds_arg,
+)
+from runqueue import Job, QueueArgs, run_jobs
 
 import agents
 import iac_gym  # noqa: F401
-import plots
-from common import (CommonArgs, ResultsPage, arg, env_accepts, machine_line, markdown_table, page_field, parse_args,
-                    seeds_arg)
 from iac_gym.adaptation import ModelError, XSwapping
-from runqueue import Job, QueueArgs, run_jobs
 
 METHODS = ("xswap-gradient", "xswap-ls", "batch-ls", "mes", "gpucb", "best")
 MODEL_BASED = METHODS[:3]
@@ -209,6 +218,7 @@ def claims(rows: list[dict], exc: dict, names: list[str], floor: dict) -> list[d
             continue
         cond = exc[sc]["filtered_reference"]
         separated = ls["error_final"] <= 0.05 or bls["error_1"] <= 0.05
+        gradient = row_of(rows, sc, "xswap-gradient")
         out.append(dict(
             claim=f"{sc}: X-swapping cannot separate the parameters acting on one output (paper, Remark 1 and "
                   "the two-link example)",
@@ -217,7 +227,7 @@ def claims(rows: list[dict], exc: dict, names: list[str], floor: dict) -> list[d
                      f"(raw regressor {exc[sc]['raw_reference']:.3g}): persistently exciting. Estimate error "
                      f"after 1 trial: batch LS {bls['error_1']:.2g}; after {ls['trials']}: X-swapping LS "
                      f"{ls['error_final']:.2g}, gradient "
-                     f"{row_of(rows, sc, 'xswap-gradient')['error_final'] if row_of(rows, sc, 'xswap-gradient') else float('nan'):.2g}"))
+                     f"{gradient['error_final'] if gradient else float('nan'):.2g}"))
     for sc in (v0, full):
         bls = row_of(rows, sc, "batch-ls")
         mf = [row_of(rows, sc, m) for m in ("mes", "gpucb", "best")]
@@ -241,10 +251,12 @@ def claims(rows: list[dict], exc: dict, names: list[str], floor: dict) -> list[d
             claim=f"{err}: with model error the model-free learners reach a lower J than the model-based estimates",
             holds=best_mf["J_eval_final"] < best_mb["J_eval_final"],
             evidence=f"final J_eval (median over seeds): best model-free {best_mf['method']} "
-                     f"{best_mf['J_eval_final']:.3g}, best model-based {best_mb['method']} {best_mb['J_eval_final']:.3g} "
+                     f"{best_mf['J_eval_final']:.3g}, best model-based {best_mb['method']} "
+                     f"{best_mb['J_eval_final']:.3g} "
                      f"(ratio {best_mb['J_eval_final'] / max(best_mf['J_eval_final'], 1e-300):.3g}); J(0) = "
                      f"{best_mf['J_eval0']:.3g}; lowest J over a {floor.get('points')}^2 grid of the box "
-                     f"{floor.get('J_floor', float('nan')):.3g} at ({', '.join(f'{v:.2f}' for v in floor.get('argmin', []))}); "
+                     f"{floor.get('J_floor', float('nan')):.3g} at "
+                     f"({', '.join(f'{v:.2f}' for v in floor.get('argmin', []))}); "
                      "the model-based estimates: "
                      + ", ".join(f"{r['method']} ({', '.join(f'{v:.3f}' for v in r['final_estimate'])})" for r in mb)))
     return out
@@ -337,7 +349,8 @@ def main(args: Args, argv: list[str] | None = None) -> None:
     claim_list = claims(rows, exc, names, floor)
     seconds = time.perf_counter() - t0
     text = markdown(rows, claim_list, exc, args, seconds)
-    page.add(f"{args.trials} trials per run ({len(args.seeds)} seeds in the noisy scenario, where the cost noise is the "
+    page.add(f"{args.trials} trials per run ({len(args.seeds)} seeds in the noisy scenario, "
+             "where the cost noise is the "
              "only randomness). Errors are to the nominal truth; `J_eval` is the cost of a plain trial (no adaptation, "
              "no noise, the scenario's plant) at the learner's estimate after that trial; model error: "
              f"`ModelError(viscous={args.viscous:g}, coulomb={args.coulomb:g}, payload={args.payload:g})` "

@@ -36,15 +36,25 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+import plots
+from common import (
+    CommonArgs,
+    ResultsPage,
+    arg,
+    env_accepts,
+    env_settings,
+    first_trial,
+    markdown_row,
+    markdown_table,
+    page_field,
+    parse_args,
+    seeds_arg,
+)
+from runqueue import Job, QueueArgs, run_jobs
 
 import agents
 import iac_gym  # noqa: F401
-import plots
-from common import (CommonArgs, ResultsPage, arg, env_accepts, env_settings, first_trial, markdown_row, markdown_table,
-                    page_field, parse_args, seeds_arg)
 from iac_gym.envs.drift import StepChange
-from runqueue import Job, QueueArgs, run_jobs
-
 
 MAX_STEPS = 2_000_000
 """The step budget of the rate sweep's trials (a fast hold restarts the integrator often)."""
@@ -119,7 +129,8 @@ def rate_sweep(args: Args) -> dict:
         if noisy is None:
             out += ["-", "-"]
         else:
-            out += [f"{noisy.J[0]:.5g}" if noisy.status[0] == "ok" else "diverged", f"{np.sum(noisy.status != 'ok')}/{n}"]
+            out += [f"{noisy.J[0]:.5g}" if noisy.status[0] == "ok" else "diverged",
+                    f"{np.sum(noisy.status != 'ok')}/{n}"]
         sat = limited.saturated_fraction[0] if limited.saturated_fraction is not None else np.nan
         out += [f"{limited.J[0]:.5g}" if limited.status[0] == "ok" else "diverged", f"{sat:.3f}",
                 f"{np.sum(limited.status != 'ok')}/{n}"]

@@ -19,11 +19,11 @@ import json
 from pathlib import Path
 
 import numpy as np
+import plots
+from common import CommonArgs, ResultsPage, arg, machine_line, make_env, page_field, parse_args, seed_arg
 
 import agents
 import iac_gym  # noqa: F401
-import plots
-from common import CommonArgs, ResultsPage, arg, machine_line, make_env, page_field, parse_args, seed_arg
 
 
 @dataclasses.dataclass
@@ -67,7 +67,8 @@ def run_learner(name: str, agent, env, n: int, seed: int, truth: np.ndarray, out
                               out / f"{name}_estimates.png", actions=history.actions if name == "mes" else None,
                               page=page),
         plots.tracking(before["trajectory"], after["trajectory"],
-                       ("before learning (D_hat = 0)", f"after learning (D_hat = {np.round(history.estimates[-1], 3)})"),
+                       ("before learning (theta_hat = 0)",
+                        f"after learning (theta_hat = {np.round(history.estimates[-1], 3)})"),
                        f"{label}: first joint before and after learning", out / f"{name}_tracking.png", page=page),
     ]
     return {
@@ -100,7 +101,8 @@ def claims(results: dict, mes_a: np.ndarray) -> list[dict]:
         dict(claim="MES keeps a permanent dither oscillation",
              holds=bool(np.all(np.array(mes["late_dither_peak_to_peak"]) >= mes_a)),
              evidence=f"peak-to-peak of the applied estimates over the last 50 iterations "
-                      f"{np.round(mes['late_dither_peak_to_peak'], 3).tolist()} (dither amplitudes a = {mes_a.tolist()})"),
+                      f"{np.round(mes['late_dither_peak_to_peak'], 3).tolist()} "
+                      f"(dither amplitudes a = {mes_a.tolist()})"),
         dict(claim="GP-UCB estimates the uncertainties well (no permanent dither)",
              holds=gp["estimate_error"] <= 0.05,
              evidence=f"final error {gp['estimate_error']:.3g} vs MES {mes['estimate_error']:.3g}; "
@@ -108,7 +110,8 @@ def claims(results: dict, mes_a: np.ndarray) -> list[dict]:
     ]
     for name, r in results.items():
         out.append(dict(claim=f"{name.upper()}: tracking is recovered after learning",
-                        holds=r["J_after"] <= 0.01 * r["J_before"] and r["max_abs_e1_after"] <= 0.1 * r["max_abs_e1_before"],
+                        holds=(r["J_after"] <= 0.01 * r["J_before"]
+                               and r["max_abs_e1_after"] <= 0.1 * r["max_abs_e1_before"]),
                         evidence=f"J {r['J_before']:.3g} -> {r['J_after']:.3g}; max |e1| "
                                  f"{r['max_abs_e1_before']:.3g} -> {r['max_abs_e1_after']:.3g} rad"))
     return out

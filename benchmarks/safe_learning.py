@@ -44,12 +44,12 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-
-import agents
-import iac_gym
 import plots
 from common import ResultsPage, TimedEnv, arg, machine_line, markdown_table, page_field, parse_args, seeds_arg
 from runqueue import Job, QueueArgs, run_jobs
+
+import agents
+import iac_gym
 
 ENVS = ["TwoLinkISS-v0", "ThreeLinkISS-v0"]
 LEARNERS = {"best": ("best", False), "best-safe": ("best", True), "gpucb-safe": ("gpucb", True),

@@ -28,14 +28,25 @@ import time
 from pathlib import Path
 
 import numpy as np
+import plots
+from common import (
+    EnvArgs,
+    ResultsPage,
+    TimedEnv,
+    arg,
+    env_id_of,
+    make_env,
+    make_vec,
+    markdown_table,
+    page_field,
+    parse_args,
+    seeds_arg,
+)
+from external import EXTERNAL, run_external
+from runqueue import Job, QueueArgs, run_jobs
 
 import agents
 import iac_gym  # noqa: F401
-import plots
-from common import (EnvArgs, ResultsPage, TimedEnv, arg, env_id_of, make_env, make_vec, markdown_table, page_field,
-                    parse_args, seeds_arg)
-from external import EXTERNAL, run_external
-from runqueue import Job, QueueArgs, run_jobs
 
 
 @dataclasses.dataclass

@@ -38,12 +38,23 @@ import gymnasium as gym
 import numba
 import numpy as np
 import scipy.integrate
+from common import (
+    CommonArgs,
+    ResultsPage,
+    arg,
+    env_settings,
+    make_env,
+    make_vec,
+    markdown_row,
+    markdown_table,
+    median_seconds,
+    page_field,
+    parse_args,
+    vector_text,
+)
 
 import iac_gym  # noqa: F401
-from common import (CommonArgs, ResultsPage, arg, env_settings, make_env, make_vec, markdown_row, markdown_table,
-                    median_seconds, page_field, parse_args, vector_text)
 from iac_gym.paper_model import PAPER, closed_loop, lyapunov_P, radau_cost, uncertainty_matrix
-
 
 SECTIONS = ("single", "overhead", "cvode", "batched", "suite", "adapting")
 

@@ -14,8 +14,8 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-
 from common import arg, machine_line, median_seconds, parse_args
+
 from iac_gym.control import ISSDesign
 from iac_gym.reference import PolynomialReference
 from iac_gym.simulate import TrialSimulator

@@ -144,4 +144,5 @@ class ModelError:
         except ValueError as err:
             if "payload" in str(err):
                 raise
-            raise ValueError(f"payload = {self.payload!r} kg gives a plant whose constants are invalid: {err}") from None
+            raise ValueError(f"payload = {self.payload!r} kg gives a plant whose constants are invalid: "
+                             f"{err}") from None

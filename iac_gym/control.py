@@ -20,8 +20,8 @@ import numpy as np
 import scipy.linalg
 
 from ._linalg import lu_factor, lu_solve
-from .systems.base import check_relative_degrees
 from .engine.cache import jit
+from .systems.base import check_relative_degrees
 
 
 def block_offsets(relative_degrees: Sequence[int]) -> np.ndarray:

@@ -23,13 +23,21 @@ from enum import IntEnum
 
 import numpy as np
 
+from .control import ISSDesign
 from .engine import layout
 from .engine.kernel import entry, system_terms
-from .control import ISSDesign
 from .reference import PolynomialReference
 from .systems.base import ControlAffineSystem
-from .validate import (check_array, check_finite, check_integer, check_nonnegative_finite, check_positive_finite,
-                       check_psd_matrix, real_array, real_number)
+from .validate import (
+    check_array,
+    check_finite,
+    check_integer,
+    check_nonnegative_finite,
+    check_positive_finite,
+    check_psd_matrix,
+    real_array,
+    real_number,
+)
 
 MAX_STEPS_LIMIT = 10**7
 """Largest step budget of a trial (``max_steps``), and largest ``t_final / max_step``. A trial

@@ -278,7 +278,7 @@ MUTATIONS = [
              "threading.Thread(target=lambda *a: None, args=(owner_pid, poll), daemon=True",
              ("tests/e2e/test_benchmark_faults.py::test_a_guarded_worker_ends_when_its_benchmark_is_killed",)),
     Mutation("suite-resume-ignores-the-learner-code", "benchmarks/learner_suite.py",
-             'key = {"config": CONFIGS[config_name].key(), "learner": learner, "seed": seed, "code": code_version(learner),',
+             'key = {"config": CONFIGS[config_name].key(), "learner": learner, "seed": seed, "code": code_version(learner),',  # noqa: E501
              'key = {"config": CONFIGS[config_name].key(), "learner": learner, "seed": seed,',
              ("tests/unit/test_benchmark_functions.py::test_editing_agents_makes_a_finished_run_rerun",)),
     Mutation("queue-results-in-the-order-they-finish", "benchmarks/runqueue.py",
@@ -286,7 +286,7 @@ MUTATIONS = [
              "    return done",
              ("tests/unit/test_runqueue.py::test_results_come_in_the_jobs_order_whatever_order_they_finish",)),
     Mutation("queue-error-names-no-job", "benchmarks/runqueue.py",
-             'raise JobError(job.key, f"on {where}: {type(exc).__name__}: {exc}\\n\\n{traceback.format_exc()}") from exc',
+             'raise JobError(job.key, f"on {where}: {type(exc).__name__}: {exc}\\n\\n{traceback.format_exc()}") from exc',  # noqa: E501
              "raise",
              ("tests/unit/test_runqueue.py::test_a_failing_job_raises_naming_the_job_the_worker_and_the_error",)),
     Mutation("queue-scheduler-ignored-on-loky", "benchmarks/runqueue.py",

@@ -41,8 +41,13 @@ import weakref
 from pathlib import Path
 
 import numba
-from numba.core.caching import (CompileResultCacheImpl, FunctionCache, _Cache, _CacheLocator,
-                                 _SourceFileBackedLocatorMixin)
+from numba.core.caching import (
+    CompileResultCacheImpl,
+    FunctionCache,
+    _Cache,
+    _CacheLocator,
+    _SourceFileBackedLocatorMixin,
+)
 
 KERNEL_DIR_ENV = "IAC_GYM_KERNEL_DIR"
 _POSIX = hasattr(os, "geteuid")  # elsewhere (Windows) the folder under the user's profile is all we rely on
@@ -120,7 +125,8 @@ def _engine_version() -> str:
     """Hash of the sources the compiled engine is built from (numba keys a cache on its own file
     only) and of the numba settings that change the machine code."""
     config = numba.config
-    digest = hashlib.sha256(f"{numba.__version__} {config.BOUNDSCHECK} {config.OPT} {config.DEBUGINFO_DEFAULT}".encode())
+    settings = f"{numba.__version__} {config.BOUNDSCHECK} {config.OPT} {config.DEBUGINFO_DEFAULT}"
+    digest = hashlib.sha256(settings.encode())
     engine = [path for path in (_PACKAGE / "engine").glob("*.py") if path.name != "__main__.py"]  # the warm-up
     for path in sorted([*engine, _PACKAGE / "control.py", _PACKAGE / "_linalg.py"]):
         digest.update(b"\0" + path.name.encode() + b"\0" + path.read_bytes())

@@ -51,7 +51,39 @@ from numba.extending import intrinsic
 from iac_gym._linalg import lu_factor, lu_solve, quadratic_form
 from iac_gym.control import iss_control
 from iac_gym.engine.cache import discard_damaged, is_package_function, jit
-from iac_gym.engine.layout import *  # noqa: F403 (the option indices, statuses and record types)
+from iac_gym.engine.layout import (  # the option indices, statuses and record types
+    ATOL,
+    ATTEMPTS_PER_STEP,
+    CONTROL_DT,
+    FIRST_STEP,
+    LAW_FILTERS,
+    LAW_LEAST_SQUARES,
+    LAW_OFF,
+    MAX_STEP,
+    MAX_STEPS,
+    N_SAMPLES,
+    NOISE_IN_LOOP,
+    NOISE_SEED,
+    NOISE_STD,
+    RECORD,
+    RTOL,
+    SAMPLE_DT,
+    STATUS_COST_OVERFLOW,
+    STATUS_DIVERGED,
+    STATUS_MAX_STEPS,
+    STATUS_MEASUREMENT_OVERFLOW,
+    STATUS_MODEL_ERROR,
+    STATUS_OK,
+    STATUS_RECORD_FULL,
+    STATUS_STEP_UNDERFLOW,
+    STATUS_TIME_LIMIT,
+    STEP_FLOOR,
+    T_FINAL,
+    TIME_CHECK_EVERY,
+    TIME_LIMIT,
+    Z_LIMIT,
+    Records,
+)
 from iac_gym.engine.layout import adaptive_layout as _adaptive_layout
 
 EPS = 1.4901161193847656e-08  # sqrt(machine epsilon): the relative step of every forward difference

@@ -6,19 +6,27 @@ that builds its spec (``TwoLinkISSEnv`` from keyword arguments, the ``Configured
 subclasses from a system module's recommended configuration via ``spec_from_config``).
 """
 
-from .adapt import ISSAdaptEnv, ISSAdaptVectorEnv
 from .actuator_iss import SoftLandingISSEnv, SoftLandingISSVectorEnv
+from .adapt import ISSAdaptEnv, ISSAdaptVectorEnv
+from .core import TrialCore
 from .infos import trial_costs
 from .iss_bandit import ISSBanditEnv
 from .presets import ConfiguredISSEnv
 from .spec import ISSBanditSpec, entry_basis, spec_from_config
 from .three_link_iss import ThreeLinkISSEnv, ThreeLinkISSFullEnv, ThreeLinkISSFullVectorEnv, ThreeLinkISSVectorEnv
-from .core import TrialCore
-from .two_link_iss import (TwoLinkISSAdaptEnv, TwoLinkISSAdaptVectorEnv, TwoLinkISSEnv, TwoLinkISSFullEnv,
-                           TwoLinkISSFullVectorEnv, TwoLinkISSVectorEnv)
+from .two_link_iss import (
+                           TwoLinkISSAdaptEnv,
+                           TwoLinkISSAdaptVectorEnv,
+                           TwoLinkISSEnv,
+                           TwoLinkISSFullEnv,
+                           TwoLinkISSFullVectorEnv,
+                           TwoLinkISSVectorEnv,
+)
 from .vector import ISSBanditVectorEnv
 
-__all__ = ["ConfiguredISSEnv", "ISSAdaptEnv", "ISSAdaptVectorEnv", "ISSBanditEnv", "ISSBanditSpec", "ISSBanditVectorEnv", "SoftLandingISSEnv",
-           "SoftLandingISSVectorEnv", "ThreeLinkISSEnv", "ThreeLinkISSFullEnv", "ThreeLinkISSFullVectorEnv",
-           "ThreeLinkISSVectorEnv", "TrialCore", "TwoLinkISSEnv", "TwoLinkISSFullEnv", "TwoLinkISSFullVectorEnv",
-           "TwoLinkISSVectorEnv", "TwoLinkISSAdaptEnv", "TwoLinkISSAdaptVectorEnv", "entry_basis", "spec_from_config", "trial_costs"]
+__all__ = ["ConfiguredISSEnv", "ISSAdaptEnv", "ISSAdaptVectorEnv", "ISSBanditEnv", "ISSBanditSpec",
+           "ISSBanditVectorEnv", "SoftLandingISSEnv", "SoftLandingISSVectorEnv", "ThreeLinkISSEnv",
+           "ThreeLinkISSFullEnv", "ThreeLinkISSFullVectorEnv", "ThreeLinkISSVectorEnv", "TrialCore",
+           "TwoLinkISSEnv", "TwoLinkISSFullEnv", "TwoLinkISSFullVectorEnv", "TwoLinkISSVectorEnv",
+           "TwoLinkISSAdaptEnv", "TwoLinkISSAdaptVectorEnv", "entry_basis", "spec_from_config",
+           "trial_costs"]

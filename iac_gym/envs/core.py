@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from ..simulate import TrialResult, Trajectory
+from ..simulate import Trajectory, TrialResult
 from ..validate import real_array
 from .spec import ISSBanditSpec
 
@@ -96,7 +96,8 @@ class TrialCore:
         return clipped, np.any(clipped != a, axis=1)
 
     # -- trials ------------------------------------------------------------------------------------
-    def run(self, thetas: np.ndarray, true_E: np.ndarray, noise_seeds, gammas=None, record: bool = False) -> TrialResult:
+    def run(self, thetas: np.ndarray, true_E: np.ndarray, noise_seeds, gammas=None,
+            record: bool = False) -> TrialResult:
         """The trials of checked estimates: one for ``thetas`` (d,) (``noise_seeds`` an int,
         ``gammas`` (d, d) or None, ``record`` for the time series), or B for ``thetas`` (B, d)
         (``noise_seeds`` (B,), ``gammas`` (B, d, d) or None; no time series), at the plant's

@@ -14,8 +14,8 @@ class ConfiguredISSEnv(ISSBanditEnv):
     Subclasses set ``config`` (a function returning the configuration dict) and ``labels``
     (``parameter_names``, ``parameter_units``, ``output_names``, ``output_units``,
     ``system_name``), or, for arguments of their own, override ``build_spec``; ``info_views``
-    and ``trajectory_views`` add their own names to the infos. Keyword arguments: ``render_mode``, ``record_trajectory``,
-    ``system_kwargs`` (the system's physical constants) and any ``ISSBanditSpec`` field
+    and ``trajectory_views`` add their own names to the infos. Keyword arguments: ``render_mode``,
+    ``record_trajectory``, ``system_kwargs`` (the system's physical constants) and any ``ISSBanditSpec`` field
     (``true_theta``, ``noise_std``, ``rtol``, ``cost_weight``, ...). The reference is the
     configuration's: a different ``t_final`` shortens or extends the trial, it does not
     rescale the reference (pass ``reference=`` too). ``true_delta``, the two-link arm's alias

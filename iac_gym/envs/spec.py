@@ -22,12 +22,27 @@ import numpy as np
 
 from ..control import ISSDesign
 from ..reference import PolynomialReference
-from ..simulate import (MAX_SAMPLES, TrialSimulator, check_max_steps, check_measurement, check_realism,
-                        check_time_limit, step_budget)
+from ..simulate import (
+    MAX_SAMPLES,
+    TrialSimulator,
+    check_max_steps,
+    check_measurement,
+    check_realism,
+    check_time_limit,
+    step_budget,
+)
 from ..systems.base import ControlAffineSystem
-from ..validate import (check_array, check_box, check_names, check_positive_finite, check_psd_matrix, real_array,
-                        real_number)
+from ..validate import (
+    check_array,
+    check_box,
+    check_names,
+    check_positive_finite,
+    check_psd_matrix,
+    real_array,
+    real_number,
+)
 from .drift import TruthSchedule
+
 
 def entry_basis(shape: tuple[int, int], entries) -> np.ndarray:
     """Basis matrices that each select one entry of E: ``B_k[entries[k]] = 1``, shape (d, m, p)."""

@@ -46,8 +46,8 @@ gains 10 and 5 are then 10 ms^-2 and 5 ms^-1). The constructor takes SI values.
 abstract of TR2015-024, not its model section or parameter table, nor the other papers' text.
 The equations above are the standard form of this model (its magnetic force is the
 co-energy gradient of the inductance ``a / (b + x)``, checked in the tests); the defaults are
-the values of Benosman and Atinc's simulations as recalled, NOT verified against the text: ``m = 0.3 kg``, ``k = 160 N/mm``,
-``eta = 7.5 kg/s``, ``x0 = 8 mm``, ``a = 14.9e-6 N m^2/A^2``, ``b = 5.5e-5 m`` (and
+the values of Benosman and Atinc's simulations as recalled, NOT verified against the text:
+``m = 0.3 kg``, ``k = 160 N/mm``, ``eta = 7.5 kg/s``, ``x0 = 8 mm``, ``a = 14.9e-6 N m^2/A^2``, ``b = 5.5e-5 m`` (and
 ``R = 6 Ohm``, unused here). They are physically consistent for an automotive valve actuator:
 an 8 mm stroke, a spring/mass frequency of 116 Hz (a 4 ms transition), and a holding current of
 0.72 A at contact (where the spring pulls 1280 N) and 38 A at mid-stroke.
@@ -59,10 +59,10 @@ import math
 
 import numpy as np
 
+from ..engine.cache import jit
 from ..reference import quintic_coefficients
 from ..validate import check_positive_finite
 from .base import ControlAffineSystem
-from ..engine.cache import jit
 
 # Index of each constant (mm, ms units) in the params array handed to the compiled code.
 _K_M, _ETA_M, _X0, _A_2M, _B = range(5)

@@ -31,10 +31,10 @@ import math
 
 import numpy as np
 
+from ..engine.cache import jit
 from ..reference import quintic_coefficients
 from ..validate import check_positive_finite
 from .base import ControlAffineSystem
-from ..engine.cache import jit
 
 # Index of each constant in the params array handed to the compiled code.
 _M1, _M2, _M3, _L1, _L2, _L3, _LC1, _LC2, _LC3, _I1, _I2, _I3, _G = range(13)

@@ -14,9 +14,9 @@ import math
 
 import numpy as np
 
+from ..engine.cache import jit
 from ..validate import check_positive_finite
 from .base import ControlAffineSystem
-from ..engine.cache import jit
 
 GRAVITY_FORMS = ("paper", "textbook")
 

@@ -150,8 +150,8 @@ def test_compare_agents_writes_everything_and_resumes(tmp_path):
     third = script("compare_agents.py", *args)
     assert "9 of 10 runs already" in third and "running 1" in third
     # Another configuration in the same folder is refused, not mixed in.
-    out = subprocess.run([sys.executable, str(BENCH / "compare_agents.py"), "--out", str(tmp_path), "--agents", "random",
-                          "--seeds", "0", "--budget", "7"], capture_output=True, text=True, cwd=BENCH)
+    out = subprocess.run([sys.executable, str(BENCH / "compare_agents.py"), "--out", str(tmp_path), "--agents",
+                          "random", "--seeds", "0", "--budget", "7"], capture_output=True, text=True, cwd=BENCH)
     assert out.returncode != 0 and "holds runs of another configuration" in out.stderr
 
 

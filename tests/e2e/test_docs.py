@@ -23,7 +23,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from test_readme import FENCE, MARKERS, check_benchmark_command, check_marked_command, commands
 
 ROOT = Path(__file__).resolve().parents[2]

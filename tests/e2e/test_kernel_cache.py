@@ -57,7 +57,8 @@ print(json.dumps(out))
 
 def run(code: str, *args: str, prefix: tuple = (), cwd=None, **env) -> str:
     """stdout of ``code`` in a fresh interpreter with ``env`` added (a None value unsets a variable)."""
-    environ = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests"), str(ROOT / "tests" / "e2e")]))
+    paths = [str(ROOT), str(ROOT / "tests"), str(ROOT / "tests" / "e2e")]
+    environ = dict(os.environ, PYTHONPATH=os.pathsep.join(paths))
     for key, value in env.items():
         environ.pop(key, None) if value is None else environ.__setitem__(key, value)
     out = subprocess.run([*prefix, sys.executable, "-c", code, *args], capture_output=True, text=True,

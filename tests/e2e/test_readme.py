@@ -19,10 +19,10 @@ import re
 import shlex
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 import pytest
+import tomllib
 
 ROOT = Path(__file__).resolve().parents[2]
 README = (ROOT / "README.md").read_text()
@@ -129,6 +129,7 @@ def test_make_sets_itself_up_and_ci_calls_the_same_entry_point():
     assert "-m venv /nonexistent/venv" in steps[0]
     assert "pip install --quiet torch==2.13.0" in steps[1] and '-e ".[all]"' in steps[2]
     assert "-m pytest -q" in steps[-1]
+    assert any(step.endswith("/bin/ruff check .") for step in steps[3:-1])  # the lint, before the tests
     ci = (ROOT / ".ci" / "run").read_text()
     assert "set -euo pipefail" in ci and "\nmake test\n" in ci
 

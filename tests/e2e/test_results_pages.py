@@ -20,6 +20,7 @@ BENCH = ROOT / "benchmarks"
 sys.path.insert(0, str(BENCH))
 from common import RUN_ID_KEY, ResultsPage, read_run_id  # noqa: E402
 
+
 def run(script: str, *args: str) -> str:
     out = subprocess.run([sys.executable, str(BENCH / script), *args], cwd=BENCH, capture_output=True, text=True,
                          timeout=600)

@@ -57,8 +57,8 @@ def local_cluster(monkeypatch):
     another machine), and a client of it."""
     distributed = pytest.importorskip("dask.distributed")
     monkeypatch.setattr(sys, "path", [p for p in sys.path if Path(p or ".").resolve() != BENCH])  # the workers copy it
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
-            distributed.Client(cluster) as client:
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
         yield cluster, client
 
 
@@ -100,6 +100,7 @@ def test_loky_workers_give_the_in_process_results_in_the_jobs_order():
 
 def test_a_failing_job_on_a_worker_process_is_named():
     jobs = [Job(("mes", 0), draws, (0, 2)), Job(("mes", 13), bad_seed, (13,))]
-    with pytest.raises(JobError, match=r"run \('mes', 13\) failed on [^:]+:\d+: ValueError: seed 13 is cursed") as caught:
+    failed = r"run \('mes', 13\) failed on [^:]+:\d+: ValueError: seed 13 is cursed"
+    with pytest.raises(JobError, match=failed) as caught:
         run_jobs(jobs, QueueArgs(n_jobs=2, backend="loky"))
     assert f":{os.getpid()}:" not in str(caught.value).splitlines()[0]  # it ran in a worker, not here

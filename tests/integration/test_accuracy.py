@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 import scipy.integrate
-
 from conftest import delta_matrix
+
 from iac_gym.envs import TwoLinkISSEnv
 from iac_gym.paper_model import PAPER, closed_loop, error_derivative, quintic, radau_cost, state_to_z
 

@@ -13,17 +13,17 @@ import pytest
 import scipy.integrate
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from reference_models import xswapping_closed_loop
+from toy_systems import Excitation
 
 import agents
 import iac_gym  # noqa: F401
 from iac_gym.adaptation import ModelError, XSwapping
 from iac_gym.control import ISSDesign
 from iac_gym.envs import entry_basis
+from iac_gym.paper_model import PAPER, robot_matrices
 from iac_gym.reference import PolynomialReference
 from iac_gym.simulate import TrialSimulator
-from iac_gym.paper_model import PAPER, robot_matrices
-from reference_models import xswapping_closed_loop
-from toy_systems import Excitation
 
 RTOL = 1e-6
 
@@ -51,7 +51,8 @@ def radau_adaptive(env, theta0, xswap, model_error=None, rtol=1e-11, atol=1e-12)
     d = spec.n_parameters
     law = "gradient" if xswap is None else xswap.law
     f = xswapping_closed_loop(arm_model(PAPER), arm_model(plant_params), (2, 2), [list(k) for k in spec.gains],
-                              spec.reference.coeffs, spec.cost_weight, env.unwrapped.iss_spec.E(env.unwrapped.true_parameters), spec.basis, spec.low,
+                              spec.reference.coeffs, spec.cost_weight,
+                              env.unwrapped.iss_spec.E(env.unwrapped.true_parameters), spec.basis, spec.low,
                               spec.high, law, xswap.gain if xswap else 0.0, xswap.filter_pole if xswap else 1.0,
                               xswap.normalisation if xswap else 0.0, viscous, coulomb, me.coulomb_speed)
     x0 = np.zeros(4 + 1 + d + 2 + 2 * d + (d * d if law == "least_squares" else 0))
@@ -148,7 +149,8 @@ def test_projection_keeps_the_estimate_in_the_box():
     assert est[:, 0].max() == 1.0  # it reached the face and stayed on it
     inner = env.unwrapped  # the same trial in a box 5 times wider: the estimate would leave [-1, 1]
     sim = inner.core.simulator
-    wide_box = sim.adaptation(inner.iss_spec.basis, -5 * np.ones(2), 5 * np.ones(2), XSwapping(law="gradient", gain=100.0))
+    wide_box = sim.adaptation(inner.iss_spec.basis, -5 * np.ones(2), 5 * np.ones(2),
+                              XSwapping(law="gradient", gain=100.0))
     wide = sim.run_adaptive(inner.iss_spec.E(inner.true_parameters), wide_box, np.zeros(2), record=True)
     assert wide.estimates["theta_hat"][:, 0].max() > 1.05  # without the bound the estimate would leave the box
 
@@ -171,7 +173,8 @@ def test_projection_holds_the_estimate_on_either_face_at_no_extra_cost(true_delt
     assert np.any(est[:, 0] == face)  # it reached the face
     inner = env.unwrapped
     sim = inner.core.simulator
-    wide_box = sim.adaptation(inner.iss_spec.basis, -5 * np.ones(2), 5 * np.ones(2), XSwapping(law="gradient", gain=gain))
+    wide_box = sim.adaptation(inner.iss_spec.basis, -5 * np.ones(2), 5 * np.ones(2),
+                              XSwapping(law="gradient", gain=gain))
     wide = sim.run_adaptive(inner.iss_spec.E(inner.true_parameters), wide_box, np.zeros(2), record=True)
     assert (face * wide.estimates["theta_hat"][:, 0]).max() > 1.05  # without the bound it would leave the box
     assert info["n_steps"] <= 1.5 * wide.n_steps, (info["n_steps"], wide.n_steps)
@@ -290,7 +293,8 @@ def test_model_error_input_contract(viscous, coulomb, speed, payload):
 
 @pytest.mark.parametrize("kwargs, match", [
     ({"adaptation": "least_squares"}, "adaptation"), ({"adaptation": 1.0}, "adaptation"),
-    ({"model_error": {"viscous": 1.0}}, "model_error"), ({"model_error": ModelError(viscous=(1.0, 2.0, 3.0))}, "viscous"),
+    ({"model_error": {"viscous": 1.0}}, "model_error"),
+    ({"model_error": ModelError(viscous=(1.0, 2.0, 3.0))}, "viscous"),
 ])
 def test_env_refuses_bad_adaptation_options(kwargs, match):
     with pytest.raises(ValueError, match=match):

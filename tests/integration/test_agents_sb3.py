@@ -10,13 +10,13 @@ import weakref
 import numpy as np
 import pytest
 import torch
+from bandits import FunctionBandit, quadratic
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import agents
 import agents.sb3
 from agents.rewards import COMPRESS_LIMIT, compress
-from bandits import FunctionBandit, quadratic
 
 SB3 = ["ppo", "a2c", "sac", "td3"]
 SMALL = {  # settings that reach SB3's updates within a few trials

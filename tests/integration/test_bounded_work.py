@@ -15,8 +15,14 @@ from iac_gym.adaptation import ModelError, XSwapping
 from iac_gym.envs import ISSBanditVectorEnv
 from iac_gym.envs.core import MAX_NUM_ENVS
 from iac_gym.envs.sb3_vec import ISSBanditSB3VecEnv
-from iac_gym.simulate import (ATTEMPTS_PER_STEP, TrialSimulator, DEFAULT_MAX_STEPS, DEFAULT_TIME_LIMIT, MAX_RECORD_BYTES,
-                              MAX_STEPS_LIMIT)
+from iac_gym.simulate import (
+    ATTEMPTS_PER_STEP,
+    DEFAULT_MAX_STEPS,
+    DEFAULT_TIME_LIMIT,
+    MAX_RECORD_BYTES,
+    MAX_STEPS_LIMIT,
+    TrialSimulator,
+)
 
 ZERO = np.zeros(2, dtype=np.float32)
 FAST = settings(max_examples=25, deadline=None)
@@ -172,7 +178,8 @@ def test_a_budget_below_the_hold_intervals_is_refused_naming_both(rate, t_final,
     else:
         sim = gym.make("TwoLinkISS-v0", **kwargs).unwrapped.core.simulator
         assert sim.max_steps >= intervals
-        assert sim.max_steps == (min(MAX_STEPS_LIMIT, DEFAULT_MAX_STEPS + intervals) if max_steps is None else max_steps)
+        default = min(MAX_STEPS_LIMIT, DEFAULT_MAX_STEPS + intervals)
+        assert sim.max_steps == (default if max_steps is None else max_steps)
 
 
 def test_a_changed_spec_recomputes_the_default_budget():

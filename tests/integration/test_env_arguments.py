@@ -12,12 +12,12 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from test_accuracy import reference_kwargs
 
 import iac_gym  # noqa: F401
 from iac_gym.adaptation import ModelError, XSwapping
 from iac_gym.envs.drift import StepChange
 from iac_gym.paper_model import radau_cost, state_to_z
-from test_accuracy import reference_kwargs
 
 ARGUMENTS_PAGE = Path(__file__).resolve().parents[2] / "docs" / "guide" / "environments.md"
 ACTION = np.zeros(2, dtype=np.float32)

@@ -87,7 +87,8 @@ def test_weight_matrices_refuse_bad_entries(name, entry, where):
 
 @pytest.mark.filterwarnings("ignore:true_theta .* lies outside the box")  # truths beyond the box on purpose
 @settings(max_examples=25, deadline=None)
-@given(t_final=st.floats(0.2, 4.0), q_final=st.floats(-3.0, 3.0), masses=st.tuples(st.floats(0.5, 20.0), st.floats(0.5, 20.0)),
+@given(t_final=st.floats(0.2, 4.0), q_final=st.floats(-3.0, 3.0),
+       masses=st.tuples(st.floats(0.5, 20.0), st.floats(0.5, 20.0)),
        lengths=st.tuples(st.floats(0.2, 2.0), st.floats(0.2, 2.0)), kp=st.floats(1.0, 50.0), kd=st.floats(1.0, 20.0),
        truth=st.lists(st.floats(-2.0, 2.0), min_size=4, max_size=4), noise=st.sampled_from([0.0, 0.01]),
        action=st.lists(st.floats(-3.0, 3.0), min_size=4, max_size=4), full=st.booleans(), integer_steps=st.booleans())

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from toy_systems import toy_spec
 
 import iac_gym
 from iac_gym.envs import ISSBanditEnv, ISSBanditVectorEnv
-from toy_systems import toy_spec
 
 CASES = [*iac_gym.ENV_IDS, "toy spec"]
 PROPERTY = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

@@ -4,10 +4,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
+from toy_systems import E_TRUE, REF, make_sim, toy_spec
 
 from iac_gym.envs import ISSBanditEnv, ISSBanditVectorEnv, entry_basis
 from iac_gym.reference import PolynomialReference
-from toy_systems import E_TRUE, REF, make_sim, toy_spec
 
 make_spec = toy_spec
 BASIS = entry_basis((2, 2), [(0, 0), (0, 1), (1, 0), (1, 1)])

@@ -63,7 +63,8 @@ def closed_form(t, x, W, s):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("Q1, Q2", [(EYE, ZERO), (ZERO, EYE), ([[60.0, 20.0], [20.0, 30.0]], [[2.0, -1.0], [-1.0, 5.0]])],
+@pytest.mark.parametrize("Q1, Q2", [(EYE, ZERO), (ZERO, EYE),
+                                    ([[60.0, 20.0], [20.0, 30.0]], [[2.0, -1.0], [-1.0, 5.0]])],
                          ids=["angles-only", "velocities-only", "both"])
 def test_measured_cost_mean_and_variance_match_the_closed_form(noiseless_samples, Q1, Q2):
     t, x = noiseless_samples

@@ -264,7 +264,8 @@ def test_invalid_tau_max_raises(value):
 
 @pytest.mark.parametrize("kwargs, match", [
     (dict(noise_in_loop=True), "noise_in_loop"), (dict(noise_in_loop="yes", control_rate=1e3), "noise_in_loop"),
-    (dict(truth_schedule="walk"), "truth_schedule"), (dict(truth_schedule=StepChange(2, (0.1, 0.2, 0.3))), "StepChange"),
+    (dict(truth_schedule="walk"), "truth_schedule"),
+    (dict(truth_schedule=StepChange(2, (0.1, 0.2, 0.3))), "StepChange"),
     (dict(truth_schedule=RandomDraw([0.0], [1.0])), "RandomDraw")])
 def test_invalid_realism_options_raise(kwargs, match):
     with pytest.raises(ValueError, match=match):

@@ -6,12 +6,12 @@ import numba
 import numpy as np
 import pytest
 import scipy.integrate
+from toy_systems import E_TRUE, GAINS, REF, W, make_sim, toy_affine_terms
 
 from iac_gym.control import ISSDesign
 from iac_gym.reference import PolynomialReference
 from iac_gym.simulate import TrialSimulator
 from iac_gym.systems import ControlAffineSystem
-from toy_systems import E_TRUE, GAINS, REF, W, make_sim, toy_affine_terms
 
 
 def generic_closed_loop(E_hat):

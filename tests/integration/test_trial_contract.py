@@ -13,14 +13,13 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
-
-from iac_gym.engine import layout
-from iac_gym.control import ISSDesign
-from iac_gym.reference import PolynomialReference, quintic_coefficients
-from iac_gym.simulate import (MAX_SAMPLES, MAX_STEPS_LIMIT, STATUS_NAMES, TrialSimulator, TrialStatus,
-                              check_measurement)
-from iac_gym.systems import TwoLinkArm
 from toy_systems import Bernoulli, ProtheroRobinson, scalar_simulator
+
+from iac_gym.control import ISSDesign
+from iac_gym.engine import layout
+from iac_gym.reference import PolynomialReference, quintic_coefficients
+from iac_gym.simulate import MAX_SAMPLES, MAX_STEPS_LIMIT, STATUS_NAMES, TrialSimulator, TrialStatus, check_measurement
+from iac_gym.systems import TwoLinkArm
 
 E_TRUE = np.array([[0.3, 0.6], [0.0, 0.0]])
 E_ZERO = np.zeros((2, 2))

@@ -71,7 +71,8 @@ def test_batched_simulator_equals_single_trials():
     E_hats = np.zeros((5, 2, 2))
     E_hats[:, 0, :] = np.random.default_rng(1).uniform(-1, 1, (5, 2))
     for noise in (0.0, 0.02):
-        batch = sim.run_batch(env.iss_spec.E(env.true_parameters), E_hats, noise_std=noise, noise_seeds=np.arange(5) + 7)
+        batch = sim.run_batch(env.iss_spec.E(env.true_parameters), E_hats, noise_std=noise,
+                              noise_seeds=np.arange(5) + 7)
         for k in range(5):
             one = sim.run(env.iss_spec.E(env.true_parameters), E_hats[k], noise_std=noise, noise_seed=k + 7)
             assert batch.J[k] == one.J and batch.n_steps[k] == one.n_steps

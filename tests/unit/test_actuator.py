@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 import scipy.integrate
+from reference_models import assert_iss_inequality, central_hessian, radau_cost
 
 from iac_gym.control import ISSDesign
 from iac_gym.reference import PolynomialReference
 from iac_gym.simulate import TrialSimulator
 from iac_gym.systems.actuator import SoftLandingActuator, actuator_defaults
-from reference_models import assert_iss_inequality, central_hessian, radau_cost
 
 # The defaults in SI units, written out (Benosman and Atinc's values as documented in the module).
 M, K, ETA, X0, A_MAG, B_MAG = 0.3, 160e3, 7.5, 8e-3, 14.9e-6, 5.5e-5

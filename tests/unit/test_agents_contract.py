@@ -2,12 +2,12 @@
 
 import numpy as np
 import pytest
+from bandits import FunctionBandit, quadratic
 from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 import agents
 from agents.safety import SafetyLimit
-from bandits import FunctionBandit, quadratic
 
 LEARNERS = [name for name in agents.names() if name != "best"]  # "best" is an alias (test_make_registry)
 SB3 = ["ppo", "a2c", "sac", "td3"]

@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
+from bandits import FunctionBandit, quadratic, two_basins
 
 import agents
-from bandits import FunctionBandit, quadratic, two_basins
 
 SB3 = ["ppo", "a2c", "sac", "td3"]
 

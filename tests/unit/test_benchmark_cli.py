@@ -130,18 +130,19 @@ INVALID = {
     "compare_agents": {**COMMON, **QUEUE, "--env": ENV, "--agents": name_not_in(AGENTS), "--seeds": count(0),
                        "--budget": count(1), "--env-kwargs": BAD_ENV_KWARGS},
     "demo": {**COMMON, "--estimates": BAD_ESTIMATE, "--seed": count(0)},
-    "learner_suite": {**QUEUE, "--seeds": count(0), "--learners": name_not_in(["best", "gp_minimize", "bayes_opt", "optuna",
-                                                                        "botorch"]),
+    "learner_suite": {**QUEUE, "--seeds": count(0),
+                      "--learners": name_not_in(["best", "gp_minimize", "bayes_opt", "optuna", "botorch"]),
                       "--configs": name_not_in(["default", "truth-edge", "noise-0.01", "three-link-d9"] + [
                           "truth-corner", "truth-corner-2", "truth-interior", "stiff-gains", "soft-gains-weights",
-                          "weights-velocity", "noise-0.05", "noise-0.01-corner", "full-E-d4", "truth-edge-2", "actuator",
-                          "actuator-noise-0.01", "three-link-d3", "three-link-d3-noise-0.01", "three-link-d3-noise-0.05",
-                          "full-E-d4-noise-0.01", "full-E-d4-noise-0.05"])},
+                          "weights-velocity", "noise-0.05", "noise-0.01-corner", "full-E-d4", "truth-edge-2",
+                          "actuator", "actuator-noise-0.01", "three-link-d3", "three-link-d3-noise-0.01",
+                          "three-link-d3-noise-0.05", "full-E-d4-noise-0.01", "full-E-d4-noise-0.05"])},
     "learner_overhead": {**COMMON, "--seeds": count(0), "--runs": one(st.sampled_from(
         ["2", "2:", ":5", "a:5", "0:10", "2:1", "2:-5", "2:5:7", "2.5:10", "x"]))
         | st.just(["--runs", "2:10", "2:20"])},
     "model_based_vs_model_free": {
-        **COMMON, **QUEUE, "--trials": count(1), "--seeds": count(0), "--viscous": NONNEGATIVE, "--coulomb": NONNEGATIVE,
+        **COMMON, **QUEUE, "--trials": count(1), "--seeds": count(0), "--viscous": NONNEGATIVE,
+        "--coulomb": NONNEGATIVE,
         "--payload": NONNEGATIVE | one(st.just("1.7e308")),  # the arm's lc2 overflows
         "--gradient-gain": POSITIVE, "--ls-gain": POSITIVE,
         "--methods": name_not_in(["xswap-gradient", "xswap-ls", "batch-ls", "mes", "gpucb", "best"]),
@@ -400,9 +401,9 @@ def test_the_defaults_parse(script):
 def test_parsing_runs_no_trial_and_writes_nothing(tmp_path, monkeypatch):
     """Every script's parser with its defaults and with options checked against the environment:
     no trial, no learner, no worker, no subprocess, no script body, no file."""
-    import agents
     import joblib
 
+    import agents
     from iac_gym.envs.iss_bandit import ISSBanditEnv
     from iac_gym.simulate import TrialSimulator
 

@@ -19,7 +19,6 @@ import learner_overhead  # noqa: E402
 import learner_suite  # noqa: E402
 import model_based_vs_model_free  # noqa: E402
 
-
 # ---- learner_suite: a finished run is reused only while the learner's code is unchanged ----------
 
 @pytest.fixture
@@ -77,7 +76,8 @@ def test_the_bound_table_judges_the_median_against_twice_the_bound(monkeypatch, 
     runs = [{"error": errors.tolist()}, {"error": errors.tolist()}]
     args = learner_suite.Args(configs=["default", "noise-0.01"], learners=["best"], seeds=[0, 1])
     learner_suite.bounds(args, {("noise-0.01", "best"): runs, ("default", "best"): runs})
-    lines = {line.split(" | ")[4]: line for line in capsys.readouterr().out.splitlines() if line.startswith("| noise-0.01")}
+    printed = capsys.readouterr().out.splitlines()
+    lines = {line.split(" | ")[4]: line for line in printed if line.startswith("| noise-0.01")}
     assert set(lines) == {"10", "15", "20", "50", "100"}  # the noisy configuration only, every budget
     assert lines["50"].endswith("| 2.5 | NOT MET |") and lines["100"].endswith("| 1.5 | met |")
     assert lines["20"].endswith(" |  |")
@@ -99,7 +99,8 @@ def test_the_targets_compare_the_worst_seeds_at_ten_and_fifteen_trials(capsys):
     learner_suite.targets(args, results)
     worst = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| default, worst seed | 1")]
     assert [line.split(" | ")[1] for line in worst] == ["10", "15"]
-    assert worst[0].startswith("| default, worst seed | 10 | 5.0e-01 | 2.0e-01 (gp_minimize (best observed), its worst)")
+    assert worst[0].startswith("| default, worst seed | 10 | 5.0e-01 | "
+                               "2.0e-01 (gp_minimize (best observed), its worst)")
     assert worst[0].endswith("| NOT MET |") and worst[1].endswith("| met |")
 
 

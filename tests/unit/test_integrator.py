@@ -12,9 +12,9 @@ import math
 
 import numpy as np
 import pytest
+from toy_systems import Bernoulli, ProtheroRobinson, bernoulli_solution, scalar_simulator
 
 from iac_gym import simulate
-from toy_systems import Bernoulli, ProtheroRobinson, bernoulli_solution, scalar_simulator
 
 
 def original_form(weights: np.ndarray):

@@ -16,8 +16,8 @@ NOT_A_NUMBER = st.one_of(st.none(), st.text(max_size=3), st.booleans(), st.just(
                          st.sampled_from([float("nan"), float("inf"), 1j, np.bool_(True)]))
 
 # (learner, argument, a value of the wrong range): every scalar argument of the three learners
-OUT_OF_RANGE = [("quadgp", "n_init", 1), ("quadgp", "n_init", 2.5), ("quadgp", "kappa", -1.0), ("quadgp", "n_starts", 0),
-                ("quadgp", "gp_restarts", -1), ("quadgp", "kappa_estimate", -0.5),
+OUT_OF_RANGE = [("quadgp", "n_init", 1), ("quadgp", "n_init", 2.5), ("quadgp", "kappa", -1.0),
+                ("quadgp", "n_starts", 0), ("quadgp", "gp_restarts", -1), ("quadgp", "kappa_estimate", -0.5),
                 ("gpucb", "length_scale", 0.0), ("gpucb", "noise_std", -1.0), ("gpucb", "delta", 1.0),
                 ("gpucb", "grid_spacing", 0.0), ("gpucb", "n_candidates", 0), ("gpucb", "max_grid", 0),
                 ("mes", "sample_period", 0.0), ("mes", "gain", -1.0), ("mes", "washout", 1.5),

@@ -3,10 +3,10 @@
 import gymnasium as gym
 import numpy as np
 import pytest
+from bandits import FunctionBandit, quadratic
 
 import agents
 from agents.mes import check_frequencies, choose_frequencies
-from bandits import FunctionBandit, quadratic
 
 
 @pytest.mark.parametrize("d", [1, 2, 3, 4, 9, 10])

@@ -8,15 +8,15 @@ tests/integration/test_optuna_env.py runs the same comparison on TwoLinkISS-v0.
 import numpy as np
 import optuna
 import pytest
+from bandits import FunctionBandit, quadratic
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from optuna.distributions import CategoricalDistribution, FloatDistribution, IntDistribution
 from optuna.trial import TrialState
+from test_learner_arguments import NOT_A_NUMBER, OUT_OF_RANGE
 
 import agents
 from agents.optuna import SAFETY_ATTR, AgentSampler, search_box
-from bandits import FunctionBandit, quadratic
-from test_learner_arguments import NOT_A_NUMBER, OUT_OF_RANGE
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 CENTRE = (0.3, -0.2)

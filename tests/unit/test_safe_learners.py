@@ -8,11 +8,10 @@ the learner.
 import numpy as np
 import pytest
 from gymnasium import spaces
+from safety_cases import CENTRE_2D, LIMIT_1D, LIMIT_2D, X0_1D, X0_2D, SafetyBandit, f_1d, f_2d, g_1d, g_2d, reachable_1d
 
 import agents
 from agents.safety import SafetyLimit
-from safety_cases import (CENTRE_2D, LIMIT_1D, LIMIT_2D, X0_1D, X0_2D, SafetyBandit, f_1d, f_2d, g_1d, g_2d,
-                          reachable_1d)
 
 BOX = spaces.Box(-1.0, 1.0, (2,), np.float32)
 LEARNERS = {"gpucb": dict(grid_spacing=0.01), "best": {}}

@@ -7,15 +7,14 @@ here from the true functions on dense grids or in closed form, never through the
 import gymnasium as gym
 import numpy as np
 import pytest
+from bandits import FunctionBandit, quadratic
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
+from safety_cases import CENTRE_2D, LIMIT_1D, LIMIT_2D, X0_1D, X0_2D, SafetyBandit, f_1d, f_2d, g_1d, g_2d, reachable_1d
 
 import agents
 from agents.safeopt import SafeOpt
 from agents.safety import CLIP, SafeSet, SafetyLimit
-from bandits import FunctionBandit, quadratic
-from safety_cases import (CENTRE_2D, LIMIT_1D, LIMIT_2D, X0_1D, X0_2D, SafetyBandit, f_1d, f_2d, g_1d, g_2d,
-                          reachable_1d)
 
 
 def test_the_1d_case_has_a_gap_and_a_better_point_beyond_it():

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from test_optuna_sampler import BOWL, native
 
 from agents import study as cli
-from test_optuna_sampler import BOWL, native
 
 BOX = ["--low", "-1", "-1", "--high", "1", "1", "--dtype", "float32"]  # FunctionBandit's box
 

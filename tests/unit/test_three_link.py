@@ -5,13 +5,13 @@ import functools
 import numpy as np
 import pytest
 import scipy.integrate
+from reference_models import assert_iss_inequality, central_hessian, radau_cost, three_link_symbolic
 
 from iac_gym.control import ISSDesign
 from iac_gym.reference import PolynomialReference
 from iac_gym.simulate import TrialSimulator
 from iac_gym.systems import ThreeLinkArm
 from iac_gym.systems.three_link import three_link_defaults
-from reference_models import assert_iss_inequality, central_hessian, radau_cost, three_link_symbolic
 
 ARM = ThreeLinkArm()
 RNG = np.random.default_rng(3)
