@@ -16,6 +16,7 @@ from .base import Agent, check_int, check_point, check_real
 from .forgetting import check_window, recent
 from .rewards import compress
 from .safety import STD_MAX, SafetyOption, check_length_scale
+from .surrogate import GaussianProcess, SquaredExponential, UnitBox
 
 
 def grid_counts(low: np.ndarray, high: np.ndarray, spacing: float) -> np.ndarray:
@@ -40,12 +41,6 @@ def box_grid(low: np.ndarray, high: np.ndarray, spacing: float) -> np.ndarray:
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(axes))
 
 
-def half_widths(low: np.ndarray, high: np.ndarray) -> np.ndarray:
-    """Half the box's width per parameter (1 where low == high): a normalised length times this
-    is the length in action units."""
-    return np.where(high > low, (high - low) / 2.0, 1.0)
-
-
 DEFAULT_RANDOM_CANDIDATES = 10_000
 """|D'| of the random candidate set used when the grid would exceed ``max_grid`` points."""
 MAX_CANDIDATES = 1_000_000
@@ -63,7 +58,8 @@ class GPUCB(SafetyOption, Agent):
     ``exp(-|z - z'|^2 / (2 l^2))``, ``l = 0.2``, observation noise ``sigma = 0.1``, fixed (not
     fitted) hyperparameters, ``beta_t = 2 log(|D'| t^2 pi^2 / (6 delta))``, ``delta = 0.05``, with
     ``z`` the action in normalised coordinates (the box mapped to [-1, 1] per parameter; on the
-    paper's [-1, 1]^d, z is the action). The GP is scikit-learn's ``GaussianProcessRegressor``.
+    paper's [-1, 1]^d, z is the action). The GP is ``agents.surrogate.GaussianProcess`` on the unit
+    cube (the length scale halved there), conditioned on the observations for each ask.
     Costs beyond 1e6 in magnitude are modelled through ``agents.rewards.compress``
     (order-preserving), so that a huge cost cannot overflow the posterior.
 
@@ -109,9 +105,6 @@ class GPUCB(SafetyOption, Agent):
         self.window = window
 
     def _setup(self) -> None:
-        from sklearn.gaussian_process import GaussianProcessRegressor
-        from sklearn.gaussian_process.kernels import RBF
-
         length_scale = check_length_scale(self.length_scale, self._low.size)
         check_real("noise_std", self.noise_std, 0.0, STD_MAX, low_open=True)
         check_real("grid_spacing", self.grid_spacing, 0.0, low_open=True)
@@ -125,9 +118,8 @@ class GPUCB(SafetyOption, Agent):
             n = check_int("n_candidates", n, 1, MAX_CANDIDATES)
             self.candidates_ = self.rng_.uniform(self._low, self._high, (int(n), self._low.size))
             self.candidate_set_ = "random"
-        self.gp_ = GaussianProcessRegressor(kernel=RBF(length_scale * half_widths(self._low, self._high),
-                                                                       length_scale_bounds="fixed"),
-                                            alpha=self.noise_std ** 2, optimizer=None, normalize_y=False)
+        self.box_ = UnitBox(self._low, self._high)
+        self.gp_ = GaussianProcess(SquaredExponential(1.0, UnitBox.length(length_scale)), float(self.noise_std) ** 2)
         self.X_, self.y_ = [], []
         self.first_ = (0.5 * (self._low + self._high) if self.x0 is None
                        else check_point("x0", self.x0, self._low, self._high))
@@ -141,8 +133,10 @@ class GPUCB(SafetyOption, Agent):
 
     def _posterior(self, return_std: bool, points: np.ndarray | None = None):
         """The GP fitted on the (windowed) observations, its mean (and std) at ``points`` (default D')."""
-        self.gp_.fit(np.asarray(recent(self.X_, self.window)), np.asarray(recent(self.y_, self.window)))
-        return self.gp_.predict(self.candidates_ if points is None else points, return_std=return_std)
+        X, y = np.asarray(recent(self.X_, self.window)), np.asarray(recent(self.y_, self.window))
+        self.gp_.fit(self.box_.to_unit(X), y)
+        U = self.box_.to_unit(self.candidates_ if points is None else points)
+        return (self.gp_.mean(U), self.gp_.std(U)) if return_std else self.gp_.mean(U)
 
     def _ask(self) -> np.ndarray:
         if not self.X_:
@@ -162,8 +156,6 @@ class GPUCB(SafetyOption, Agent):
         k - 1 points are treated as observed (sigma does not depend on the values; t counts
         the batch's points too). Points are distinct: a chosen point's sigma drops to ~noise.
         """
-        from sklearn.base import clone
-
         if self.safe_ is not None:
             raise ValueError("ask(n): GPUCB with safety proposes one point at a time (use ask() without n)")
         if n > len(self.candidates_):
@@ -176,11 +168,11 @@ class GPUCB(SafetyOption, Agent):
         else:
             batch = []
             mu = self._posterior(return_std=False)
-        gp = clone(self.gp_)
+        gp = GaussianProcess(self.gp_.kernel, self.gp_.noise_variance)
+        candidates = self.box_.to_unit(self.candidates_)
         while len(batch) < n:
             pts = np.asarray(X + batch)
-            gp.fit(pts, np.zeros(len(pts)))
-            _, sigma = gp.predict(self.candidates_, return_std=True)
+            sigma = gp.fit(self.box_.to_unit(pts), np.zeros(len(pts))).std(candidates)
             t = len(pts) + 1
             score = mu - np.sqrt(self.beta(t)) * sigma
             for b in batch:  # never repeat a point of this batch

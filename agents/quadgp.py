@@ -1,21 +1,23 @@
 """The project's recommended sample-efficient learner: Bayesian optimisation with a quadratic prior.
 
-Why this design (see the README for the measured comparison): for small estimation errors the
-ISS error dynamics are linear in ``E - E_hat``, so the cost is close to a quadratic bowl around
-the true parameters; over the whole box it is not quite one. So the surrogate
-(``agents.surrogate.QuadraticGP``) is a Gaussian process whose prior covariance holds every
-quadratic (a degree-2 polynomial kernel) plus a squared-exponential term for the rest, with a
-fitted white-noise level: it needs no full quadratic's worth of points before it models
-anything, and under measurement noise it smooths instead of chasing the noise. The next query
-minimises a lower confidence bound (under noise: a local design that locates the minimiser), the
-estimate is the minimiser of the posterior mean where the data supports it, both continuously
-(L-BFGS-B with analytic gradients, from several starts). ``credible_region`` reports
-how sure the estimate is. It only ever sees actions and costs.
+For small estimation errors the ISS error dynamics are linear in ``E - E_hat``, so the cost is
+close to a quadratic bowl around the true parameters (over the whole box of the registered ids
+within 0.6 to 1.4 times its quadratic model at the truth). So the surrogate
+(``agents.surrogate.QuadraticGP``) is a Gaussian process whose prior holds every quadratic plus a
+squared-exponential term for the rest, with a fitted noise level. ``QuadGP`` runs four stages,
+each with its thresholds in ``Rules``:
+
+1. design: the box centre plus a scrambled Latin hypercube, 2d + 1 points;
+2. fit: the hyperparameters by the marginal likelihood times a weak prior (``QUADRATIC_PRIOR``);
+3. query: the point whose cost would say most about where the minimiser is (``locate_scores``);
+4. estimate: the posterior mean's minimiser within a trust region around the best observation.
+
+It only ever sees actions and costs. ``credible_region`` reports how sure the estimate is.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 from scipy.optimize import minimize
@@ -24,29 +26,10 @@ from .base import Agent, check_int, check_point, check_real
 from .forgetting import check_window, recent
 from .rewards import compress
 from .safety import SafetyOption
-from .surrogate import NOISE_BOUNDS, QuadraticGP, one_blas_thread
+from .surrogate import LENGTH_SCALE_BOUNDS, NOISE_BOUNDS, QuadraticGP, UnitBox, one_blas_thread
 
 THOMPSON_DRAWS, THOMPSON_POINTS = 64, 300
 """Posterior draws and points behind one Thompson-sampling query."""
-RESTART_GROWTH = 1.25
-"""The hyperparameters get random restarts each time the data has grown by this factor."""
-FIT_EVERY_TRIAL_UNTIL = 100
-"""Up to this many observations the hyperparameters are fitted anew after every trial (each fit
-O(n^3)); beyond, only when the data has grown by ``RESTART_GROWTH`` since the last fit, and in
-between the posterior takes each new trial with the hyperparameters kept (``QuadraticGP.append``,
-O(n^2)): the work per trial then grows as n^2 (amortised), not n^3. Not with a ``window``."""
-NOISE_MATERIAL = 1e-6
-"""Fitted noise variance, relative to the costs' variance, from which ``acquisition="auto"`` queries
-the local design, from (d + 1)(d + 2) trials on (exact costs fit the lower bound, 1e-13, once the
-bowl is pinned down, but up to about 1e-6 before: a misfit called noise)."""
-NOISE_PERSISTENT = 1e-8
-"""... or, from 1.5 (d + 1)(d + 2) trials on, this level in each of the last ``NOISE_PERSISTENCE`` fits:
-measured on TwoLinkISS-v0, noise of std 0.01 fits 2e-7 to 1e-5 (10 % and 90 % quantiles), the
-costs' variance being that of the whole box, so at 1e-6 alone half of those trials missed the design."""
-NOISE_IMPLAUSIBLE = 0.25
-"""... and below which (a fit that calls a quarter of the costs' variance noise has failed)."""
-NOISE_PERSISTENCE = 3
-"""Consecutive fits behind ``NOISE_PERSISTENT``."""
 MAX_INIT = 10_000
 """The largest initial design (``n_init``): it is drawn, and held, up front."""
 MAX_STARTS = 100
@@ -56,20 +39,11 @@ MAX_REGION_SAMPLES = 10_000
 MAX_REGION_POINTS = 4_000
 """The most points of ``credible_region``'s draws (``n_points``): each draw needs their (n, n)
 covariance's Cholesky factor."""
-DESIGN_RADIUS_MAX = 0.25
-"""The local design's largest radius, in box widths."""
-DESIGN_SIGNAL = 4.0
-"""The design's radius along an eigenvector is at least where the bowl rises by this many noise
-standard deviations (lambda r^2 / 2 = 4 sigma_n): closer points say little about the minimiser."""
-SUPPORT_RADIUS = 0.1
-"""An estimate within this distance (box widths) of an observation is supported by it."""
-FACE_DISTANCE = 0.01
-"""An estimate within this distance (box widths) of a face is on it (it needs an observation near)."""
-REPEAT_DISTANCE = 1e-3
-"""A query within this distance (box widths, per coordinate) of an observed point repeats it."""
+MAX_CANDIDATES = 100_000
+"""The most candidates of one query (``Rules.locate_candidates``)."""
 ACQUISITIONS = ("auto", "lcb", "thompson")
 RADIUS_STEPS = 24
-"""Radii tried, up to ``DESIGN_RADIUS_MAX``, for where the model's quadratic holds."""
+"""Radii tried, up to ``Rules.region_max``, for where the model's quadratic holds."""
 SAFE_GRID = {1: 1001, 2: 101}
 """Under ``safety``: points per parameter of the candidate grid for d <= 2 (spacing 0.001 and 0.01
 box widths: 1,001 and 10,201 points). A point is only deemed safe within about 0.02 normalised
@@ -86,6 +60,106 @@ SAFE_INTERIOR = 0.1
 """... interior: no unsafe candidate within this distance (box widths, per coordinate)."""
 SAFE_EXPANDER_CHECKS = 100
 """... at most this many safe candidates (the widest signal posteriors first) are tested as expanders."""
+
+
+@dataclass(frozen=True)
+class Rules:
+    """QuadGP's stages and their thresholds, in one place (lengths in box widths).
+
+    Each rule is backed by an ablation on the learner suite (``benchmarks/learner_suite.py``,
+    learners ``best-no-<rule>``, ``Rules.without``): its page gives what switching it off costs.
+
+    Attributes:
+        init_per_parameter: design: the initial design has ``init_per_parameter * d + 1`` points
+            (the box centre and a scrambled Latin hypercube; ``n_init`` overrides it).
+        hyperprior: fit: maximise the marginal likelihood times ``QUADRATIC_PRIOR`` (False: the
+            likelihood alone, whose optima with few observations call every cost noise or
+            interpolate each point as a bump).
+        restart_growth: fit: random restarts of the hyperparameters each time the data has grown
+            by this factor (``gp_restarts`` of them); in between the fit starts from the last one.
+        fit_every_trial_until: fit: up to this many observations the hyperparameters are fitted
+            after every trial (each fit O(n^3)); beyond, only on the ``restart_growth`` schedule,
+            the trials in between appended to the posterior with the hyperparameters kept
+            (``GaussianProcess.append``, O(n^2)). Not with a ``window``.
+        locate: query (``acquisition="auto"``): the candidate whose cost would most lower the
+            posterior variance of the minimiser (``locate_scores``); False: the minimiser of the
+            lower confidence bound mu - kappa sigma over the box.
+        locate_candidates: query: candidates scored per trial, half uniform in the query region,
+            half a Gaussian cloud around the estimate (a quarter of the region's width).
+        region_max: query: the query region is the cube around the estimate within which the
+            posterior mean stays within the fitted noise level of its own quadratic model there
+            (``QuadGP._region_radius``), at most this far (per coordinate). None: the whole box.
+        region_signal: query: ... and at least where that quadratic rises by this many noise
+            standard deviations along its flattest axis (closer points say little under noise).
+        mirror: query: every other query is the mirror image, through the estimate, of the one
+            before (when inside the box): pairs of opposite points cancel the cost's odd terms
+            (beyond the quadratic) in the estimate's bias.
+        trust_radius: estimate: the posterior mean is minimised over the box within this
+            distance (per coordinate) of the observation with the lowest posterior mean: a
+            minimiser extrapolated far from every trial is no estimate to hand to a plant. None:
+            the whole box.
+    """
+
+    init_per_parameter: int = 2
+    hyperprior: bool = True
+    restart_growth: float = 1.25
+    fit_every_trial_until: int = 100
+    locate: bool = True
+    locate_candidates: int = 1000
+    region_max: float | None = 0.25
+    region_signal: float = 4.0
+    mirror: bool = True
+    trust_radius: float | None = 0.25
+
+    def check(self) -> "Rules":
+        """Validate the fields (``ValueError`` naming the one that is wrong); returns ``self``."""
+        check_int("rules.init_per_parameter", self.init_per_parameter, 0, MAX_INIT)
+        check_real("rules.restart_growth", self.restart_growth, 1.0, 1e6, low_open=True)
+        check_int("rules.fit_every_trial_until", self.fit_every_trial_until, 2)
+        check_int("rules.locate_candidates", self.locate_candidates, 2, MAX_CANDIDATES)
+        check_real("rules.region_signal", self.region_signal, 0.0, 1e6)
+        for name in ("hyperprior", "locate", "mirror"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"rules.{name} must be True or False, got {getattr(self, name)!r:.100}")
+        for name in ("region_max", "trust_radius"):
+            if getattr(self, name) is not None:
+                check_real(f"rules.{name}", getattr(self, name), 0.0, 1.0, low_open=True)
+        return self
+
+    def without(self, name: str) -> "Rules":
+        """These rules with the rule ``name`` (one of ``ABLATIONS``) switched off."""
+        if name not in ABLATIONS:
+            raise ValueError(f"rule must be one of {', '.join(ABLATIONS)}, got {name!r}")
+        return replace(self, **{name: ABLATIONS[name]})
+
+
+ABLATIONS = {"hyperprior": False, "locate": False, "region_max": None, "mirror": False, "trust_radius": None}
+"""Each rule that can be switched off, and its value when off (``Rules.without``)."""
+RULE_NAMES = tuple(f.name for f in fields(Rules))
+
+
+def locate_scores(model: QuadraticGP, u, candidates: np.ndarray) -> np.ndarray:
+    """How much a cost observed at each candidate (m, d, unit cube) would say about the minimiser
+    of the posterior mean at u (d,): ``|H^-1 c(x)|^2 / (var f(x) + sigma_n^2)`` (m,).
+
+    Near u the minimiser moves by ``-H^-1 g`` when the gradient of f at u is g (H the posterior
+    mean's Hessian there), so its posterior covariance is about ``H^-1 Cov(g) H^-1``; an
+    observation y at x lowers Cov(g) by ``c c^T / (var f(x) + sigma_n^2)`` with ``c = Cov(g,
+    f(x))``, hence the trace of the minimiser's covariance by the score (the one-step optimal
+    design for the minimiser's position). H's eigenvalues are floored at 1e-6 of the largest
+    (where u is no minimum of the mean, e.g. on a face of the box, the flat directions count
+    most); with no positive eigenvalue H is the identity. Under noise the score balances the
+    signal of distant points against the quadratic's validity (the squared-exponential term's
+    variance grows with distance); without noise an observed point scores about zero.
+    """
+    H = model.mean_hessian(u) / model.y_scale_
+    values, vectors = np.linalg.eigh(H)
+    if values[-1] <= 0:
+        values = np.ones_like(values)
+    values = np.maximum(values, 1e-6 * values[-1])
+    c = model.gradient_covariance(u, candidates) @ (vectors / values) @ vectors.T  # (m, d): H^-1 c(x)
+    _, var = model.latent(candidates)
+    return np.sum(c**2, axis=1) / (var + model.noise_variance)
 
 
 @dataclass(frozen=True)
@@ -129,34 +203,30 @@ class QuadGP(SafetyOption, Agent):
 
     Args:
         action_space: Box of the estimates (any dimension d).
-        seed: seeds the initial design, the hyperparameter restarts and the random starts of
-            the inner minimisations.
+        seed: seeds the initial design, the hyperparameter restarts, the candidates and the
+            random starts of the inner minimisations.
         n_init: size of the initial design, 2 to ``MAX_INIT``; default 2d + 1 (5 at d = 2, 19 at
-            d = 9): the box centre plus a scrambled Latin hypercube. The polynomial prior lets
-            the model start before a quadratic's (d + 1)(d + 2) / 2 points.
+            d = 9; ``Rules.init_per_parameter``): the box centre plus a scrambled Latin hypercube.
+            The quadratic prior lets the model start before a quadratic's (d + 1)(d + 2) / 2 points.
         kappa: weight of the posterior standard deviation in the lower confidence bound
-            mu - kappa sigma of the next query (small: the bowl is found early; the rest refines).
+            mu - kappa sigma of ``acquisition="lcb"`` and of the queries under ``safety``.
         n_starts: L-BFGS-B starts for each inner minimisation (best observed point, current
-            estimate, the rest uniform in the box), 1 to ``MAX_STARTS``.
-        gp_restarts: random restarts of the marginal-likelihood fit, besides the start from the
-            previous fit, 0 to ``MAX_STARTS``.
+            estimate, the rest uniform in their region), 1 to ``MAX_STARTS``.
+        gp_restarts: random restarts of the hyperparameter fit on its schedule
+            (``Rules.restart_growth``), besides the start from the previous fit, 0 to ``MAX_STARTS``.
         length_scale_bounds: bounds of the fitted length scales, in units of the box width.
         noise_bounds: bounds of the fitted noise variance, relative to the costs' variance.
         kappa_estimate: the estimate minimises mu + kappa_estimate sigma; 0 (default): the
             posterior mean.
-        acquisition: ``"auto"`` (default): the minimiser of the lower confidence bound
-            mu - kappa sigma, until the fitted noise is material (``NOISE_MATERIAL``, from
-            (d + 1)(d + 2) trials on); then a local design around the estimate (``_design_point``:
-            +- r along the posterior mean's principal axes, r as far as the model's quadratic holds
-            to the noise level, the point that most lowers the minimiser's Cramér–Rao covariance),
-            so that repeated trials keep locating the minimiser instead of re-measuring the cost
-            at it. ``"lcb"``: the lower confidence bound only. ``"thompson"``: the minimiser of
-            one posterior draw of the cost (Thompson sampling). A lower-confidence-bound query that
-            repeats an observation on a face of the box becomes a Thompson draw.
+        acquisition: ``"auto"`` (default): the candidate that says most about the minimiser's
+            position (``Rules.locate``, ``locate_scores``). ``"lcb"``: the minimiser of the lower
+            confidence bound mu - kappa sigma over the box. ``"thompson"``: the minimiser of one
+            posterior draw of the cost (Thompson sampling).
         window: forgetting for a drifting truth: None (default, keep every observation) or
             the number of most recent observations the model is fitted on (a sliding window;
             the best point seen is taken from the window too).
         x0: the first query, box units (default the box centre, the design's first point).
+        rules: the stages' thresholds, a ``Rules`` (default ``Rules()``).
         safety: None (default: everything above, no safety code runs), or a limit on a per-trial
             safety signal: an ``agents.safety.SafetyLimit`` or a number, the limit on
             ``info["max_abs_e"]`` (rad). A safe variant of this learner, in the spirit of
@@ -173,40 +243,35 @@ class QuadGP(SafetyOption, Agent):
             is fitted (one trial), and whenever that minimiser is interior to the safe set (no
             unsafe candidate within ``SAFE_INTERIOR`` box widths) and the safe set has not grown
             over the last ``SAFE_STALL`` trials. The estimate minimises the posterior mean over the
-            safe candidates the same way (then the support check below). ``acquisition`` and the
-            local design are not used under safety. ``info_keys`` is
-            ``(safety.key,)`` (empty for key ``"J"``): ``agents.run`` hands ``observe`` the signal
-            before each ``tell``.
+            safe candidates the same way. ``acquisition`` and the trust region are not used under
+            safety. ``info_keys`` is ``(safety.key,)`` (empty for key ``"J"``): ``agents.run``
+            hands ``observe`` the signal before each ``tell``.
         safety_model: None (the ``SafeSet`` defaults: length scale 0.2 in normalised
             coordinates, the box mapped to [-1, 1] per parameter; signal std ``|limit|``; noise
             std a hundredth of that) or a dict of ``SafeSet`` keyword arguments (``length_scale``,
             ``signal_std``, ``noise_std`` in the signal's units, ``fit_hyperparameters``,
             ``beta``). Only used with ``safety``.
 
-    The ``estimate`` is the minimiser of the posterior mean over the box (before any data: the
-    box centre), unless it lies on a face of the box with no observation within
-    ``SUPPORT_RADIUS`` box widths: then the best observed point (the observation with the lowest
-    posterior mean), so that an estimate extrapolated to a box edge before the bowl is pinned
-    down does not reach the plant. A fit that calls most of the costs' variance noise
-    (``NOISE_IMPLAUSIBLE``, from (d + 1)(d + 2) observations on: e.g. a sliding window that holds
-    only near-identical costs at the minimiser) leaves the estimate where it was. Costs beyond 1e6 in magnitude
-    are modelled through ``agents.rewards.compress`` (logarithmic beyond 1e6, order-preserving),
-    so that any finite cost keeps the fit finite.
+    The ``estimate`` is the minimiser of the posterior mean over the box within
+    ``Rules.trust_radius`` of the observation with the lowest posterior mean (before any data:
+    the box centre). Costs beyond 1e6 in magnitude are modelled through
+    ``agents.rewards.compress`` (logarithmic beyond 1e6, order-preserving), so that any finite
+    cost keeps the fit finite.
     Learned state: ``model_`` (the fitted ``QuadraticGP``), ``U_``/``y_`` (observations, unit
     cube), ``design_``, ``estimate_``, ``noise_fits_`` (the fitted noise variance after each
-    trial); with ``safety`` also ``safe_`` (the ``SafeSet``), ``signals_``, ``violations_``
-    (trials told whose signal exceeded the limit) and ``safe_candidates_`` (box units). Invalid
-    arguments raise ``ValueError`` naming them.
+    trial), ``rules_``; with ``safety`` also ``safe_`` (the ``SafeSet``), ``signals_``,
+    ``violations_`` (trials told whose signal exceeded the limit) and ``safe_candidates_`` (box
+    units). Invalid arguments raise ``ValueError`` naming them.
     """
 
     def __init__(self, action_space, seed: int | None = None, n_init: int | None = None, kappa: float = 1.5,
-                 n_starts: int = 5, gp_restarts: int = 1, length_scale_bounds=(0.02, 20.0),
+                 n_starts: int = 5, gp_restarts: int = 1, length_scale_bounds=LENGTH_SCALE_BOUNDS,
                  noise_bounds=NOISE_BOUNDS, kappa_estimate: float = 0.0, acquisition: str = "auto",
-                 window: int | None = None, x0=None, safety=None,
+                 window: int | None = None, x0=None, rules: Rules | None = None, safety=None,
                  safety_model=None):
         super().__init__(action_space, seed)
         self.x0, self.safety, self.safety_model = x0, safety, safety_model
-        self.window = window
+        self.window, self.rules = window, rules
         self.acquisition = acquisition
         self.kappa_estimate = kappa_estimate
         self.n_init, self.kappa, self.n_starts = n_init, kappa, n_starts
@@ -215,8 +280,13 @@ class QuadGP(SafetyOption, Agent):
     def _setup(self) -> None:
         from scipy.stats import qmc
 
+        if self.rules is not None and not isinstance(self.rules, Rules):
+            raise ValueError(f"rules must be None or an agents.quadgp.Rules, got {self.rules!r:.100}")
+        self.rules_ = (Rules() if self.rules is None else self.rules).check()
         d = self._low.size
-        n_init = 2 * d + 1 if self.n_init is None else check_int("n_init", self.n_init, 2, MAX_INIT)  # a GP needs 2
+        n_init = (self.rules_.init_per_parameter * d + 1 if self.n_init is None
+                  else check_int("n_init", self.n_init, 2, MAX_INIT))
+        n_init = max(n_init, 2)  # a GP needs 2
         for name in ("kappa", "kappa_estimate"):
             check_real(name, getattr(self, name), 0.0)
         check_int("n_starts", self.n_starts, 1, MAX_STARTS)
@@ -225,12 +295,13 @@ class QuadGP(SafetyOption, Agent):
             raise ValueError(f"acquisition must be one of {', '.join(map(repr, ACQUISITIONS))}, "
                              f"got {self.acquisition!r}")
         check_window(self.window)
+        self.box_ = UnitBox(self._low, self._high)
         design = [np.full(d, 0.5)]
         if n_init > 1:
             design.extend(qmc.LatinHypercube(d, seed=self.rng_).random(n_init - 1))
         self.design_ = [self._to_box(u) for u in design]
         self.U_, self.y_ = [], []
-        self.model_ = None
+        self.model_ = self.mirror_ = None
         self.restarted_at_ = 0
         self.noise_fits_ = []
         self.estimate_ = self._to_box(np.full(d, 0.5))
@@ -248,145 +319,100 @@ class QuadGP(SafetyOption, Agent):
             self.safe_sizes_ = []
             self._safe_candidates_update()
 
-    # Work in the unit cube u = (x - low) / (high - low).
     def _to_unit(self, x):
-        return (np.asarray(x) - self._low) / (self._high - self._low)
+        return self.box_.to_unit(x)
 
     def _to_box(self, u):
-        return self._low + np.asarray(u) * (self._high - self._low)
+        return self.box_.to_box(u)
 
+    def _data(self) -> tuple[np.ndarray, np.ndarray]:
+        """The observations the model is fitted on (the window's, with one): unit cube, costs."""
+        return np.asarray(recent(self.U_, self.window)), np.asarray(recent(self.y_, self.window))
+
+    # -- stage 2: fit -------------------------------------------------------------------------------
     def _fit(self) -> None:
-        n = len(self.U_)
-        # Random restarts of the hyperparameter fit when the data has grown by a quarter since the
-        # last ones (a geometric schedule); in between the fit starts from the previous optimum only.
-        restart = self.model_ is None or n >= RESTART_GROWTH * self.restarted_at_
-        if not restart and n > FIT_EVERY_TRIAL_UNTIL and self.window is None:
+        rules, n = self.rules_, len(self.U_)
+        # Random restarts of the hyperparameter fit when the data has grown by restart_growth since
+        # the last ones (a geometric schedule); in between the fit starts from the previous optimum only.
+        restart = self.model_ is None or n >= rules.restart_growth * self.restarted_at_
+        if not restart and n > rules.fit_every_trial_until and self.window is None:
             self.model_.append(self.U_[-1], self.y_[-1])
             return
         if restart:
             self.restarted_at_ = n
-        model = QuadraticGP(self.length_scale_bounds, self.noise_bounds)
-        U, y = np.asarray(recent(self.U_, self.window)), np.asarray(recent(self.y_, self.window))
-        self.model_ = model.fit(U, y, int(self.rng_.integers(2**31)),
-                                previous=self.model_, restarts=int(self.gp_restarts) if restart else 0)
+        U, y = self._data()
+        model = QuadraticGP(self.length_scale_bounds, self.noise_bounds, prior=rules.hyperprior)
+        self.model_ = model.fit(U, y, int(self.rng_.integers(2**31)), previous=self.model_,
+                                restarts=int(self.gp_restarts) if restart else 0)
 
-    def _minimise(self, kappa: float) -> np.ndarray:
+    # -- inner minimisations ------------------------------------------------------------------------
+    def _minimise(self, kappa: float, low=None, high=None) -> np.ndarray:
+        """argmin of mu - kappa sigma over [low, high] (unit cube, default the box), L-BFGS-B from
+        the best observation, the estimate and uniform starts (box units)."""
         d = self._low.size
-        U, y = recent(self.U_, self.window), recent(self.y_, self.window)
+        low = np.zeros(d) if low is None else low
+        high = np.ones(d) if high is None else high
+        U, y = self._data()
         starts = [U[int(np.argmin(y))], self._to_unit(self.estimate_)]
-        starts += list(self.rng_.uniform(0, 1, (max(0, int(self.n_starts) - 2), d)))
+        starts += list(self.rng_.uniform(low, high, (max(0, int(self.n_starts) - 2), d)))
         best_u, best_f = None, np.inf
         for u0 in starts:
-            res = minimize(self.model_.bound_and_gradient, np.clip(u0, 0, 1), args=(kappa,), jac=True,
-                           method="L-BFGS-B", bounds=[(0.0, 1.0)] * d)
+            res = minimize(self.model_.bound_and_gradient, np.clip(u0, low, high), args=(kappa,), jac=True,
+                           method="L-BFGS-B", bounds=list(zip(low, high)))
             if res.fun < best_f:
                 best_u, best_f = res.x, res.fun
         return self._to_box(best_u)
 
-    def _credible(self, x: np.ndarray) -> np.ndarray:
-        """The estimate x (box units), unless it lies on a face of the box (``FACE_DISTANCE``)
-        with no observation within ``SUPPORT_RADIUS``: then the best observed point (the
-        observation with the lowest posterior mean). A minimiser extrapolated to a box edge before
-        the bowl is pinned down is no estimate to hand to the plant. Interior estimates are kept:
-        in d >= 3 the nearest observation is rarely that close, and replacing them by observed
-        points made the final estimates worse."""
-        u = self._to_unit(x)
-        if not self._on_face(u):
-            return x
-        U = np.asarray(recent(self.U_, self.window))
-        if np.min(np.linalg.norm(U - u, axis=1)) <= SUPPORT_RADIUS:
-            return x
-        return self._to_box(U[int(np.argmin(self.model_.mean(U)))])
+    # -- stage 3: query -----------------------------------------------------------------------------
+    def _locate(self) -> np.ndarray:
+        """The candidate (unit cube) with the highest ``locate_scores`` for the estimate, within
+        the query region (``Rules.region_max``)."""
+        rules, d = self.rules_, self._low.size
+        u = self._to_unit(self.estimate_)
+        low, high, spread = np.zeros(d), np.ones(d), 0.25
+        if rules.region_max is not None:
+            r = self._region_radius(u)
+            low, high, spread = np.clip(u - r, 0.0, 1.0), np.clip(u + r, 0.0, 1.0), r / 2
+        half = rules.locate_candidates // 2
+        cloud = u + spread * self.rng_.standard_normal((rules.locate_candidates - half, d))
+        candidates = np.vstack([self.rng_.uniform(low, high, (half, d)), np.clip(cloud, low, high)])
+        return candidates[int(np.argmax(locate_scores(self.model_, u, candidates)))]
 
-    def _repeats_face_point(self, x: np.ndarray) -> bool:
-        """Whether x (box units) is an observed point on a face of the box (within
-        ``REPEAT_DISTANCE`` and ``FACE_DISTANCE``): the lower confidence bound can stick to a box
-        face or corner so, repeating a cost that says little new; a Thompson draw is asked instead
-        (it still comes back there if the posterior puts the minimiser there)."""
-        U, u = np.asarray(recent(self.U_, self.window)), self._to_unit(x)
-        near = np.min(np.max(np.abs(U - u), axis=1)) <= REPEAT_DISTANCE
-        return bool(near) and self._on_face(u)
-
-    @staticmethod
-    def _on_face(u: np.ndarray) -> bool:
-        """Whether a unit-cube point lies within ``FACE_DISTANCE`` of a face of the box."""
-        return bool(np.any(np.minimum(u, 1.0 - u) <= FACE_DISTANCE))
-
-    def _fitted_and_needed(self) -> tuple[int, int]:
-        """The number of observations the model is fitted on (a window's, with one) and twice a
-        quadratic's number of coefficients, (d + 1)(d + 2): from that many on, the noise level
-        can be told from the bowl's shape."""
-        d = self._low.size
-        return len(recent(self.U_, self.window)), (d + 1) * (d + 2)
-
-    def _noise_is_material(self) -> bool:
-        """Whether the queries should be the local design: from (d + 1)(d + 2) observations on,
-        the fitted noise is above ``NOISE_MATERIAL``, or from 1.5 times as many on (when exact
-        costs no longer fit as noise) it has been above ``NOISE_PERSISTENT`` in each of the last
-        ``NOISE_PERSISTENCE`` fits; and the fit has not failed (``_fit_has_failed``)."""
-        n, m = self._fitted_and_needed()
-        if n < m or self._fit_has_failed():
-            return False
-        last = self.noise_fits_[-NOISE_PERSISTENCE:]
-        noise = self.noise_fits_[-1]
-        return noise > NOISE_MATERIAL or (2 * n >= 3 * m and min(last) > NOISE_PERSISTENT)
-
-    def _fit_has_failed(self) -> bool:
-        """Whether the fit calls most of the costs' variance noise (``NOISE_IMPLAUSIBLE``) with
-        at least (d + 1)(d + 2) observations: its posterior mean is then nearly flat and its
-        minimiser says nothing, so the estimate stays where the last credible fit put it. A
-        sliding window full of near-identical costs at the minimiser fits so."""
-        n, m = self._fitted_and_needed()
-        return n >= m and self.noise_fits_[-1] >= NOISE_IMPLAUSIBLE
-
-    def _design_point(self) -> np.ndarray | None:
-        """The next point (unit cube) of a design around the estimate for locating the minimiser
-        under noise, or None where the posterior mean is not a bowl there or the estimate is on a
-        face of the box.
-
-        Candidates: the estimate +- r_k v_k along the eigenvectors v_k of the posterior mean's
-        Hessian, r_k as far as the model's own quadratic holds to the fitted noise level. Of
-        those, the one that most lowers the trace of the minimiser's Cramér–Rao covariance given
-        the observations near the estimate (sequential A-optimal design: it balances the signs
-        and gives flatter directions more points)."""
-        c = self._to_unit(self.estimate_)
-        if self._on_face(c):  # a design around a minimiser on the box's edge is half outside it
-            return None
-        H = self.model_.mean_hessian(c)
+    def _region_radius(self, c: np.ndarray) -> float:
+        """The query region's radius around c (unit cube): how far along the Hessian's
+        eigenvectors (both signs) the posterior mean stays within the fitted noise level of its
+        quadratic model at c (``RADIUS_STEPS`` radii up to ``Rules.region_max``), at least where
+        that quadratic rises by ``Rules.region_signal`` noise levels along its flattest axis."""
+        rules, model = self.rules_, self.model_
+        H = model.mean_hessian(c)
         values, vectors = np.linalg.eigh(H)
-        if values[0] <= 0:
-            return None
-        noise = self.model_.noise_std
-        slope = self.model_.bound_and_gradient(c, 0.0)[1]
-        radii = np.array([self._valid_radius(c, lam, v, slope, noise) for lam, v in zip(values, vectors.T)])
-        candidates = np.clip([c + sign * r * v for r, v in zip(radii, vectors.T) for sign in (1.0, -1.0)], 0, 1)
-        U = np.asarray(recent(self.U_, self.window))
-        near = U[np.linalg.norm(U - c, axis=1) <= 2.0 * radii.max()]
-        G = np.column_stack([np.ones(len(near)), -(near - c) @ H])
-        F = G.T @ G
-        F += 1e-9 * max(np.trace(F), 1.0) * np.eye(len(F))
-        scores = []
-        for x in candidates:
-            g = np.r_[1.0, -H @ (x - c)]
-            scores.append(np.trace(np.linalg.inv(F + np.outer(g, g))[1:, 1:]))
-        return candidates[int(np.argmin(scores))]
+        noise = max(model.noise_std, 1e-12 * model.y_scale_)
+        slope = model.bound_and_gradient(c, 0.0)[1]
+        radii = np.linspace(rules.region_max / RADIUS_STEPS, rules.region_max, RADIUS_STEPS)
+        centre = model.mean(c[None])[0]
+        valid = rules.region_max
+        for v in vectors.T:
+            for sign in (1.0, -1.0):
+                step = np.clip(c + sign * radii[:, None] * v, 0.0, 1.0) - c
+                quadratic = centre + step @ slope + 0.5 * np.einsum("ij,jk,ik->i", step, H, step)
+                ok = np.abs(model.mean(c + step) - quadratic) <= noise
+                first_bad = int(np.argmin(ok)) if not ok.all() else RADIUS_STEPS
+                valid = min(valid, radii[first_bad - 1] if first_bad > 0 else 0.0)
+        flattest = max(values[0], 1e-3 * max(values[-1], 1e-300))
+        informative = np.sqrt(2.0 * rules.region_signal * noise / flattest)
+        return float(min(max(valid, informative, rules.region_max / RADIUS_STEPS), rules.region_max))
 
-    def _valid_radius(self, c, lam: float, v, slope, noise: float) -> float:
-        """How far from c along +-v (unit cube) the posterior mean stays within ``noise`` of its
-        quadratic model f(c) + slope.(r v) + lam r^2 / 2, up to ``DESIGN_RADIUS_MAX`` and the box;
-        at least where the bowl rises by ``DESIGN_SIGNAL`` noise levels."""
-        radii = np.linspace(DESIGN_RADIUS_MAX / RADIUS_STEPS, DESIGN_RADIUS_MAX, RADIUS_STEPS)
-        centre = self.model_.mean(c)[0]
-        valid = DESIGN_RADIUS_MAX
-        for sign in (1.0, -1.0):
-            points = c + sign * radii[:, None] * v
-            inside = np.all((points >= 0) & (points <= 1), axis=1)
-            model = centre + sign * radii * float(slope @ v) + 0.5 * lam * radii**2
-            ok = inside & (np.abs(self.model_.mean(points) - model) <= noise)
-            first_bad = int(np.argmin(ok)) if not ok.all() else RADIUS_STEPS
-            valid = min(valid, radii[first_bad - 1] if first_bad > 0 else 0.0)
-        informative = np.sqrt(2.0 * DESIGN_SIGNAL * noise / lam)
-        return float(min(max(valid, informative), DESIGN_RADIUS_MAX))
+    # -- stage 4: estimate --------------------------------------------------------------------------
+    def _trusted_minimiser(self) -> np.ndarray:
+        """argmin of mu + kappa_estimate sigma within ``Rules.trust_radius`` (per coordinate) of
+        the observation with the lowest posterior mean (box units)."""
+        radius = self.rules_.trust_radius
+        if radius is None:
+            return self._minimise(-float(self.kappa_estimate))
+        U, _ = self._data()
+        centre = U[int(np.argmin(self.model_.mean(U)))]
+        return self._minimise(-float(self.kappa_estimate), np.clip(centre - radius, 0.0, 1.0),
+                              np.clip(centre + radius, 0.0, 1.0))
 
     def _minimiser_draws(self, rng: np.random.Generator, n_samples: int, n_points: int) -> np.ndarray:
         """Minimisers (n_samples, d), unit cube, of joint posterior draws of the cost on n_points
@@ -403,22 +429,23 @@ class QuadGP(SafetyOption, Agent):
 
     def _ask(self) -> np.ndarray:
         k = len(self.U_)
-        if k < len(self.design_):
+        if k < len(self.design_):  # stage 1: the initial design
             return self.design_[k]
-        if self.safe_ is not None:
-            with one_blas_thread():
-                return self._safe_ask()
         with one_blas_thread():
+            if self.safe_ is not None:
+                return self._safe_ask()
             if self.acquisition == "thompson":
                 return self._to_box(self._minimiser_draws(self.rng_, THOMPSON_DRAWS, THOMPSON_POINTS)[0])
-            if self.acquisition == "auto" and self._noise_is_material():
-                point = self._design_point()
-                if point is not None:
-                    return self._to_box(point)
-            x = self._minimise(self.kappa)
-            if self._repeats_face_point(x):
-                return self._to_box(self._minimiser_draws(self.rng_, THOMPSON_DRAWS, THOMPSON_POINTS)[0])
-            return x
+            if self.acquisition == "auto" and self.rules_.locate:
+                if self.mirror_ is not None:  # the second of a pair
+                    u, self.mirror_ = self.mirror_, None
+                    return self._to_box(u)
+                u = self._locate()
+                mirror = 2.0 * self._to_unit(self.estimate_) - u
+                if self.rules_.mirror and np.all((mirror >= 0.0) & (mirror <= 1.0)):
+                    self.mirror_ = mirror
+                return self._to_box(u)
+            return self._minimise(self.kappa)
 
     def _tell(self, action: np.ndarray, reward: float) -> None:
         self.U_.append(self._to_unit(action))
@@ -429,13 +456,11 @@ class QuadGP(SafetyOption, Agent):
         if len(self.U_) >= 2:
             with one_blas_thread():
                 self._fit()
-                self.noise_fits_.append(self.model_.hyper_.noise_variance)
+                self.noise_fits_.append(self.model_.noise_variance)
                 if self.safe_ is not None:
-                    x = self._safe_minimise(-float(self.kappa_estimate))
+                    self.estimate_ = self._safe_minimise(-float(self.kappa_estimate))
                 else:
-                    x = self._minimise(-float(self.kappa_estimate))
-                if not self._fit_has_failed():
-                    self.estimate_ = self._credible(x)
+                    self.estimate_ = self._trusted_minimiser()
         else:
             self.estimate_ = action.copy()
 

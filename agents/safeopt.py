@@ -6,8 +6,8 @@ with a separate safety constraint (Berkenkamp, Schoellig and Krause, "Safe contr
 optimization for quadrotors with Gaussian processes", ICRA 2016; Berkenkamp, Krause and
 Schoellig, "Bayesian optimization with safety constraints", 2016/2021, SafeOpt-MC). The
 ``safeopt`` package of those authors (0.16) does not install on the current numpy/scipy stack,
-so this one is written on scikit-learn's Gaussian processes, with the safety model of
-``agents.safety``.
+so this one is written on the learners' Gaussian processes (``agents.surrogate``), with the
+safety model of ``agents.safety``.
 
 On a finite candidate set D (a uniform grid over the box when small, else random points drawn
 once from the seed, as GP-UCB's; the seed x0 is added to it), with a GP of the cost J and a
@@ -34,7 +34,7 @@ import numpy as np
 from .base import Agent, check_int, check_point, check_real
 from .gpucb import DEFAULT_RANDOM_CANDIDATES, MAX_CANDIDATES, box_grid, grid_size
 from .rewards import compress
-from .safety import FIT_MIN, GPModel, SafeSet, SafetyLimit, as_limit, check_length_scale, normalise
+from .safety import FIT_MIN, GPModel, SafeSet, SafetyLimit, as_limit, check_length_scale
 
 DEFAULT_SAFETY = SafetyLimit(0.1, key="max_abs_e", probability=0.95)
 """The default limit: the trial's largest tracking error at most 0.1 rad with probability 0.95."""
@@ -138,7 +138,7 @@ class SafeOpt(Agent):
             candidates = np.vstack([candidates, x0])
         self.candidates_ = candidates
         self.x0_index_ = int(np.flatnonzero(np.all(candidates == x0, axis=1))[0])
-        self.Z_ = normalise(candidates, low, high)
+        self.Z_ = self.safety_.box.to_unit(candidates)
         with np.errstate(over="ignore", under="ignore"):
             cost_var = float(np.clip(cost_noise ** 2, 1e-12, 1e300))
         self.cost_gp_ = GPModel(check_length_scale(self.length_scale, d), cost_var, bool(self.fit_hyperparameters),
@@ -192,7 +192,7 @@ class SafeOpt(Agent):
         y = np.asarray(self.costs_)
         centre, scale = float(np.mean(y)), float(np.std(y))
         scale = scale if scale > 0 and np.isfinite(scale) else 1.0
-        self.cost_gp_.fit(normalise(np.asarray(self.X_), self._low, self._high), (y - centre) / scale)
+        self.cost_gp_.fit(self.safety_.box.to_unit(np.asarray(self.X_)), (y - centre) / scale)
         return centre, scale
 
     def _compute(self) -> dict:

@@ -14,12 +14,12 @@ with their ``safety=`` option, through ``SafetyOption``); a learner with a limit
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
 from .base import check_point, check_real, real_array
+from .surrogate import GaussianProcess, Matern52, UnitBox
 
 CLIP = 4.0
 """Signals are modelled clipped to ``limit +- CLIP * signal_std`` (see ``SafeSet``)."""
@@ -109,12 +109,6 @@ def as_limit(safety, name: str = "safety") -> SafetyLimit:
                          f"got {safety!r:.100}") from None
 
 
-def normalise(points, low: np.ndarray, high: np.ndarray) -> np.ndarray:
-    """Points of the box [low, high] mapped to [-1, 1]^d (a parameter with low == high maps to 0)."""
-    width = np.where(high > low, high - low, 1.0)
-    return 2.0 * (np.asarray(points, dtype=np.float64) - low) / width - 1.0
-
-
 LENGTH_SCALE_RANGE = (1e-3, 1e3)
 """Accepted length scales, in normalised coordinates (the box is 2 wide in each)."""
 STD_MAX = 1e100
@@ -135,70 +129,59 @@ def check_length_scale(value, d: int) -> np.ndarray:
 
 
 class GPModel:
-    """A zero-mean GP on targets already scaled to unit prior variance, in normalised inputs.
+    """A zero-mean GP on targets already scaled to unit prior variance, on the unit cube.
 
-    The kernel is ``C * Matern(nu=2.5, length_scale) + WhiteKernel(noise_var)``, C = 1 and the
-    length scales (one per input) and noise fixed, or all three fitted by scikit-learn's
-    marginal-likelihood maximisation (L-BFGS-B, warm-started from the last fit, no restarts)
-    within ``AMPLITUDE_BOUNDS``, ``LENGTH_SCALE_BOUNDS`` and [1e-10, 1] (each widened to hold
-    the initial value), once ``fit_min`` observations are there. The posterior it gives is the
-    latent function's: the white noise is not part of the predictive variance.
+    The kernel is ``C * Matern(nu=2.5, length_scale)`` plus white noise ``noise_var``
+    (``agents.surrogate``: ``Matern52`` on a ``GaussianProcess``), C = 1 and the length scales
+    (one per input, given in normalised coordinates, the box mapped to [-1, 1]) and noise fixed,
+    or all three fitted by maximising the marginal likelihood (L-BFGS-B, warm-started from the
+    last fit, no restarts) within ``AMPLITUDE_BOUNDS``, ``LENGTH_SCALE_BOUNDS`` and [1e-10, 1]
+    (each widened to hold the initial value), once ``fit_min`` observations are there. The
+    posterior it gives is the latent function's: the white noise is not part of the predictive
+    variance; ``JITTER`` is added to the kernel matrix's diagonal.
     """
 
     def __init__(self, length_scale: np.ndarray, noise_var: float, fit: bool, fit_min: int):
-        from sklearn.gaussian_process import GaussianProcessRegressor
-        from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
-
         self.fit_hyperparameters, self.fit_min = fit, fit_min
         lo, hi = LENGTH_SCALE_BOUNDS
         ls_bounds = (min(lo, float(np.min(length_scale))), max(hi, float(np.max(length_scale))))
         noise_bounds = (min(1e-10, noise_var), max(1.0, noise_var))
-        self.kernel = (ConstantKernel(1.0, AMPLITUDE_BOUNDS) * Matern(length_scale, ls_bounds, nu=2.5)
-                       + WhiteKernel(noise_var, noise_bounds))
-        self.gp = GaussianProcessRegressor(self.kernel, alpha=JITTER, optimizer=None, normalize_y=False)
-        self.fitted_kernel = self.kernel
+        kernel = Matern52(1.0, UnitBox.length(length_scale), AMPLITUDE_BOUNDS, tuple(UnitBox.length(ls_bounds)))
+        self.initial = GaussianProcess(kernel, noise_var, noise_bounds=noise_bounds, jitter=JITTER)
+        self.gp = self.initial
+        self.fitted = GaussianProcess(kernel, noise_var, noise_bounds=noise_bounds, jitter=JITTER)
         self.n = 0
 
-    def fit(self, Z: np.ndarray, y: np.ndarray) -> None:
-        """Condition on inputs Z (n, d) (normalised) and finite targets y (n,)."""
-        from scipy.linalg import cho_solve
+    @property
+    def prior_var(self) -> float:
+        """The latent function's prior variance C."""
+        return float(self.gp.kernel.variance)
 
+    @property
+    def noise_var(self) -> float:
+        return float(self.gp.noise_variance)
+
+    def kernel(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        """The prior covariance of the latent function between unit-cube points A and B."""
+        return self.gp.kernel(A, B)
+
+    def fit(self, U: np.ndarray, y: np.ndarray) -> None:
+        """Condition on unit-cube inputs U (n, d) and finite targets y (n,)."""
         self.n = len(y)
-        if self.n == 0:
-            return
         fit = self.fit_hyperparameters and self.n >= self.fit_min
-        self.gp.set_params(kernel=self.fitted_kernel if fit else self.kernel,
-                           optimizer="fmin_l_bfgs_b" if fit else None)
-        with warnings.catch_warnings():  # a fit stopping at a bound or at its iteration limit is still used
-            warnings.simplefilter("ignore")
-            self.gp.fit(Z, y)
-        if fit:
-            self.fitted_kernel = self.gp.kernel_
-        kernel = self.gp.kernel_
-        self.signal_kernel, self.noise_var = kernel.k1, float(kernel.k2.noise_level)
-        self.prior_var = float(kernel.k1.k1.constant_value)
-        self.X, self.L = self.gp.X_train_, self.gp.L_
-        self.alpha = cho_solve((self.L, True), np.asarray(y, dtype=np.float64))
+        self.gp = self.fitted if fit else self.initial
+        self.gp.fit(U, np.asarray(y, dtype=np.float64), optimise=fit)
 
-    def posterior(self, Z: np.ndarray, return_v: bool = False):
-        """Latent mean and variance at Z (N, d), and ``v = L^-1 k(X, Z)`` (n, N) if asked."""
-        from scipy.linalg import solve_triangular
-
-        if self.n == 0:
-            var = np.full(len(Z), self.kernel.k1.k1.constant_value)
-            return (np.zeros(len(Z)), var, np.zeros((0, len(Z)))) if return_v else (np.zeros(len(Z)), var)
-        cross = self.signal_kernel(Z, self.X)  # (N, n)
-        mean = cross @ self.alpha
-        v = solve_triangular(self.L, cross.T, lower=True, check_finite=False)
-        var = np.maximum(self.prior_var - np.einsum("ij,ij->j", v, v), 0.0)
-        return (mean, var, v) if return_v else (mean, var)
+    def posterior(self, U: np.ndarray, return_v: bool = False):
+        """Latent mean and variance at U (N, d), and ``v = L^-1 k(X, U)`` (n, N) if asked."""
+        return self.gp.latent(U, return_v)
 
 
 class SafeSet:
     """The GP model of a safety signal, and the points it deems safe.
 
     The signal s(x) is modelled as ``limit + signal_std * f(z)`` with f a zero-mean, unit-variance
-    GP over the normalised action ``z`` in [-1, 1]^d (``normalise``). So the prior puts every
+    GP over the action in the unit cube (``agents.surrogate.UnitBox``). So the prior puts every
     unvisited point exactly at the limit, with the prior's full uncertainty: no point is safe by
     the prior alone, only where data pull the upper bound below the limit (the papers' zero-mean
     GP on the constraint's margin).
@@ -260,7 +243,7 @@ class SafeSet:
         with np.errstate(over="ignore", under="ignore"):  # a tiny or huge ratio: the jitter floor or 1e300
             noise_var = float(np.clip(np.square(np.float64(self.noise_std) / self.signal_std), 1e-12, 1e300))
         self.gp = GPModel(self.length_scale, noise_var, bool(fit_hyperparameters), max(FIT_MIN, 2 * d + 1))
-        self.z0 = normalise(self.x0, self.low, self.high)
+        self.box = UnitBox(self.low, self.high)
         self.n_observations = 0
 
     # -- data -------------------------------------------------------------------------------------
@@ -275,14 +258,14 @@ class SafeSet:
         """Condition on the observed signals ``values`` (n,) at ``points`` (n, d), replacing any
         earlier data; returns ``self``."""
         X = np.asarray(points, dtype=np.float64).reshape(-1, self.low.size)
-        self.gp.fit(normalise(X, self.low, self.high), self.targets(values).reshape(len(X)))
+        self.gp.fit(self.box.to_unit(X), self.targets(values).reshape(len(X)))
         self.n_observations = len(X)
         return self
 
     # -- the model --------------------------------------------------------------------------------
     def _latent(self, points, return_v: bool = False):
-        Z = normalise(np.asarray(points, dtype=np.float64).reshape(-1, self.low.size), self.low, self.high)
-        return self.gp.posterior(Z, return_v)
+        return self.gp.posterior(self.box.to_unit(np.asarray(points, dtype=np.float64).reshape(-1, self.low.size)),
+                                 return_v)
 
     def posterior(self, points) -> tuple[np.ndarray, np.ndarray]:
         """The signal's posterior mean and standard deviation at ``points`` (N, d), signal units."""
@@ -335,14 +318,14 @@ class SafeSet:
         if len(candidates) == 0 or len(others) == 0:
             return found
         beta, gp = self.beta, self.gp
-        Zo = normalise(others, self.low, self.high)
+        Zo = self.box.to_unit(others)
         m_o, v_o, V_o = gp.posterior(Zo, return_v=True)
         for start in range(0, len(candidates), chunk):
-            Zc = normalise(candidates[start:start + chunk], self.low, self.high)
+            Zc = self.box.to_unit(candidates[start:start + chunk])
             m_c, v_c, V_c = gp.posterior(Zc, return_v=True)
-            prior_cross = (gp.signal_kernel if gp.n else gp.kernel.k1)(Zo, Zc)  # (K, c)
+            prior_cross = gp.kernel(Zo, Zc)  # (K, c)
             cross = prior_cross - V_o.T @ V_c
-            denom = v_c + (gp.noise_var if gp.n else gp.kernel.k2.noise_level) + JITTER
+            denom = v_c + gp.noise_var + JITTER
             shift = -beta * np.sqrt(v_c)  # l(c) - m(c), latent units
             m_new = m_o[:, None] + cross * (shift / denom)[None, :]
             v_new = np.maximum(v_o[:, None] - cross ** 2 / denom[None, :], 0.0)

@@ -83,33 +83,47 @@ class SuiteConfig:
 
 
 D2 = (10, 15, 20)
+LONG = (50, 100)
+SOFT = {"Kp": (4.0, 4.0), "Kd": (3.0, 3.0), "Q1": ((10.0, 0.0), (0.0, 10.0)), "Q2": ((1.0, 0.0), (0.0, 1.0))}
+STIFF = {"Kp": (25.0, 25.0), "Kd": (10.0, 10.0)}
+VELOCITY = {"Q1": ((400.0, 0.0), (0.0, 100.0)), "Q2": ((10.0, 0.0), (0.0, 10.0))}
 CONFIGS = {
     "default": SuiteConfig("TwoLinkISS-v0", {}, D2),
-    "truth-edge": SuiteConfig("TwoLinkISS-v0", {"true_delta": (0.95, 0.1)}, D2),
-    "truth-corner": SuiteConfig("TwoLinkISS-v0", {"true_delta": (-0.9, 0.9)}, D2),
-    "truth-corner-2": SuiteConfig("TwoLinkISS-v0", {"true_delta": (0.85, -0.9)}, D2),
-    "truth-interior": SuiteConfig("TwoLinkISS-v0", {"true_delta": (-0.4, -0.55)}, D2),
-    "stiff-gains": SuiteConfig("TwoLinkISS-v0", {"Kp": (25.0, 25.0), "Kd": (10.0, 10.0)}, D2),
-    "soft-gains-weights": SuiteConfig("TwoLinkISS-v0", {"Kp": (4.0, 4.0), "Kd": (3.0, 3.0),
-                                                        "Q1": ((10.0, 0.0), (0.0, 10.0)),
-                                                        "Q2": ((1.0, 0.0), (0.0, 1.0))}, D2),
-    "weights-velocity": SuiteConfig("TwoLinkISS-v0", {"Q1": ((400.0, 0.0), (0.0, 100.0)),
-                                                      "Q2": ((10.0, 0.0), (0.0, 10.0))}, D2),
-    "noise-0.01": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.01}, D2, (50, 100)),
-    "noise-0.05": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.05}, D2, (50, 100)),
-    "noise-0.01-corner": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.01, "true_delta": (-0.9, 0.9)}, D2, (50, 100)),
-    "truth-edge-2": SuiteConfig("TwoLinkISS-v0", {"true_delta": (-0.15, -0.95)}, D2),
+    "truth-edge": SuiteConfig("TwoLinkISS-v0", {"true_theta": (0.95, 0.1)}, D2),
+    "truth-corner": SuiteConfig("TwoLinkISS-v0", {"true_theta": (-0.9, 0.9)}, D2),
+    "truth-corner-2": SuiteConfig("TwoLinkISS-v0", {"true_theta": (0.85, -0.9)}, D2),
+    "truth-interior": SuiteConfig("TwoLinkISS-v0", {"true_theta": (-0.4, -0.55)}, D2),
+    "truth-edge-2": SuiteConfig("TwoLinkISS-v0", {"true_theta": (-0.15, -0.95)}, D2),
+    "stiff-gains": SuiteConfig("TwoLinkISS-v0", STIFF, D2),
+    "soft-gains-weights": SuiteConfig("TwoLinkISS-v0", SOFT, D2),
+    "weights-velocity": SuiteConfig("TwoLinkISS-v0", VELOCITY, D2),
+    # truths near edges and corners under other gains and weights: the cases no rule was tuned on
+    "edge-soft": SuiteConfig("TwoLinkISS-v0", {"true_theta": (0.1, 0.97), **SOFT}, D2),
+    "edge-stiff": SuiteConfig("TwoLinkISS-v0", {"true_theta": (-0.97, -0.2), **STIFF}, D2),
+    "corner-velocity": SuiteConfig("TwoLinkISS-v0", {"true_theta": (0.92, 0.92), **VELOCITY}, D2),
+    "corner-soft": SuiteConfig("TwoLinkISS-v0", {"true_theta": (-0.93, -0.93), **SOFT}, D2),
+    "edge-velocity-stiff": SuiteConfig("TwoLinkISS-v0", {"true_theta": (0.6, -0.97), **STIFF, **VELOCITY}, D2),
+    "noise-0.01": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.01}, D2, LONG),
+    "noise-0.05": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.05}, D2, LONG),
+    "noise-0.01-corner": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.01, "true_theta": (-0.9, 0.9)}, D2, LONG),
+    "noise-0.01-edge-stiff": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.01, "true_theta": (0.95, 0.1), **STIFF},
+                                         D2, LONG),
+    "noise-0.05-corner-velocity": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.05, "true_theta": (0.85, -0.9),
+                                                                **VELOCITY}, D2, LONG),
     "actuator": SuiteConfig("SoftLandingISS-v0", {}, D2),
-    "actuator-noise-0.01": SuiteConfig("SoftLandingISS-v0", {"noise_std": 0.01}, D2, (50, 100)),
+    "actuator-edge": SuiteConfig("SoftLandingISS-v0", {"true_theta": (-0.9, 0.8)}, D2),
+    "actuator-corner": SuiteConfig("SoftLandingISS-v0", {"true_theta": (0.95, 0.95)}, D2),
+    "actuator-noise-0.01": SuiteConfig("SoftLandingISS-v0", {"noise_std": 0.01}, D2, LONG),
     "three-link-d3": SuiteConfig("ThreeLinkISS-v0", {}, (15, 30, 60)),
+    "three-link-d3-edge": SuiteConfig("ThreeLinkISS-v0", {"true_theta": (-0.8, 0.9, 0.3)}, (15, 30, 60)),
     "three-link-d3-noise-0.01": SuiteConfig("ThreeLinkISS-v0", {"noise_std": 0.01}, (15, 30, 60)),
     "three-link-d3-noise-0.05": SuiteConfig("ThreeLinkISS-v0", {"noise_std": 0.05}, (15, 30, 60)),
     "full-E-d4": SuiteConfig("TwoLinkISSFull-v0", {}, (20, 40, 80)),
+    "full-E-d4-edge": SuiteConfig("TwoLinkISSFull-v0", {"true_theta": (0.9, -0.7, -0.9, 0.5)}, (20, 40, 80)),
     "full-E-d4-noise-0.01": SuiteConfig("TwoLinkISSFull-v0", {"noise_std": 0.01}, (20, 40, 80)),
     "full-E-d4-noise-0.05": SuiteConfig("TwoLinkISSFull-v0", {"noise_std": 0.05}, (20, 40, 80)),
-    # 20d = 180 trials and seeds beyond 5 left out: one 90-trial run of BoTorch takes 197 s on
-    # this machine, of gp_minimize 113 s.
-    "three-link-d9": SuiteConfig("ThreeLinkISSFull-v0", {}, (45, 90), max_seeds=5),
+    # seeds beyond 5 left out: one 90-trial run of BoTorch takes about 200 s on this machine, of gp_minimize 110 s
+    "three-link-d9": SuiteConfig("ThreeLinkISSFull-v0", {}, (45, 90, 180), max_seeds=5),
 }
 
 

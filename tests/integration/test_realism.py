@@ -221,9 +221,9 @@ def test_a_window_fits_on_the_last_observations_only(name):
         learner.tell(x, -float(rng.uniform()))
     learner.estimate  # noqa: B018  (fits the GP-UCB posterior)
     if name == "gpucb":
-        fitted, recent = learner.gp_.X_train_, np.array(learner.X_[-7:])
-    else:  # QuadGP's surrogate holds its points centred on the unit cube
-        fitted, recent = learner.model_.C_ + 0.5, np.array(learner.U_[-7:])
+        fitted, recent = learner.box_.to_box(learner.gp_.X_), np.array(learner.X_[-7:])
+    else:  # QuadGP's surrogate holds its points on the unit cube
+        fitted, recent = learner.model_.X_, np.array(learner.U_[-7:])
     assert fitted.shape == (7, 2)
     np.testing.assert_allclose(fitted, recent, rtol=0, atol=1e-15)
 

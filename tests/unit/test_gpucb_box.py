@@ -51,6 +51,6 @@ def test_the_estimate_is_never_an_unsupported_point_far_below_every_trial(seed):
     learner, _, costs = run(space, 40, seed=seed)
     estimate_cost = bowl(learner.estimate / 2.0)
     assert estimate_cost <= 1.5 * min(costs), (estimate_cost, min(costs))
-    _, sd = learner.gp_.predict(learner.estimate[None, :], return_std=True)
+    _, sd = learner._posterior(return_std=True, points=learner.estimate[None, :])
     observed = np.any(np.all(np.asarray(learner.X_) == learner.estimate, axis=1))
     assert observed or sd[0] <= agents.gpucb.SUPPORTED_STD

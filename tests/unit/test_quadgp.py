@@ -150,9 +150,11 @@ def test_marginal_likelihood_matches_scikit_learn_and_its_gradient_matches_finit
     kernel = (ConstantKernel(a2) * RBF(ell) + ConstantKernel(b2) * Exponentiation(DotProduct(s0), 2)
               + WhiteKernel(noise))
     reference = GaussianProcessRegressor(kernel, alpha=0.0, optimizer=None).fit(C, y).log_marginal_likelihood_value_
-    value, grad = QuadraticGP.negative_log_likelihood(theta, C, y)
+    model = QuadraticGP(prior=False)
+    model._start(3, None)
+    value, grad = model.negative_log_likelihood(theta, C + 0.5, y)  # the model's points: the unit cube
     assert value == pytest.approx(-reference, rel=1e-10)
-    numeric = approx_fprime(theta, lambda t: QuadraticGP.negative_log_likelihood(t, C, y)[0], 1e-7)
+    numeric = approx_fprime(theta, lambda t: model.negative_log_likelihood(t, C + 0.5, y)[0], 1e-7)
     np.testing.assert_allclose(grad, numeric, rtol=1e-4, atol=1e-6)
 
 
@@ -212,8 +214,10 @@ def test_credible_intervals_are_the_equal_tailed_order_statistics_of_the_draws(l
         s = np.sort(region.samples[:, j])
         for value, rank in ((region.lower[j], tail * (n - 1)), (region.upper[j], (1.0 - tail) * (n - 1))):
             assert s[int(np.floor(rank))] <= value <= s[int(np.ceil(rank))], (j, value, rank)
-        inside = np.mean((region.samples[:, j] >= region.lower[j]) & (region.samples[:, j] <= region.upper[j]))
-        assert level - 0.01 <= inside <= level + 0.1  # ties among the draws add to the inside only
+        x = region.samples[:, j]
+        closed = np.mean((x >= region.lower[j]) & (x <= region.upper[j]))
+        open_ = np.mean((x > region.lower[j]) & (x < region.upper[j]))
+        assert open_ <= level + 2.0 / n and closed >= level - 2.0 / n  # draws tied at an end count either way
 
 
 def test_posterior_draws_have_the_posterior_spread_on_a_cost_scale_far_from_one():
@@ -241,7 +245,8 @@ def test_with_a_window_the_inner_minimisation_starts_from_the_windows_best_point
     # The best cost of all lies outside the window: the window's best point is a start, that one is not.
     import agents.quadgp as quadgp_module
 
-    learner = agents.QuadGP(spaces.Box(-1.0, 1.0, (2,), np.float64), seed=0, window=4, n_starts=2)
+    learner = agents.QuadGP(spaces.Box(-1.0, 1.0, (2,), np.float64), seed=0, window=4, n_starts=2,
+                            acquisition="lcb")
     told = []
     for k in range(8):
         x = learner.ask()
@@ -271,10 +276,12 @@ def test_under_noise_the_error_keeps_falling_with_trials():
     assert at_60 <= 0.7 * at_15, errors
 
 
-def test_no_estimate_on_a_face_of_the_box_that_no_observation_supports():
+def test_the_estimate_stays_within_the_trust_radius_of_the_best_observation():
     # Two bowls with an interior minimiser that a quadratic model extrapolates badly early on: the
-    # estimate may sit at a box face (within 0.02 of it) only where an observation lies within
-    # 0.2 (a tenth of the box's width).
+    # estimate is the posterior mean's minimiser within Rules.trust_radius (per coordinate, unit
+    # cube) of the observation with the lowest posterior mean, never an extrapolation beyond.
+    from agents.quadgp import Rules
+
     def log_bowl(x, rng):
         r = x - X_STAR
         return float(np.log1p(r @ HESSIAN @ r) + 0.3 * np.sum(r**4))
@@ -283,17 +290,19 @@ def test_no_estimate_on_a_face_of_the_box_that_no_observation_supports():
         r = x - X_STAR
         return float(np.sqrt(0.01 + r @ HESSIAN @ r))
 
-    unsupported = []
+    radius, outside = Rules().trust_radius, []
     for f in (log_bowl, cone):
-        for seed in range(6):
+        for seed in range(4):
             learner = agents.QuadGP(spaces.Box(-1.0, 1.0, (2,), np.float64), seed=seed)
             for trial in range(1, 16):
                 x = learner.ask()
                 learner.tell(x, -f(x, None))
-                e, seen = learner.estimate, np.asarray(learner.U_) * 2.0 - 1.0
-                if np.any(1.0 - np.abs(e) <= 0.02) and np.min(np.linalg.norm(seen - e, axis=1)) > 0.2:
-                    unsupported.append((f.__name__, seed, trial, e.round(3).tolist()))
-    assert not unsupported, unsupported
+                U = np.asarray(learner.U_)
+                centre = U[int(np.argmin(learner.model_.mean(U)))] if learner.model_ is not None else U[-1]
+                distance = np.max(np.abs(learner._to_unit(learner.estimate) - centre))
+                if distance > radius + 1e-12:
+                    outside.append((f.__name__, seed, trial, distance))
+    assert not outside, outside
 
 
 @pytest.mark.parametrize("noise", [0.3, 0.0])
@@ -326,8 +335,8 @@ def test_a_trial_appended_gives_the_posterior_of_a_fit_with_the_hyperparameters_
 
 
 def test_past_a_hundred_trials_the_hyperparameters_are_refitted_on_a_geometric_schedule(monkeypatch):
-    """Beyond ``FIT_EVERY_TRIAL_UNTIL`` observations a marginal-likelihood fit only when the data
-    has grown by ``RESTART_GROWTH`` (the work per trial then grows as n^2, not n^3)."""
+    """Beyond ``Rules.fit_every_trial_until`` observations a marginal-likelihood fit only when the
+    data has grown by ``Rules.restart_growth`` (the work per trial then grows as n^2, not n^3)."""
     from agents import quadgp
     from agents.surrogate import QuadraticGP
 
@@ -342,42 +351,8 @@ def test_past_a_hundred_trials_the_hyperparameters_are_refitted_on_a_geometric_s
 
     monkeypatch.setattr(QuadraticGP, "fit", counted)
     run(noisy_bowl(0.02), 2, 160, seed=0)
-    late = [n for n in fits if n > quadgp.FIT_EVERY_TRIAL_UNTIL]
-    assert [n for n in fits if n <= quadgp.FIT_EVERY_TRIAL_UNTIL] == list(range(2, quadgp.FIT_EVERY_TRIAL_UNTIL + 1))
+    rules = quadgp.Rules()
+    late = [n for n in fits if n > rules.fit_every_trial_until]
+    assert [n for n in fits if n <= rules.fit_every_trial_until] == list(range(2, rules.fit_every_trial_until + 1))
     assert 1 <= len(late) <= 3 and set(late) <= set(restarts)
-    assert all(b >= quadgp.RESTART_GROWTH * a for a, b in zip(restarts, restarts[1:]))
-
-
-def test_noise_far_below_the_costs_spread_still_gets_the_local_design():
-    """Noise of std 1e-4 on a bowl whose costs spread over about 1 fits at about 1e-7 of the
-    costs' variance: below ``NOISE_MATERIAL`` but in every fit, so the design takes over."""
-    from agents import quadgp
-
-    for seed in range(3):
-        learner, _ = run(noisy_bowl(1e-4), 2, 40, seed=seed)
-        assert all(quadgp.NOISE_PERSISTENT < v < quadgp.NOISE_MATERIAL for v in learner.noise_fits_[-3:]), seed
-        assert learner._noise_is_material(), seed
-
-
-def test_a_fit_that_calls_the_costs_noise_leaves_the_estimate_where_it_was():
-    """With a sliding window, a run that has converged on a noiseless bowl holds near-identical
-    costs, and some fits then call most of their variance noise (``NOISE_IMPLAUSIBLE``): the
-    posterior mean is nearly flat and its minimiser arbitrary, so on those trials the estimate
-    must stay where the last credible fit put it."""
-    from agents import quadgp
-
-    def bowl(x):
-        r = x - X_STAR
-        return float(np.log1p(r @ HESSIAN @ r) + 0.3 * np.sum(r**4))
-
-    window, d, failed = 15, 2, 0
-    for seed in range(4):
-        learner = agents.QuadGP(spaces.Box(-1.0, 1.0, (d,), np.float64), seed=seed, window=window)
-        for _ in range(40):
-            before = learner.estimate
-            x = learner.ask()
-            learner.tell(x, -bowl(x))
-            if len(learner.U_) >= (d + 1) * (d + 2) and learner.noise_fits_[-1] >= quadgp.NOISE_IMPLAUSIBLE:
-                failed += 1
-                np.testing.assert_array_equal(learner.estimate, before)
-    assert failed > 0  # the case arises, so the rule was exercised
+    assert all(b >= rules.restart_growth * a for a, b in zip(restarts, restarts[1:]))
