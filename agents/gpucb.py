@@ -82,7 +82,7 @@ class GPUCB(SafetyOption, Agent):
             D' of ``n_candidates`` points, 10,000 when not given: GP-UCB then runs on every
             environment, its beta_t using that |D'|. The paper's d = 2 keeps its grid.
         x0: the first query, before any data (the prior is flat there). Default: the box
-            centre, i.e. D_hat = 0 as in the paper's MES.
+            centre, i.e. theta_hat = 0 as in the paper's MES.
         window: forgetting for a drifting truth: None (default, keep every observation) or
             the number of most recent observations the GP is fitted on (a sliding window).
 

@@ -76,8 +76,8 @@ class MES(Agent):
     """Discrete multi-parametric extremum seeking of eq. (esa), one iteration per trial.
 
     ``x(k+1) = P(x(k) + gain * a t_f sin(omega t_f k + pi/2) J(k))``, and the trial ``k`` is run at
-    ``D_hat(k) = x(k) + a sin(omega t_f k - pi/2)`` (clipped to the box by ``ask``), starting
-    from ``x(0) = D_hat(0) = x0``.
+    ``theta_hat(k) = x(k) + a sin(omega t_f k - pi/2)`` (clipped to the box by ``ask``), starting
+    from ``x(0) = theta_hat(0) = x0``.
 
     ``P`` is the projection onto the action box, the anti-windup of the integrator ``x``: the
     update is then projected gradient descent on the demodulated gradient estimate, and one
@@ -96,12 +96,12 @@ class MES(Agent):
             (``check_frequencies``). Default None: (7, 5) (the paper's) for d = 2, else
             ``choose_frequencies(d, sample_period)``.
         sample_period: t_f, s: the time between iterations (one trial). Default 2.0.
-        x0: initial estimate x(0) = D_hat(0), inside the box. Default zeros (the paper's).
+        x0: initial estimate x(0) = theta_hat(0), inside the box. Default zeros (the paper's).
         phase: ``"aligned"`` (default) demodulates each cost with the dither phase its trial
             was run with, as the continuous law (eq. mes) does. ``"literal"`` reads eq. (esa)
-            literally: D_hat(k+1) carries the phase-k dither while x(k+1) demodulates
-            J(D_hat(k)), one iteration late; the averaged update then scales with
-            cos(omega_i t_f), so with the paper's omega_2 t_f = 10 (cos = -0.84) D_hat2 climbs.
+            literally: theta_hat(k+1) carries the phase-k dither while x(k+1) demodulates
+            J(theta_hat(k)), one iteration late; the averaged update then scales with
+            cos(omega_i t_f), so with the paper's omega_2 t_f = 10 (cos = -0.84) theta_hat_2 climbs.
         gain: extra factor on the update (the paper has none: 1.0).
         washout: None (default, the paper) or h in (0, 1]: high-pass J with the filter
             eta(k) = eta(k-1) + h (J(k) - eta(k-1)) and demodulate J(k) - eta(k-1).
@@ -146,7 +146,7 @@ class MES(Agent):
                               self._high).copy()
         self.k_ = 0
         self.eta_ = None
-        self.next_ = self.x_.copy()  # D_hat(0) = x(0)
+        self.next_ = self.x_.copy()  # theta_hat(0) = x(0)
 
     def _ask(self) -> np.ndarray:
         return self.next_

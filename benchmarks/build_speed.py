@@ -44,7 +44,7 @@ env = gym.make("TwoLinkISS-v0")
 env.reset(seed=0)
 inner = env.unwrapped
 sim = (inner.core if hasattr(inner, "core") else inner).simulator  # either layout of the env
-E = inner.iss_spec.E(inner.true_parameters)
+E = inner.iss_spec.E(inner.true_theta)
 action = np.zeros(2, dtype=np.float32)
 adapting = gym.make("TwoLinkISS-v0", adaptation=XSwapping("least_squares")).unwrapped
 print(json.dumps({"plain": median_time(lambda: sim.run(E, np.zeros((2, 2)))),

@@ -303,7 +303,7 @@ def main(args: Args, argv: list[str] | None = None) -> None:
     tmp.write_text(json.dumps(config, indent=2))
     os.replace(tmp, config_path)  # atomic: a killed run never leaves a truncated config
     base = gym.make(args.env, **env_kwargs).unwrapped
-    truth = base.true_parameters.tolist()  # reporting only: the learners never see it
+    truth = base.true_theta.tolist()  # reporting only: the learners never see it
     at_zero = base.simulate(np.zeros(len(truth)))
     J0 = at_zero.get("J_noiseless", at_zero["J"])  # the exact cost, with or without noise
     pairs = [(a, s) for a in args.agents for s in seeds]

@@ -83,22 +83,26 @@ class SuiteConfig:
 
 
 D2 = (10, 15, 20)
+
+
+def diagonal(*weights: float) -> tuple:
+    """A diagonal cost weight as nested tuples (a run's key is plain data): z = [e1, e1', e2, e2']."""
+    return tuple(tuple(w if i == j else 0.0 for j in range(len(weights))) for i, w in enumerate(weights))
+
 CONFIGS = {
     "default": SuiteConfig("TwoLinkISS-v0", {}, D2),
-    "truth-edge": SuiteConfig("TwoLinkISS-v0", {"true_delta": (0.95, 0.1)}, D2),
-    "truth-corner": SuiteConfig("TwoLinkISS-v0", {"true_delta": (-0.9, 0.9)}, D2),
-    "truth-corner-2": SuiteConfig("TwoLinkISS-v0", {"true_delta": (0.85, -0.9)}, D2),
-    "truth-interior": SuiteConfig("TwoLinkISS-v0", {"true_delta": (-0.4, -0.55)}, D2),
-    "stiff-gains": SuiteConfig("TwoLinkISS-v0", {"Kp": (25.0, 25.0), "Kd": (10.0, 10.0)}, D2),
-    "soft-gains-weights": SuiteConfig("TwoLinkISS-v0", {"Kp": (4.0, 4.0), "Kd": (3.0, 3.0),
-                                                        "Q1": ((10.0, 0.0), (0.0, 10.0)),
-                                                        "Q2": ((1.0, 0.0), (0.0, 1.0))}, D2),
-    "weights-velocity": SuiteConfig("TwoLinkISS-v0", {"Q1": ((400.0, 0.0), (0.0, 100.0)),
-                                                      "Q2": ((10.0, 0.0), (0.0, 10.0))}, D2),
+    "truth-edge": SuiteConfig("TwoLinkISS-v0", {"true_theta": (0.95, 0.1)}, D2),
+    "truth-corner": SuiteConfig("TwoLinkISS-v0", {"true_theta": (-0.9, 0.9)}, D2),
+    "truth-corner-2": SuiteConfig("TwoLinkISS-v0", {"true_theta": (0.85, -0.9)}, D2),
+    "truth-interior": SuiteConfig("TwoLinkISS-v0", {"true_theta": (-0.4, -0.55)}, D2),
+    "stiff-gains": SuiteConfig("TwoLinkISS-v0", {"gains": ((25.0, 10.0), (25.0, 10.0))}, D2),
+    "soft-gains-weights": SuiteConfig("TwoLinkISS-v0", {"gains": ((4.0, 3.0), (4.0, 3.0)),
+                                                        "cost_weight": diagonal(10.0, 1.0, 10.0, 1.0)}, D2),
+    "weights-velocity": SuiteConfig("TwoLinkISS-v0", {"cost_weight": diagonal(400.0, 10.0, 100.0, 10.0)}, D2),
     "noise-0.01": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.01}, D2, (50, 100)),
     "noise-0.05": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.05}, D2, (50, 100)),
-    "noise-0.01-corner": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.01, "true_delta": (-0.9, 0.9)}, D2, (50, 100)),
-    "truth-edge-2": SuiteConfig("TwoLinkISS-v0", {"true_delta": (-0.15, -0.95)}, D2),
+    "noise-0.01-corner": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.01, "true_theta": (-0.9, 0.9)}, D2, (50, 100)),
+    "truth-edge-2": SuiteConfig("TwoLinkISS-v0", {"true_theta": (-0.15, -0.95)}, D2),
     "actuator": SuiteConfig("SoftLandingISS-v0", {}, D2),
     "actuator-noise-0.01": SuiteConfig("SoftLandingISS-v0", {"noise_std": 0.01}, D2, (50, 100)),
     "three-link-d3": SuiteConfig("ThreeLinkISS-v0", {}, (15, 30, 60)),
@@ -134,9 +138,9 @@ def make_env(config: SuiteConfig):
 
 
 @functools.lru_cache(maxsize=None)
-def true_parameters(name: str) -> np.ndarray:
+def true_theta(name: str) -> np.ndarray:
     """The truth of configuration ``name`` (for the reports and the job order; not for the learners)."""
-    return make_env(CONFIGS[name]).unwrapped.true_parameters
+    return make_env(CONFIGS[name]).unwrapped.true_theta
 
 
 @functools.lru_cache(maxsize=None)
@@ -160,7 +164,7 @@ def reference_bound(name: str) -> dict:
     clean = make_env(dataclasses.replace(config, kwargs={k: v for k, v in config.kwargs.items()
                                                          if k != "noise_std"})).unwrapped
     clean.reset(seed=0)
-    truth = noisy.true_parameters
+    truth = noisy.true_theta
     costs = []
     for seed in range(NOISE_TRIALS):
         noisy.reset(seed=seed)
@@ -191,7 +195,7 @@ def code_version(learner: str) -> str:
 def run_once(config: SuiteConfig, learner: str, seed: int) -> dict:
     """One learning run: errors after every trial, model errors and overheads at the budgets."""
     env = TimedEnv(make_env(config))
-    truth = env.unwrapped.true_parameters  # reporting only: the learners never see it
+    truth = env.unwrapped.true_theta  # reporting only: the learners never see it
     budgets = sorted({*config.budgets, *(config.long_budgets if learner == "best" else ())})
     n = budgets[-1]
     t0 = time.perf_counter()
@@ -270,7 +274,7 @@ def work(run: tuple) -> int:
     """A run's size, trials x parameters: the queue starts the longest first, so that the last
     runs do not leave one worker working alone."""
     config = CONFIGS[run[0]]
-    return max(config.budgets + config.long_budgets) * true_parameters(run[0]).size
+    return max(config.budgets + config.long_budgets) * true_theta(run[0]).size
 
 
 def run_all(args: Args, out: Path, run_id: str = "") -> dict:
@@ -339,7 +343,7 @@ def report(args: Args, results: dict) -> None:
           f"|theta_hat - theta| (Euclidean), median / worst over the seeds.\n")
     for name in args.configs:
         config = CONFIGS[name]
-        truth = true_parameters(name)
+        truth = true_theta(name)
         budgets = sorted({*config.budgets, *config.long_budgets})
         print(f"## {name}: {config.env_id} {config.kwargs or '(defaults)'}, d = {truth.size}, "
               f"truth {np.round(truth, 3).tolist()}, {len(config.seeds(args.seeds))} seeds")
@@ -387,7 +391,7 @@ def targets(args: Args, results: dict) -> None:
         runs = results.get((name, "best"))
         if runs is None:
             continue
-        d = true_parameters(name).size
+        d = true_theta(name).size
         for k in (config.budgets if d > 2 else (20,)):
             errors = errors_at(runs, k)
             peer, who = peer_best(args, config, results, name, k)

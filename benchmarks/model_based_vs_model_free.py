@@ -129,7 +129,7 @@ def excitation(sc: Scenario) -> dict:
     at the truth (on the reference, nominal plant) and at theta_hat = 0 (the scenario's plant)."""
     out = {}
     base = gym.make(sc.env_id).unwrapped
-    truth = base.true_parameters
+    truth = base.true_theta
     for label, theta, kwargs in (("reference", truth, {}),
                                  ("theta=0", np.zeros_like(truth), {k: v for k, v in sc.kwargs.items()
                                                                     if k == "model_error"})):
@@ -167,7 +167,7 @@ def cost_floor(sc: Scenario, points: int) -> dict:
 
 def run_one(method: str, sc: Scenario, args: Args, seed: int) -> dict:
     learner, env = learner_and_env(method, sc, args, seed)
-    truth = env.unwrapped.true_parameters  # reporting only
+    truth = env.unwrapped.true_theta  # reporting only
     t0 = time.perf_counter()
     history = agents.run(learner, env, args.trials, seed=seed)
     seconds = time.perf_counter() - t0
@@ -288,7 +288,7 @@ def markdown(rows: list[dict], claim_list: list[dict], exc: dict, args: Args, se
 
 
 def figure(runs: list[dict], names: list[str], path: Path, page: ResultsPage | None = None) -> Path:
-    """Row 1: D_hat1, D_hat2 over trials on TwoLinkISS-v0 (truth dashed); row 2: J_eval over trials,
+    """Row 1: theta_hat_1, theta_hat_2 over trials on TwoLinkISS-v0 (truth dashed); row 2: J_eval over trials,
     log scale, on TwoLinkISS-v0 and with model error (median over seeds)."""
     fig, axes = plots.new_figure(11.0, 7.0, rows=2, cols=2)
     v0, _, err = names
@@ -307,8 +307,8 @@ def figure(runs: list[dict], names: list[str], path: Path, page: ResultsPage | N
     truth = next(r["truth"] for r in runs if r["scenario"] == v0)
     for i in range(2):
         axes[0, i].axhline(truth[i], color="k", ls="--", lw=1.0, label=f"true D{i + 1}")
-        axes[0, i].set_ylabel(plots.unit_label(f"D_hat{i + 1}", "1/(kg m^2)"))
-        axes[0, i].set_title(f"{v0}: estimate D_hat{i + 1} after each trial")
+        axes[0, i].set_ylabel(plots.unit_label(f"theta_hat_{i + 1}", "1/(kg m^2)"))
+        axes[0, i].set_title(f"{v0}: estimate theta_hat_{i + 1} after each trial")
     axes[1, 0].set_title(f"{v0}: J at the estimate (plain trial)")
     axes[1, 1].set_title("model error + noise: J at the estimate (median of seeds)")
     for ax in axes.ravel():

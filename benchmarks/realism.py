@@ -3,9 +3,9 @@
 Three experiments on the paper's arm (TwoLinkISS-v0's defaults), each printed as a table and drawn:
 
 1. **Control rate.** J and divergence against the rate of a sampled-data controller (zero-order
-   hold; 200 Hz ... 20 kHz) for ``--n-estimates`` estimates (D_hat = 0 and uniform draws in the
+   hold; 200 Hz ... 20 kHz) for ``--n-estimates`` estimates (theta_hat = 0 and uniform draws in the
    box): exact sampling, measurement noise in the loop (``--loop-noise``, rad and rad/s), and
-   torque limits (``--tau-max``, N m), against the continuous controller.
+   torque limits (``--input-limit``, N m), against the continuous controller.
 2. **Tracking a step change.** The truth jumps at trial ``--change-at`` to a point drawn per seed;
    trials after the change until a queried cost is within 1% of the new J(0), for MES, GP-UCB and
    QuadGP, the GP learners with and without a sliding window (``--window``).
@@ -72,10 +72,10 @@ class Args(CommonArgs, QueueArgs):
     rates: list = arg([200.0, 500.0, 1000.0, 1500.0, 2000.0, 5000.0, 10000.0, 20000.0], "control rates, Hz",
                       positive=True, check=env_accepts(lambda rate, args: dict(control_rate=rate, max_steps=MAX_STEPS),
                                                        "TwoLinkISS-v0"))
-    n_estimates: int = arg(16, "estimates per rate: D_hat = 0 and uniform draws in the box", low=1)
+    n_estimates: int = arg(16, "estimates per rate: theta_hat = 0 and uniform draws in the box", low=1)
     loop_noise: float = arg(1e-3, "noise in the loop: standard deviation on q (rad) and q' (rad/s)", low=0)
-    tau_max: list = arg([1000.0, 300.0], "torque limits of the two joints, N m (the unsaturated peak at D_hat = 0 is "
-                        "1428, 366)", positive=True, nargs=2)
+    input_limit: list = arg([1000.0, 300.0], "torque limits of the two joints, N m (the unsaturated peak at "
+                            "theta_hat = 0 is 1428, 366)", positive=True, nargs=2)
     seeds: list = seeds_arg(range(3))
     change_at: int = arg(30, "trial at which the truth jumps (before --trials)", low=1, check=before_the_end)
     trials: int = arg(90, "trials per tracking run", low=2)
@@ -94,30 +94,30 @@ class Args(CommonArgs, QueueArgs):
 # ---- 1. control rate -------------------------------------------------------------------------
 
 def estimates(n: int) -> np.ndarray:
-    """D_hat = 0 and n - 1 uniform draws in [-1, 1]^2 (seed 0), (n, 2)."""
+    """theta_hat = 0 and n - 1 uniform draws in [-1, 1]^2 (seed 0), (n, 2)."""
     return np.vstack([np.zeros((1, 2)), np.random.default_rng(0).uniform(-1, 1, (n - 1, 2))])
 
 
 def batch(thetas: np.ndarray, noise: float = 0.0, **kwargs):
     """The trials of every estimate under the env options ``kwargs`` (one compiled parallel pass)."""
     env = gym.make("TwoLinkISS-v0", max_steps=MAX_STEPS, **kwargs).unwrapped
-    return env.core.simulator.run_batch(env.iss_spec.E(env.true_parameters), env.iss_spec.E(thetas), noise_std=noise,
+    return env.core.simulator.run_batch(env.iss_spec.E(env.true_theta), env.iss_spec.E(thetas), noise_std=noise,
                                    noise_seeds=np.arange(len(thetas)))
 
 
 def rate_sweep(args: Args) -> dict:
     thetas = estimates(args.n_estimates)
     cont = batch(thetas)
-    tau = tuple(args.tau_max)
-    rows = {"continuous": dict(exact=cont, noisy=None, limited=batch(thetas, tau_max=tau))}
+    tau = tuple(args.input_limit)
+    rows = {"continuous": dict(exact=cont, noisy=None, limited=batch(thetas, input_limit=tau))}
     print("\n## 1. Control rate (zero-order hold), TwoLinkISS-v0 defaults\n")
-    print(f"{len(thetas)} estimates (D_hat = 0 and {len(thetas) - 1} uniform draws in the box); J(0) is the cost "
-          f"at D_hat = 0, 'diverged' counts estimates whose trial diverged; noise in the loop: sigma = "
+    print(f"{len(thetas)} estimates (theta_hat = 0 and {len(thetas) - 1} uniform draws in the box); J(0) is the cost "
+          f"at theta_hat = 0, 'diverged' counts estimates whose trial diverged; noise in the loop: sigma = "
           f"{args.loop_noise:g} rad, rad/s on the controller's samples (J is the exact cost); torque limits "
-          f"tau_max = {tau} N m.\n")
+          f"input_limit = {tau} N m.\n")
     print(markdown_table(["control rate [Hz]", "J(0)", "J(0) rel. change vs continuous",
                           "median rel. change (ok trials)", "diverged", "J(0), noise in loop", "diverged, noise",
-                          "J(0), tau_max", "saturated fraction at D_hat = 0", "diverged, tau_max"]))
+                          "J(0), input_limit", "saturated fraction at theta_hat = 0", "diverged, input_limit"]))
     n = len(thetas)
 
     def cells(exact, noisy, limited):
@@ -141,7 +141,7 @@ def rate_sweep(args: Args) -> dict:
         t0 = time.perf_counter()
         exact = batch(thetas, control_rate=rate)
         noisy = batch(thetas, args.loop_noise, control_rate=rate, noise_in_loop=True)
-        limited = batch(thetas, control_rate=rate, tau_max=tau)
+        limited = batch(thetas, control_rate=rate, input_limit=tau)
         rows[rate] = dict(exact=exact, noisy=noisy, limited=limited, seconds=time.perf_counter() - t0)
         print(markdown_row([f"{rate:g}", *cells(exact, noisy, limited)]))
     ok_rates = [r for r in args.rates if rows[r]["exact"].status[0] == "ok"]
@@ -162,14 +162,14 @@ def plot_rates(rows: dict, args: Args, path: Path, page: ResultsPage | None = No
     # Each condition against its continuous counterpart (the limited loop against the limited one).
     refs = {"exact": cont.J[0], "noisy": cont.J[0], "limited": rows["continuous"]["limited"].J[0]}
     for key, label, style in (("exact", "sampled, exact state", "o-"), ("noisy", "noise in the loop", "s--"),
-                              ("limited", f"tau_max = {tuple(args.tau_max)} N m", "^:")):
+                              ("limited", f"input_limit = {tuple(args.input_limit)} N m", "^:")):
         J = np.array([rows[r][key].J[0] if rows[r][key].status[0] == "ok" else np.nan for r in rates])
         div = np.array([np.mean(rows[r][key].status != "ok") for r in rates])
         ax1.plot(rates, np.abs(J - refs[key]) / refs[key], style, label=label)
         ax2.plot(rates, div, style, label=label)
     ax1.plot(rates, 2.0 / rates, color="grey", lw=0.8, label="slope -1")
     ax1.set(xscale="log", yscale="log", xlabel="control rate [Hz]",
-            ylabel="|J - J_cont| / J_cont at D_hat = 0 [-]", title="diverged: not drawn")
+            ylabel="|J - J_cont| / J_cont at theta_hat = 0 [-]", title="diverged: not drawn")
     ax2.set(xscale="log", xlabel="control rate [Hz]", ylabel="fraction of estimates diverged [-]",
             title=f"{args.n_estimates} estimates in the box")
     ax1.legend(fontsize=7)
@@ -195,7 +195,7 @@ def track_one(name: str, kwargs: dict, seed: int, args: Args) -> dict:
     truth = new_truth(seed)
     env = gym.make("TwoLinkISS-v0", truth_schedule=StepChange(args.change_at, truth), **env_settings(args))
     J0_old = gym.make("TwoLinkISS-v0").unwrapped.simulate(np.zeros(2))["J"]
-    J0_new = gym.make("TwoLinkISS-v0", true_delta=truth).unwrapped.simulate(np.zeros(2))["J"]
+    J0_new = gym.make("TwoLinkISS-v0", true_theta=truth).unwrapped.simulate(np.zeros(2))["J"]
     t0 = time.perf_counter()
     hist = agents.run(agents.make(name, env.action_space, seed=seed, **kwargs), env, args.trials, seed=seed)
     seconds = time.perf_counter() - t0
@@ -249,7 +249,7 @@ def rollout_policy(model, truths, K: int, stack: int | None, settings: dict) -> 
     J, err = np.empty((len(truths), K)), np.empty((len(truths), K))
     for i, truth in enumerate(truths):
         env = TwoLinkISSAdaptEnv(n_trials=K, **settings)
-        obs, _ = env.reset(seed=i, options={"true_delta": truth})
+        obs, _ = env.reset(seed=i, options={"true_theta": truth})
         history = [obs] * (stack or 1)
         state, start = None, np.ones((1,), dtype=bool)
         for k in range(K):
@@ -266,7 +266,7 @@ def rollout_learner(name: str, truths, K: int, settings: dict) -> tuple[np.ndarr
     """J and estimate error (len(truths), K) of a learner started from scratch on each truth."""
     J, err = np.empty((len(truths), K)), np.empty((len(truths), K))
     for i, truth in enumerate(truths):
-        env = gym.make("TwoLinkISS-v0", true_delta=truth, **settings)
+        env = gym.make("TwoLinkISS-v0", true_theta=truth, **settings)
         hist = agents.run(agents.make(name, env.action_space, seed=i), env, K, seed=i)
         J[i], err[i] = hist.costs, np.linalg.norm(hist.actions - truth, axis=1)
     return J, err
@@ -332,9 +332,9 @@ def adaptation(args: Args) -> dict:
     for label in LEARNERS:
         print(f"- {label}: {len(truths)} episodes in {done[label]['seconds']:.0f} s")
     results = {label: (r["J"], r["err"]) for label, r in done.items()}
-    zero = np.array([gym.make("TwoLinkISS-v0", true_delta=t).unwrapped.simulate(np.zeros(2))["J"] for t in truths])
-    print(f"\nMedian over the {len(truths)} truths of J at trial k (and of |theta_hat - theta|); J at D_hat = 0 has "
-          f"median {np.median(zero):.3g}.\n")
+    zero = np.array([gym.make("TwoLinkISS-v0", true_theta=t).unwrapped.simulate(np.zeros(2))["J"] for t in truths])
+    print(f"\nMedian over the {len(truths)} truths of J at trial k (and of |theta_hat - theta|); "
+          f"J at theta_hat = 0 has median {np.median(zero):.3g}.\n")
     print(markdown_table(["trial k", *results]))
     for k in range(K):
         print(markdown_row([k + 1, *(f"{np.median(J[:, k]):.3g} ({np.median(e[:, k]):.2f})"
@@ -355,7 +355,7 @@ def plot_adaptation(curves: dict, adapt: dict, args: Args, path: Path, page: Res
     axes[0].legend(fontsize=7)
     for label, pts in adapt["curves"].items():
         axes[1].plot(pts[:, 0], pts[:, 1], "o-", label=label, **style(label))
-    axes[1].axhline(np.median(adapt["zero"]), color="grey", lw=0.8, ls=":", label="D_hat = 0")
+    axes[1].axhline(np.median(adapt["zero"]), color="grey", lw=0.8, ls=":", label="theta_hat = 0")
     axes[1].set(yscale="log", xlabel="training trials", ylabel="episode-mean J [rad^2 s, weighted]",
                 title="SB3 learning curves (median, held-out truths)")
     axes[1].legend(fontsize=7)

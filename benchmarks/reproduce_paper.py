@@ -1,8 +1,8 @@
 """Reproduce the paper's two experiments on TwoLinkISS-v0: MES and GP-UCB with the paper's settings.
 
 For each learner it writes, into ``--out``, the paper's figures as PNG files (cost over learning
-iterations; D_hat1 and D_hat2 over iterations with the true values marked; q1 against q1_ref and
-q1_dot against q1_dot_ref before learning, D_hat = 0, and with the learned estimate), and a
+iterations; theta_hat_1 and theta_hat_2 over iterations with the true values marked; q1 against q1_ref and
+q1_dot against q1_dot_ref before learning, theta_hat = 0, and with the learned estimate), and a
 summary (``summary.md``, ``summary.json``): final estimates and errors, J before and after,
 iterations to reach 5% and 1% of the initial cost, and, claim by claim, whether the paper's
 qualitative findings hold; and the run's results page (``index.md``: the summary and the
@@ -94,10 +94,10 @@ def claims(results: dict, mes_a: np.ndarray) -> list[dict]:
     mes, gp = results["mes"], results["gpucb"]
     s1, s2 = mes["settling_iteration_within_0.05"]
     out = [
-        dict(claim="MES: D_hat1 converges faster than D_hat2",
+        dict(claim="MES: theta_hat_1 converges faster than theta_hat_2",
              holds=s1 is not None and (s2 is None or s1 < s2),
-             evidence=f"settles within 0.05 of the truth at iteration {never(s1)} (D_hat1) and {never(s2)} "
-                      "(D_hat2)"),
+             evidence=f"settles within 0.05 of the truth at iteration {never(s1)} (theta_hat_1) and {never(s2)} "
+                      "(theta_hat_2)"),
         dict(claim="MES keeps a permanent dither oscillation",
              holds=bool(np.all(np.array(mes["late_dither_peak_to_peak"]) >= mes_a)),
              evidence=f"peak-to-peak of the applied estimates over the last 50 iterations "
@@ -146,10 +146,10 @@ def main(args: Args, argv: list[str] | None = None) -> None:
     out.mkdir(parents=True, exist_ok=True)
     page = ResultsPage(f"The paper's experiment (TwoLinkISS-v0, noise_std = {args.noise_std})", __file__, argv)
     env = make_env(args)
-    truth = np.array(env.unwrapped.true_parameters)  # reporting only
+    truth = np.array(env.unwrapped.true_theta)  # reporting only
     mes = agents.MES(env.action_space)  # the paper's a, omega, t_f, x(0) = 0
     page.add(f"MES ({args.mes_iterations} iterations) and GP-UCB ({args.gpucb_iterations} iterations) with the "
-             "paper's settings on `TwoLinkISS-v0`, true (D1, D2) = (0.3, 0.6), starting from D_hat = 0. "
+             "paper's settings on `TwoLinkISS-v0`, true (D1, D2) = (0.3, 0.6), starting from theta_hat = 0. "
              "J(0) is the cost of the first trial; an iteration is one closed-loop trial, counted from 1, in the "
              "tables as in the figures.")
     tables_at = len(page.parts)  # the tables go before the figures, which the runs add

@@ -88,7 +88,7 @@ def run_one(env_id: str, noise: float, limit: float, learner: str, seed: int, bu
     agent = agents.make(name, env.action_space, seed=seed, **({"safety": limit} if safe else {}))
     env.step_time = 0.0
     history = agents.run(agent, env, budget, seed=seed, keep_infos=True)
-    truth = env.unwrapped.true_parameters  # reporting only, after the run
+    truth = env.unwrapped.true_theta  # reporting only, after the run
     signals = np.array([np.max(info["max_abs_e"]) for info in history.infos])
     errors = np.linalg.norm(history.estimates - truth, axis=1)
     return dict(signal=signals, error=errors, overhead=(history.times.sum() - env.step_time) / budget)

@@ -87,7 +87,7 @@ def report(args: Args, out: Path, page: ResultsPage | None = None) -> None:
     n = budgets[-1]
     env_id = env_id_of(args)
     base = make_env(args).unwrapped
-    truth = base.true_parameters  # reporting only: the learners never see it
+    truth = base.true_theta  # reporting only: the learners never see it
     base.simulate(np.zeros(truth.size))  # compile once, outside the timings
     print(f"{env_id} with its defaults, noise_std = {args.noise_std}, true theta = {truth.tolist()}, "
           f"seeds {[int(s) for s in args.seeds]}.\n")

@@ -68,7 +68,7 @@ class Args(CommonArgs):
     lsoda_tight_rtol: float = arg(1e-8, "a tighter LSODA rtol (atol = rtol / 100), closer to the env's accuracy",
                                   positive=True)
     estimates: list = arg(["0,0", "1,-1", "0.25,0.65", "0.3,0.6"],
-                          "estimates (D_hat1,D_hat2) to time, each as 'a,b' in the box [-1, 1]^2",
+                          "estimates (theta_hat_1,theta_hat_2) to time, each as 'a,b' in the box [-1, 1]^2",
                           parse=vector_text(2, -1.0, 1.0))
     batch_sizes: list = arg([1, 16, 256, 4096], "vector-env sizes N for the batched section", low=1)
     batch_repeats: int = arg(5, "timed vector steps per N", low=1)
@@ -87,9 +87,9 @@ class Args(CommonArgs):
     page: str = page_field()
 
 
-def lsoda_cost(delta_hat, rtol: float, atol: float = 1e-6) -> float:
+def lsoda_cost(theta_hat, rtol: float, atol: float = 1e-6) -> float:
     """J by LSODA on the plain-numpy closed loop (solve_ivp's default atol is 1e-6)."""
-    f = closed_loop(delta_hat)
+    f = closed_loop(theta_hat)
     sol = scipy.integrate.solve_ivp(f, (0.0, 2.0), np.zeros(5), method="LSODA", rtol=rtol, atol=atol)
     return float(sol.y[4, -1])
 
@@ -164,11 +164,11 @@ def overhead(args: Args) -> None:
     for text in args.estimates:
         theta = estimate(text)
         env.step(theta)  # compiles or loads
-        E_true, E_hat = spec.E(env.true_parameters), spec.E(theta)
+        true_E, E_hat = spec.E(env.true_theta), spec.E(theta)
         opts, iopts = sim._options(spec.noise_std, spec.measurement_rate)
         n = sim.system.n_states
         rec = sim._no_records[n + 1]
-        kernel_args = (sim._y0, opts, iopts, sim._sopts, sim._u_max, sim._model(E_true), E_hat, sim._no_identifier,
+        kernel_args = (sim._y0, opts, iopts, sim._sopts, sim._u_max, sim._model(true_E), E_hat, sim._no_identifier,
                        sim._plant(), sim._tableau, rec)
         calls = {"kernel": lambda: entry.trial(sim._terms, *kernel_args, np.zeros(n)),
                  "step": lambda: env.step(theta)}
@@ -194,14 +194,14 @@ _E, _EH, _P, _KP, _KD, _Q1, _Q2, _QF, _TF, _PHYS = 0, 4, 8, 24, 26, 28, 32, 36, 
 _PHYS_KEYS = ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "g")
 
 
-def cvode_params(delta_hat, true_delta=(0.3, 0.6), Kp=(10.0, 10.0), Kd=(5.0, 5.0), qf=1.5, tf=2.0) -> np.ndarray:
+def cvode_params(theta_hat, true_theta=(0.3, 0.6), Kp=(10.0, 10.0), Kd=(5.0, 5.0), qf=1.5, tf=2.0) -> np.ndarray:
     """The closed loop's constants as ``cvode_rhs`` reads them: E, E_hat, P, Kp, Kd, Q1, Q2, qf, tf, the arm's.
 
     TwoLinkISS-v0's defaults (``closed_loop``'s): Q1 = Q2 = 100 I, the paper's arm and gravity.
     """
     p = np.zeros(_PHYS + len(_PHYS_KEYS))
-    p[_E:_EH] = uncertainty_matrix(true_delta).ravel()
-    p[_EH:_P] = uncertainty_matrix(delta_hat).ravel()
+    p[_E:_EH] = uncertainty_matrix(true_theta).ravel()
+    p[_EH:_P] = uncertainty_matrix(theta_hat).ravel()
     p[_P:_KP] = lyapunov_P(Kp, Kd).ravel()
     p[_KP:_KD], p[_KD:_Q1] = Kp, Kd
     p[_Q1:_Q2] = p[_Q2:_QF] = (100 * np.eye(2)).ravel()
@@ -291,9 +291,9 @@ class CvodePeer:
                                            jacfn=jac if jacobian == "numba-fd" else None, max_num_steps=100_000)
         self.last = None
 
-    def cost(self, delta_hat) -> float:
-        """J of one trial at the estimate ``delta_hat`` (E's first row)."""
-        self.p[_EH:_P] = uncertainty_matrix(delta_hat).ravel()
+    def cost(self, theta_hat) -> float:
+        """J of one trial at the estimate ``theta_hat`` (E's first row)."""
+        self.p[_EH:_P] = uncertainty_matrix(theta_hat).ravel()
         self.solver.init_step(0.0, self.y0)
         self.last = res = self.solver.step(self.t_final, tstop=self.t_final)
         if not res.success or res.t != self.t_final:

@@ -17,7 +17,7 @@ import numpy as np
 from common import arg, machine_line, median_seconds, parse_args
 
 from iac_gym.control import ISSDesign
-from iac_gym.reference import PolynomialReference
+from iac_gym.reference import preset_reference
 from iac_gym.simulate import TrialSimulator
 from iac_gym.systems.actuator import actuator_defaults
 from iac_gym.systems.three_link import three_link_defaults
@@ -41,13 +41,13 @@ CONFIGS = {
 def simulator(cfg: dict) -> TrialSimulator:
     system = cfg["system"](**cfg["system_kwargs"])
     return TrialSimulator(system, ISSDesign(system.relative_degrees, cfg["gains"]),
-                          PolynomialReference(cfg["reference_coeffs"]), cfg["cost_weight"], cfg["t_final"])
+                          preset_reference(cfg), cfg["cost_weight"], cfg["t_final"])
 
 
 def hessian_condition(sim: TrialSimulator, cfg: dict, step: float) -> float:
-    basis, truth = cfg["basis"], cfg["theta_true"]
-    E_true = np.tensordot(truth, basis, 1)
-    f = lambda th: sim.run(E_true, np.tensordot(th, basis, 1)).J  # noqa: E731
+    basis, truth = cfg["basis"], cfg["true_theta"]
+    true_E = np.tensordot(truth, basis, 1)
+    f = lambda th: sim.run(true_E, np.tensordot(th, basis, 1)).J  # noqa: E731
     eye = np.eye(len(truth)) * step
     hess = np.array([[(f(truth + a + b) - f(truth + a - b) - f(truth - a + b) + f(truth - a - b)) / (4 * step**2)
                       for b in eye] for a in eye])
@@ -64,17 +64,17 @@ def main(args: Args) -> None:
     for name, make in CONFIGS.items():
         cfg = make()
         sim = simulator(cfg)
-        basis, truth, lo, hi = cfg["basis"], cfg["theta_true"], cfg["theta_low"], cfg["theta_high"]
+        basis, truth, lo, hi = cfg["basis"], cfg["true_theta"], cfg["low"], cfg["high"]
         d = len(truth)
-        E_true, E_zero = np.tensordot(truth, basis, 1), np.zeros(basis.shape[1:])
-        J0 = sim.run(E_true, E_zero).J
-        ms = 1e3 * median_seconds(lambda: sim.run(E_true, E_zero), args.repeats)
+        true_E, E_zero = np.tensordot(truth, basis, 1), np.zeros(basis.shape[1:])
+        J0 = sim.run(true_E, E_zero).J
+        ms = 1e3 * median_seconds(lambda: sim.run(true_E, E_zero), args.repeats)
         corners = lo + (hi - lo) * np.array(np.meshgrid(*[[0.0, 1.0]] * d)).reshape(d, -1).T
         thetas = np.vstack([corners, rng.uniform(lo, hi, (args.samples, d))])
-        res = sim.run_batch(E_true, np.tensordot(thetas, basis, 1))
+        res = sim.run_batch(true_E, np.tensordot(thetas, basis, 1))
         cond = hessian_condition(sim, cfg, args.step)
         print(f"| {name} | {d} | {J0:.3f} | {ms:.2f} | {cond:.3g} | {sorted(set(res.status.tolist()))} | "
-              f"{res.max_abs_error.max():.3f} | {res.J.min():.3g} |")
+              f"{res.max_abs_z.max():.3f} | {res.J.min():.3g} |")
 
 
 if __name__ == "__main__":

@@ -57,11 +57,11 @@ def uncertainty_matrix(delta) -> np.ndarray:
     raise ValueError(f"need 2 or 4 entries of E, got {delta.tolist()}")
 
 
-def closed_loop(delta_hat, true_delta=(0.3, 0.6), Kp=(10.0, 10.0), Kd=(5.0, 5.0), Q1=None, Q2=None,
+def closed_loop(theta_hat, true_theta=(0.3, 0.6), Kp=(10.0, 10.0), Kd=(5.0, 5.0), Q1=None, Q2=None,
                 qf=1.5, tf=2.0, params=None, gravity="paper", robust=True):
     """Right-hand side f(t, [q1, q2, q1', q2', J]) of the paper's closed loop.
 
-    ``delta_hat`` and ``true_delta`` hold 2 entries (E's first row, the paper's example) or 4 (the
+    ``theta_hat`` and ``true_theta`` hold 2 entries (E's first row, the paper's example) or 4 (the
     whole of E, row-major: the paper's general law).
 
     ``robust=False`` drops the term ``Bt^T P z ||G||^2`` (keeping the certainty-equivalence part
@@ -70,7 +70,7 @@ def closed_loop(delta_hat, true_delta=(0.3, 0.6), Kp=(10.0, 10.0), Kd=(5.0, 5.0)
     p = dict(PAPER if params is None else params)
     Q1 = 100 * np.eye(2) if Q1 is None else np.asarray(Q1, float)
     Q2 = 100 * np.eye(2) if Q2 is None else np.asarray(Q2, float)
-    E, E_hat = uncertainty_matrix(true_delta), uncertainty_matrix(delta_hat)
+    E, E_hat = uncertainty_matrix(true_theta), uncertainty_matrix(theta_hat)
     P = lyapunov_P(Kp, Kd)
     BtT = np.array([[0, 1, 0, 0], [0, 0, 0, 1.0]])
     Kp, Kd = np.diag(Kp), np.diag(Kd)
@@ -107,9 +107,9 @@ def error_derivative(f, t, q, qd, qf=1.5, tf=2.0):
     return np.array([out[0] - qrd, out[2] - qrdd, out[1] - qrd, out[3] - qrdd])
 
 
-def radau_cost(delta_hat, rtol=1e-10, atol=1e-12, dense=False, **kw):
+def radau_cost(theta_hat, rtol=1e-10, atol=1e-12, dense=False, **kw):
     """J of one trial by scipy's Radau (and the solution object when ``dense``)."""
-    f = closed_loop(delta_hat, **kw)
+    f = closed_loop(theta_hat, **kw)
     tf = kw.get("tf", 2.0)
     sol = scipy.integrate.solve_ivp(f, (0.0, tf), np.zeros(5), method="Radau", rtol=rtol, atol=atol,
                                     dense_output=dense)

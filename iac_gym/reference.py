@@ -20,6 +20,42 @@ def quintic_coefficients(y0: float, yf: float, t_final: float) -> np.ndarray:
     return np.array([y0, 0.0, 0.0, 10.0 * d / t_final**3, -15.0 * d / t_final**4, 6.0 * d / t_final**5])
 
 
+def rest_to_rest(y_start, y_final, t_final: float) -> "PolynomialReference":
+    """One rest-to-rest quintic per output from ``y_start`` to ``y_final`` (each (m,), units of the
+    outputs) in ``t_final`` s (``quintic_coefficients``): a preset's reference.
+
+    Raises:
+        ValueError: naming ``y_start``, ``y_final`` or ``t_final``, for values that are not finite
+            (or, for ``t_final``, not positive), or a ``t_final`` beyond what the quintic's
+            coefficients can represent.
+    """
+    from .validate import check_positive_finite
+
+    start, final = real_array("y_start", y_start).reshape(-1), real_array("y_final", y_final).reshape(-1)
+    for name, value in (("y_start", start), ("y_final", final)):
+        if not np.all(np.isfinite(value)):
+            raise ValueError(f"{name} must be finite numbers (units of the outputs), got {value.tolist()}")
+    if start.size != final.size or not start.size:
+        raise ValueError(f"y_start and y_final must have one value per output each, got {start.size} and {final.size}")
+    t_final = check_positive_finite("t_final", t_final, "s")
+    try:
+        coeffs = np.stack([quintic_coefficients(float(a), float(b), t_final) for a, b in zip(start, final)])
+    except (OverflowError, ZeroDivisionError):
+        coeffs = np.full((start.size, 6), np.inf)
+    if not np.all(np.isfinite(coeffs)):
+        raise ValueError(f"t_final must be a positive finite number of s within the range of the reference's "
+                         f"quintic (its coefficients scale as 1/t_final^5), got {t_final!r}")
+    return PolynomialReference(coeffs)
+
+
+def preset_reference(config: dict, t_final: float | None = None) -> "PolynomialReference":
+    """The reference of a system module's configuration (``y_start``, default 0, ``y_final`` and
+    ``t_final``; see ``iac_gym.envs.spec_from_config``), over ``t_final`` s if given."""
+    final = config["y_final"]
+    return rest_to_rest(config.get("y_start", np.zeros(np.size(final))), final,
+                        config["t_final"] if t_final is None else t_final)
+
+
 MAX_COEFFICIENTS = 64
 """Most coefficients per polynomial (degree 63): every evaluation of the closed loop evaluates
 each output's polynomial and its derivatives, so their length bounds the work of a trial."""

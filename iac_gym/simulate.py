@@ -23,6 +23,7 @@ from enum import IntEnum
 
 import numpy as np
 
+from . import deprecations
 from .control import ISSDesign
 from .engine import layout
 from .engine.kernel import entry, system_terms
@@ -148,7 +149,7 @@ class TrialResult:
     Attributes:
         J: the cost (eq. cost); finite whenever status is "ok". status: a name of
             ``STATUS_NAMES`` (see ``TrialStatus``), "ok" for a completed trial.
-        n_steps: integrator steps taken. max_abs_error, final_error: (n,) over z.
+        n_steps: integrator steps taken. max_abs_z, final_z: (n,) the largest |z_j| and z at the end.
         J_measured: the cost from noisy samples when noise was requested, else None.
         saturated_fraction: with sampled-data control or input limits, the fraction of the trial
             with some input at its limit, else None.
@@ -163,14 +164,17 @@ class TrialResult:
     J: float | np.ndarray
     status: str | np.ndarray
     n_steps: int | np.ndarray
-    max_abs_error: np.ndarray
-    final_error: np.ndarray
+    max_abs_z: np.ndarray
+    final_z: np.ndarray
     J_measured: float | np.ndarray | None = None
     saturated_fraction: float | np.ndarray | None = None
     trajectory: Trajectory | None = None
     theta_final: np.ndarray | None = None
     gamma_final: np.ndarray | None = None
     estimates: dict | None = None
+
+    max_abs_error = deprecations.old_property("max_abs_error", "max_abs_z")
+    final_error = deprecations.old_property("final_error", "final_z")
 
 
 @dataclass(frozen=True)
@@ -391,7 +395,7 @@ class TrialSimulator:
                                                 gain=np.zeros((0, 0)), law=layout.LAW_OFF, filter_pole=1.0,
                                                 normalisation=0.0)
         self._nominal_plant = None  # the controller's model as the plant, built with the model's constants
-        self._last_model = None  # the last trial's Model (rebuilt when E_true changes)
+        self._last_model = None  # the last trial's Model (rebuilt when true_E changes)
         self._option_arrays: dict = {}  # (noise_std, measurement_rate) -> (opts, iopts)
         self._no_records: dict = {}  # N -> empty Records
         self._y0 = np.append(self.xi0, 0.0)  # [z(0), J(0) = 0]; the kernel copies it
@@ -417,9 +421,9 @@ class TrialSimulator:
             self._option_arrays[(noise_std, rate)] = cached = (opts, iopts)
         return cached[0].copy(), cached[1].copy()
 
-    def _model(self, E_true: np.ndarray):
+    def _model(self, true_E: np.ndarray):
         """The kernel's ``Model``: every constant of the closed loop but the estimate."""
-        if self._last_model is not None and np.array_equal(self._last_model.E_true, E_true):
+        if self._last_model is not None and np.array_equal(self._last_model.true_E, true_E):
             return self._last_model
         if self._constants is None:  # writable C arrays: the one layout the kernel is compiled for
             d = self.design
@@ -427,7 +431,7 @@ class TrialSimulator:
                           K=d.gains_flat, P=d.P, W=self.cost_weight)
             self._constants = {k: np.require(v, v.dtype if v.dtype == np.int64 else np.float64, ["C", "W"])
                                for k, v in fields.items()}
-        self._last_model = layout.Model(**self._constants, E_true=np.array(E_true, dtype=np.float64, order="C"))
+        self._last_model = layout.Model(**self._constants, true_E=np.array(true_E, dtype=np.float64, order="C"))
         return self._last_model
 
     def _plant(self, params=None, viscous=None, coulomb=None, coulomb_speed: float = 1.0):
@@ -460,23 +464,24 @@ class TrialSimulator:
         return E
 
     # -- one trial, recorded or not ----------------------------------------------------------------
-    def run(self, E_true: np.ndarray, E_hat: np.ndarray, record: bool = False, noise_std: float = 0.0,
+    @deprecations.old_keywords(deprecations.SIMULATOR_ARGUMENTS)
+    def run(self, true_E: np.ndarray, E_hat: np.ndarray, record: bool = False, noise_std: float = 0.0,
             measurement_rate: float = 1000.0, noise_seed: int = 0) -> TrialResult:
-        """One trial with the plant's true ``E_true`` and the controller's ``E_hat`` (both m x p).
+        """One trial with the plant's true ``true_E`` and the controller's ``E_hat`` (both m x p).
 
         With ``noise_std > 0`` the result's ``J_measured`` is the cost computed from the errors
         sampled at ``measurement_rate`` Hz (at least at 0 and t_final; at most ``MAX_SAMPLES``)
         with independent N(0, noise_std^2) noise on every sample (seeded by ``noise_seed``,
         0 <= seed < 2^32); ``J`` stays the exact cost.
         """
-        return self._run(self._E("E_true", E_true), _writable(self._E("E_hat", E_hat)), bool(record), noise_std,
+        return self._run(self._E("true_E", true_E), _writable(self._E("E_hat", E_hat)), bool(record), noise_std,
                          measurement_rate, _seed(noise_seed))
 
-    def _run(self, E_true, E_hat, record, noise_std, measurement_rate, noise_seed) -> TrialResult:
+    def _run(self, true_E, E_hat, record, noise_std, measurement_rate, noise_seed) -> TrialResult:
         """``run`` for arguments already checked (E_hat a writable C float64 (m, p) array)."""
         opts, iopts = self._options(noise_std, measurement_rate)
         iopts[layout.NOISE_SEED] = noise_seed
-        out, rec, max_abs_z = self._integrate(self._y0, opts, iopts, self._sopts, self._u_max, self._model(E_true),
+        out, rec, max_abs_z = self._integrate(self._y0, opts, iopts, self._sopts, self._u_max, self._model(true_E),
                                               E_hat, self._no_identifier, self._plant(), record)
         J, status, steps, y, nrec, J_meas, saturated = out
         n = self.system.n_states
@@ -528,13 +533,14 @@ class TrialSimulator:
         noisy, limited = opts[layout.NOISE_STD] > 0, self._limited and saturated is not None
         # The integrand z^T W z is >= 0: a negative total is round-off of an exact zero (E_hat = E).
         return TrialResult(J=np.maximum(J, 0.0) if batch else max(float(J), 0.0), status=status,
-                           n_steps=steps if batch else int(steps), max_abs_error=max_abs_z, final_error=final_z,
+                           n_steps=steps if batch else int(steps), max_abs_z=max_abs_z, final_z=final_z,
                            J_measured=(J_meas if batch else float(J_meas)) if noisy else None,
                            saturated_fraction=(saturated if batch else float(saturated)) if limited else None,
                            **extra)
 
     # -- a batch of trials -------------------------------------------------------------------------
-    def run_batch(self, E_true: np.ndarray, E_hats: np.ndarray, noise_std: float = 0.0,
+    @deprecations.old_keywords(deprecations.SIMULATOR_ARGUMENTS)
+    def run_batch(self, true_E: np.ndarray, E_hats: np.ndarray, noise_std: float = 0.0,
                   measurement_rate: float = 1000.0, noise_seeds=None) -> TrialResult:
         """``run`` for a batch of estimates ``E_hats`` (B, m, p) in one compiled pass over all cores.
 
@@ -543,7 +549,7 @@ class TrialSimulator:
         """
         E_hats = self._E_batch("E_hats", E_hats)
         seeds = self._seeds(noise_seeds, E_hats.shape[0])
-        return self._run_batch(self._E("E_true", E_true), E_hats, noise_std, measurement_rate, seeds)
+        return self._run_batch(self._E("true_E", true_E), E_hats, noise_std, measurement_rate, seeds)
 
     def _seeds(self, noise_seeds, B: int) -> np.ndarray:
         seeds = np.zeros(B, dtype=np.int64)
@@ -557,7 +563,7 @@ class TrialSimulator:
             seeds[:] = [_seed(s, "noise_seeds") for s in given]
         return seeds
 
-    def _run_batch(self, E_true, E_hats, noise_std, measurement_rate, seeds, adaptation=None, y0s=None):
+    def _run_batch(self, true_E, E_hats, noise_std, measurement_rate, seeds, adaptation=None, y0s=None):
         """B trials in parallel, arguments already checked; adapting with ``adaptation`` and the
         initial states ``y0s`` (B, N)."""
         B, n = E_hats.shape[0], self.system.n_states
@@ -571,37 +577,39 @@ class TrialSimulator:
         ident, plant = (self._no_identifier, self._plant()) if adaptation is None else (adaptation.ident,
                                                                                           adaptation.plant)
         sopts, u_max = (self._sopts, self._u_max) if adaptation is None else (self._continuous, self._no_limit)
-        entry.trial_batch(self._terms, y0s, opts, iopts, sopts, u_max, seeds, self._model(E_true), E_hats, ident,
+        entry.trial_batch(self._terms, y0s, opts, iopts, sopts, u_max, seeds, self._model(true_E), E_hats, ident,
                           plant, self._tableau, out)
         extra = {} if adaptation is None else self._identifier_final(out.final, adaptation, y0s)
         return self._result(out.J, _STATUS_ARRAY[out.status], out.steps, out.max_abs_z, out.final[:, :n],
                             out.J_measured, out.saturated if adaptation is None else None, opts, **extra)
 
     # -- inspection --------------------------------------------------------------------------------
-    def _point(self, t, z, E_true, E_hat):
+    def _point(self, t, z, true_E, E_hat):
         n = self.system.n_states
         x = np.zeros(n + 1)
         x[:n] = check_array("z", z, (n,))
-        return check_finite("t", t), x, self._model(self._E("E_true", E_true)), _writable(self._E("E_hat", E_hat))
+        return check_finite("t", t), x, self._model(self._E("true_E", true_E)), _writable(self._E("E_hat", E_hat))
 
-    def error_derivative(self, t: float, z: np.ndarray, E_true: np.ndarray, E_hat: np.ndarray):
+    @deprecations.old_keywords(deprecations.SIMULATOR_ARGUMENTS)
+    def error_derivative(self, t: float, z: np.ndarray, true_E: np.ndarray, E_hat: np.ndarray):
         """The closed loop's vector field at one point, for inspection and tests (not the hot path).
 
         Returns ``(z_dot, u, q_sq)``: the error derivative (n,), the control (m,) and ||Q||^2 at
         time ``t`` (s) and tracking error ``z`` (n,).
         """
-        t, x, model, E_hat = self._point(t, z, E_true, E_hat)
+        t, x, model, E_hat = self._point(t, z, true_E, E_hat)
         dx, u, q_sq = entry.field_at(self._terms, t, x, self._continuous, self._no_limit, model, E_hat,
                                      self._no_identifier, self._plant())
         return dx[:-1], u, float(q_sq)
 
-    def error_jacobian(self, t: float, z: np.ndarray, E_true: np.ndarray, E_hat: np.ndarray):
+    @deprecations.old_keywords(deprecations.SIMULATOR_ARGUMENTS)
+    def error_jacobian(self, t: float, z: np.ndarray, true_E: np.ndarray, E_hat: np.ndarray):
         """The Jacobian the integrator uses at one point (for tests): ``(jac, f_t)``.
 
         ``jac`` (n + 1, n + 1) is d[z', J']/d[z, J] and ``f_t`` (n + 1,) is d[z', J']/dt, both
         built from the ISS structure of the closed loop (see ``jacobian`` in ``iac_gym/engine/kernel.py``).
         """
-        t, x, model, E_hat = self._point(t, z, E_true, E_hat)
+        t, x, model, E_hat = self._point(t, z, true_E, E_hat)
         return entry.field_jacobian(self._terms, t, x, self._continuous, self._no_limit, model, E_hat,
                                     self._no_identifier, self._plant())
 
@@ -691,7 +699,8 @@ class TrialSimulator:
         return dict(theta_final=np.where(ok[..., None], theta, theta0),
                     gamma_final=np.where(ok[..., None, None], gamma, gamma0))
 
-    def run_adaptive(self, E_true: np.ndarray, adaptation: Adaptation, theta0: np.ndarray,
+    @deprecations.old_keywords(deprecations.SIMULATOR_ARGUMENTS)
+    def run_adaptive(self, true_E: np.ndarray, adaptation: Adaptation, theta0: np.ndarray,
                      gamma0: np.ndarray | None = None, record: bool = False, noise_std: float = 0.0,
                      measurement_rate: float = 1000.0, noise_seed: int = 0) -> TrialResult:
         """One adapting trial (see ``adaptation``) from ``theta_hat(0) = theta0`` (d,) (put on the
@@ -705,14 +714,14 @@ class TrialSimulator:
         """
         if not isinstance(adaptation, Adaptation):
             raise ValueError(f"adaptation must be an Adaptation (TrialSimulator.adaptation), got {adaptation!r}")
-        return self._run_adaptive(self._E("E_true", E_true), adaptation, self._adaptive_y0(adaptation, theta0, gamma0),
+        return self._run_adaptive(self._E("true_E", true_E), adaptation, self._adaptive_y0(adaptation, theta0, gamma0),
                                   bool(record), noise_std, measurement_rate, _seed(noise_seed))
 
-    def _run_adaptive(self, E_true, adaptation: Adaptation, y0, record, noise_std, measurement_rate, noise_seed):
+    def _run_adaptive(self, true_E, adaptation: Adaptation, y0, record, noise_std, measurement_rate, noise_seed):
         m, n, p = self.system.n_outputs, self.system.n_states, self.system.n_regressors
         opts, iopts = self._options(noise_std, measurement_rate)
         iopts[layout.NOISE_SEED] = noise_seed
-        out, rec, max_abs_z = self._integrate(y0, opts, iopts, self._continuous, self._no_limit, self._model(E_true),
+        out, rec, max_abs_z = self._integrate(y0, opts, iopts, self._continuous, self._no_limit, self._model(true_E),
                                               np.zeros((m, p)), adaptation.ident, adaptation.plant, record)
         J, status, steps, y, nrec, J_meas, _ = out
         d, (i_theta, i_omega0, i_omega, _, _) = adaptation.d, adaptation.slots
@@ -730,7 +739,8 @@ class TrialSimulator:
         return self._result(J, STATUS_NAMES[status], steps, max_abs_z, y[:n].copy(), J_meas, None, opts,
                             trajectory=trajectory, estimates=estimates, **self._identifier_final(y, adaptation, y0))
 
-    def run_adaptive_batch(self, E_true: np.ndarray, adaptation: Adaptation, theta0s: np.ndarray,
+    @deprecations.old_keywords(deprecations.SIMULATOR_ARGUMENTS)
+    def run_adaptive_batch(self, true_E: np.ndarray, adaptation: Adaptation, theta0s: np.ndarray,
                            gamma0s: np.ndarray | None = None, noise_std: float = 0.0,
                            measurement_rate: float = 1000.0, noise_seeds=None) -> TrialResult:
         """``run_adaptive`` for B trials in one compiled pass over all cores: ``theta0s`` (B, d),
@@ -749,5 +759,5 @@ class TrialSimulator:
         y0s = np.stack([self._adaptive_y0(adaptation, theta0s[k], None if gamma0s is None else gamma0s[k])
                         for k in range(B)])
         m, p = self.system.n_outputs, self.system.n_regressors
-        return self._run_batch(self._E("E_true", E_true), np.zeros((B, m, p)), noise_std, measurement_rate,
+        return self._run_batch(self._E("true_E", true_E), np.zeros((B, m, p)), noise_std, measurement_rate,
                                self._seeds(noise_seeds, B), adaptation, y0s)

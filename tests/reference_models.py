@@ -76,7 +76,7 @@ def error_dynamics(rdeg, gains, ref_coeffs):
     return offsets, P, last, derivs
 
 
-def iss_closed_loop(model, rdeg, gains, ref_coeffs, W, E_true, E_hat):
+def iss_closed_loop(model, rdeg, gains, ref_coeffs, W, true_E, E_hat):
     """Right-hand side f(t, [xi, J]) of the ISS closed loop of a system y^(r) = b + A u + E Q.
 
     ``model(xi, t) -> (b (m,), A (m, m), Q (p,))``; ``gains[i]`` = (k_0, ..., k_{r_i - 1}), the
@@ -86,7 +86,7 @@ def iss_closed_loop(model, rdeg, gains, ref_coeffs, W, E_true, E_hat):
     """
     n = sum(rdeg)
     offsets, P, last, derivs = error_dynamics(rdeg, gains, ref_coeffs)
-    E_true, E_hat, W = (np.asarray(a, dtype=float) for a in (E_true, E_hat, W))
+    true_E, E_hat, W = (np.asarray(a, dtype=float) for a in (true_E, E_hat, W))
 
     def f(t, x):
         xi = x[:n]
@@ -99,7 +99,7 @@ def iss_closed_loop(model, rdeg, gains, ref_coeffs, W, E_true, E_hat):
             v[i] = yd[r] - np.dot(gains[i], z[off:off + r])
         robust = (P @ z)[last] * (Q @ Q)
         u = np.linalg.solve(A, v - b) - np.linalg.solve(A, robust + E_hat @ Q)
-        acc = b + A @ u + E_true @ Q
+        acc = b + A @ u + true_E @ Q
         dx = np.empty(n + 1)
         for i, (off, r) in enumerate(zip(offsets, rdeg)):
             dx[off:off + r - 1] = xi[off + 1:off + r]
@@ -110,9 +110,9 @@ def iss_closed_loop(model, rdeg, gains, ref_coeffs, W, E_true, E_hat):
     return f
 
 
-def radau_cost(model, rdeg, gains, ref_coeffs, W, E_true, E_hat, t_final, xi0, rtol=1e-10, atol=1e-12):
+def radau_cost(model, rdeg, gains, ref_coeffs, W, true_E, E_hat, t_final, xi0, rtol=1e-10, atol=1e-12):
     """J = int_0^tf z^T W z dt of one trial by scipy's Radau (xi0: the initial state)."""
-    f = iss_closed_loop(model, rdeg, gains, ref_coeffs, W, E_true, E_hat)
+    f = iss_closed_loop(model, rdeg, gains, ref_coeffs, W, true_E, E_hat)
     sol = scipy.integrate.solve_ivp(f, (0.0, t_final), np.append(np.asarray(xi0, float), 0.0), method="Radau",
                                     rtol=rtol, atol=atol)
     assert sol.success, sol.message
@@ -127,19 +127,19 @@ def central_hessian(f, x, h):
     return 0.5 * (H + H.T)
 
 
-def assert_iss_inequality(sim, E_true, E_hat):
+def assert_iss_inequality(sim, true_E, E_hat):
     """The paper's Theorem along a recorded trial of ``sim`` (a TrialSimulator, passed in):
     dV/dt = 2 z^T P z' <= -||z||^2 + ||E - E_hat||^2 / 2 at every recorded step."""
-    res = sim.run(E_true, E_hat, record=True)
-    e_sq = float(np.sum((np.asarray(E_true) - np.asarray(E_hat)) ** 2))
+    res = sim.run(true_E, E_hat, record=True)
+    e_sq = float(np.sum((np.asarray(true_E) - np.asarray(E_hat)) ** 2))
     P = sim.design.P
     assert len(res.trajectory.t) > 20
     for t, z in zip(res.trajectory.t, res.trajectory.z):
-        dz, _, _ = sim.error_derivative(t, z, E_true, E_hat)
+        dz, _, _ = sim.error_derivative(t, z, true_E, E_hat)
         assert 2 * z @ P @ dz <= -z @ z + 0.5 * e_sq + 1e-12
 
 
-def xswapping_closed_loop(model, plant, rdeg, gains, ref_coeffs, W, E_true, basis, low, high, law, gain,
+def xswapping_closed_loop(model, plant, rdeg, gains, ref_coeffs, W, true_E, basis, low, high, law, gain,
                           filter_pole, normalisation, viscous, coulomb, coulomb_speed):
     """Right-hand side f(t, x) of the ISS closed loop with the X-swapping identifier, in plain numpy.
 
@@ -171,7 +171,7 @@ def xswapping_closed_loop(model, plant, rdeg, gains, ref_coeffs, W, E_true, basi
         bp, Ap, Qp = plant(xi, t)
         vel = xi[last]
         tau_f = viscous * vel + coulomb * np.tanh(vel / coulomb_speed)
-        acc = bp + Ap @ (u - tau_f) + E_true @ Qp
+        acc = bp + Ap @ (u - tau_f) + true_E @ Qp
         fk = b + A @ u
         phi = np.einsum("kij,j->ik", basis, Q)
         eps = vel - omega0 - omega @ theta

@@ -224,7 +224,7 @@ def control(z, model, E_hat, w):
 
 
 @jit(_nrt=False, inline="always", error_model="numpy")
-def plant_sum(x, u, tf, b, A, Q, E_true, yd, rdeg, offs, dx):
+def plant_sum(x, u, tf, b, A, Q, true_E, yd, rdeg, offs, dx):
     """The plant's error dynamics into dx[:n]: z_i' = z_{i+1} within each output's block and
     z_acc,i = b_i + (A (u - tf))_i + (E Q)_i - y_d,i^(r) (tf (m,) friction, 0 for the model)."""
     m = b.shape[0]
@@ -237,12 +237,12 @@ def plant_sum(x, u, tf, b, A, Q, E_true, yd, rdeg, offs, dx):
         acc = b[i] - yd[i, r]
         if p == m:  # the square case keeps the summation order (and so J, bitwise) of the m x m form
             for j in range(m):
-                acc += A[i, j] * (u[j] - tf[j]) + E_true[i, j] * Q[j]
+                acc += A[i, j] * (u[j] - tf[j]) + true_E[i, j] * Q[j]
         else:
             for j in range(m):
                 acc += A[i, j] * (u[j] - tf[j])
             for j in range(p):
-                acc += E_true[i, j] * Q[j]
+                acc += true_E[i, j] * Q[j]
         dx[off + r - 1] = acc
 
 
@@ -286,7 +286,7 @@ def control_field(terms, t, y, held, limited, model, E_hat, u_max, uh, tf, w, dx
         if limited:
             hit = saturate(w.u, u_max)
         u = w.u
-    plant_sum(y, u, tf, w.b, w.A, w.Qv, model.E_true, w.yd, model.rdeg, model.offs, dx)
+    plant_sum(y, u, tf, w.b, w.A, w.Qv, model.true_E, w.yd, model.rdeg, model.offs, dx)
     dx[n] = quadratic_form(model.W, y)
     return hit
 
@@ -414,7 +414,7 @@ def adaptive_field(terms, t, y, model, ident, plant, w, aw, dx):
         aw.tf[i] = plant.viscous[i] * vel
         if plant.coulomb[i] != 0.0:
             aw.tf[i] += plant.coulomb[i] * np.tanh(vel / plant.coulomb_speed)
-    plant_sum(y, u, aw.tf, aw.bp, aw.Ap, aw.Qp, model.E_true, w.yd, rdeg, offs, dx)
+    plant_sum(y, u, aw.tf, aw.bp, aw.Ap, aw.Qp, model.true_E, w.yd, rdeg, offs, dx)
     for i in range(m):
         fk = b[i]
         for j in range(m):
@@ -456,7 +456,7 @@ def iss_jacobian(terms, t, y, model, E_hat, w, jw):
     before: one model evaluation saved per step). Overwrites w's xi, b, A, Qv; leaves dQ/dxi,
     dQ/dt in jw.dQ, jw.dQt.
     """
-    rdeg, offs, K, P, W, E_true = model.rdeg, model.offs, model.K, model.P, model.W, model.E_true
+    rdeg, offs, K, P, W, true_E = model.rdeg, model.offs, model.K, model.P, model.W, model.true_E
     xi, yd, b, A, Qv = w.xi, w.yd, w.b, w.A, w.Qv
     jac, ft, q0, dQ, dQt = jw.jac, jw.ft, jw.q0, jw.dQ, jw.dQt
     params = model.params
@@ -502,7 +502,7 @@ def iss_jacobian(terms, t, y, model, E_hat, w, jw):
             de = 0.0
             for j in range(p):
                 ds += 2.0 * q0[j] * dQ[j, k]
-                de += (E_true[i, j] - E_hat[i, j]) * dQ[j, k]
+                de += (true_E[i, j] - E_hat[i, j]) * dQ[j, k]
             jac[row, k] = -s * P[row, k] - acc_w * ds + de
         for d in range(r):
             jac[row, off + d] -= K[off + d]
@@ -510,7 +510,7 @@ def iss_jacobian(terms, t, y, model, E_hat, w, jw):
         de = 0.0
         for j in range(p):
             ds += 2.0 * q0[j] * dQt[j]
-            de += (E_true[i, j] - E_hat[i, j]) * dQt[j]
+            de += (true_E[i, j] - E_hat[i, j]) * dQt[j]
         ft[row] = -acc_w * ds + de
 
 
@@ -595,12 +595,12 @@ def adaptive_jacobian(terms, t, y, f0, model, ident, w, jw, aw):
     phi = B_k Q, whose derivatives follow from dQ/dxi and dQ/dt (chain rule; the identifier's own
     derivatives by forward differences of ``identifier_field``, which costs no model evaluation).
     ``aw`` must hold the signals of the field call at (t, y) that gave f0."""
-    rdeg, offs, dref, E_true, basis = model.rdeg, model.offs, model.dref, model.E_true, ident.basis
+    rdeg, offs, dref, true_E, basis = model.rdeg, model.offs, model.dref, model.true_E, ident.basis
     jac, ft, y1, f1, dz = jw.jac, jw.ft, jw.y1, jw.f1, jw.dz
     N = y.shape[0]
     n = w.xi.shape[0]
     m = rdeg.shape[0]
-    p = E_true.shape[1]
+    p = true_E.shape[1]
     d = basis.shape[0]
     iss_jacobian(terms, t, y, model, aw.E_hat, w, jw)  # z and J rows and columns; leaves w.yd at t
     dQ, dQt, yd = jw.dQ, jw.dQt, w.yd
@@ -635,7 +635,7 @@ def adaptive_jacobian(terms, t, y, f0, model, ident, w, jw, aw):
         for j in range(n):
             acc = jac[row, j]
             for l in range(p):
-                acc -= E_true[i, l] * dQ[l, j]
+                acc -= true_E[i, l] * dQ[l, j]
             dz[j] = acc
         ydr1 = 0.0  # d/dt of y_d^(r): the r-th derivative's polynomial differentiated once more
         tk = 1.0
@@ -644,7 +644,7 @@ def adaptive_jacobian(terms, t, y, f0, model, ident, w, jw, aw):
             tk *= t
         dsdt = ft[row] + ydr1
         for l in range(p):
-            dsdt -= E_true[i, l] * dQt[l]
+            dsdt -= true_E[i, l] * dQt[l]
         keep = aw.fk[i]
         dk = EPS * max(1.0, abs(keep))
         aw.fk[i] = keep + dk
@@ -1090,7 +1090,7 @@ def run_trial(terms, y0, opts, iopts, sopts, u_max, model, E_hat, ident, plant, 
     n = model.P.shape[0]
     y = y0.copy()
     mode = mode_of(y, model, u_max, sopts, plant)
-    w, jw, sw, hw, aw = work(n, model.rdeg.shape[0], model.E_true.shape[1], y.shape[0], model.dref, tab.c.shape[0],
+    w, jw, sw, hw, aw = work(n, model.rdeg.shape[0], model.true_E.shape[1], y.shape[0], model.dref, tab.c.shape[0],
                              ident)
     try:
         status, steps, nrec, J_meas, sat_time = integrate(terms, y, opts, iopts, sopts, mode, model, E_hat, u_max,
@@ -1142,7 +1142,7 @@ def trial_batch(terms, y0s, opts, iopts, sopts, u_max, seeds, model, E_hats, ide
 def _field_at(terms, t, y, sopts, u_max, model, E_hat, ident, plant):
     """The vector field at (t, y (N,)) and the scratch it leaves: (f (N,), sat, mode, work)."""
     mode = mode_of(y, model, u_max, sopts, plant)
-    w, jw, sw, hw, aw = work(model.P.shape[0], model.rdeg.shape[0], model.E_true.shape[1], y.shape[0], model.dref, 6,
+    w, jw, sw, hw, aw = work(model.P.shape[0], model.rdeg.shape[0], model.true_E.shape[1], y.shape[0], model.dref, 6,
                              ident)
     f = np.empty(y.shape[0])
     sat = field(terms, t, y, mode, model, E_hat, u_max, ident, plant, w, hw, aw, f)

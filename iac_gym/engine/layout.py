@@ -45,13 +45,13 @@ TIME_CHECK_EVERY = 16  # the wall clock is read every this many step attempts (a
 
 STEP_FLOOR = 1e-12  # smallest step, as a fraction of t_f
 
-Model = namedtuple("Model", "params dref rdeg offs K P W E_true")
+Model = namedtuple("Model", "params dref rdeg offs K P W true_E")
 Model.__doc__ = """The closed loop's constants (all but the controller's estimate E_hat).
 
 params: the system's parameters (any length). dref: (m, r_max + 1, K) reference table, [i, d, k]
 the coefficient of t^k in output i's d-th derivative. rdeg, offs: (m,) int relative degrees and
 block offsets in z. K: (n,) gains in state order (1/s^r). P: (n, n) Lyapunov matrix. W: (n, n)
-cost weight. E_true: (m, p) the plant's E (the controller never reads it)."""
+cost weight. true_E: (m, p) the plant's E (the controller never reads it)."""
 
 Tableau = namedtuple("Tableau", "a C c d gamma")
 Tableau.__doc__ = """A Rosenbrock method in the form used by ``integrate`` (see simulate.py).

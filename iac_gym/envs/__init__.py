@@ -6,13 +6,14 @@ that builds its spec (``TwoLinkISSEnv`` from keyword arguments, the ``Configured
 subclasses from a system module's recommended configuration via ``spec_from_config``).
 """
 
+from ..systems.base import entry_basis
 from .actuator_iss import SoftLandingISSEnv, SoftLandingISSVectorEnv
 from .adapt import ISSAdaptEnv, ISSAdaptVectorEnv
 from .core import TrialCore
 from .infos import trial_costs
 from .iss_bandit import ISSBanditEnv
 from .presets import ConfiguredISSEnv
-from .spec import ISSBanditSpec, entry_basis, spec_from_config
+from .spec import ISSBanditSpec, spec_from_config
 from .three_link_iss import ThreeLinkISSEnv, ThreeLinkISSFullEnv, ThreeLinkISSFullVectorEnv, ThreeLinkISSVectorEnv
 from .two_link_iss import (
                            TwoLinkISSAdaptEnv,

@@ -45,10 +45,10 @@ class SoftLandingISSEnv(ConfiguredISSEnv):
 
     ## Arguments
 
-    ``system_kwargs`` (``m`` kg, ``k`` N/m, ``eta`` kg/s, ``x0`` m, ``a`` N m^2/A^2, ``b`` m), and
-    any ``ISSBanditSpec`` field (``true_theta`` in the normalised units, ``noise_std`` in mm,
-    mm/ms, ``measurement_rate`` per ms, ``t_final`` ms, ...); ``render_mode``,
-    ``record_trajectory``.
+    The actuator's constants (``m`` kg, ``k`` N/m, ``eta`` kg/s, ``x0`` m, ``a`` N m^2/A^2,
+    ``b`` m), ``y_final`` (the landing position, mm), and any ``ISSBanditSpec`` field
+    (``true_theta`` in the normalised units, ``noise_std`` in mm, mm/ms, ``measurement_rate`` per
+    ms, ``t_final`` ms, ...); ``render_mode``, ``record_trajectory``.
 
     ## Version History
 

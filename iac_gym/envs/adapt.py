@@ -17,8 +17,10 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
-from ..validate import check_box, check_integer, check_positive_finite
+from .. import deprecations
+from ..validate import check_integer, check_positive_finite
 from .core import MAX_NUM_ENVS
+from .drift import RandomDraw
 from .iss_bandit import ISSBanditEnv
 from .spec import ISSBanditSpec
 
@@ -35,10 +37,10 @@ class ISSAdaptEnv(gym.Env):
 
     The trial of ``ISSBanditEnv(spec)`` (the paper's ISS controller with the estimate
     ``E_hat = E(theta_hat)``), repeated ``n_trials`` times on one plant. At ``reset`` the plant's
-    theta is drawn uniformly from ``[truth_low, truth_high]`` (default: the action box) with
-    ``self.np_random``, or set with ``reset(options={"true_theta": ...})`` (also spelt
-    ``"true_delta"``). The policy sees only a summary of its last trial, so it must infer the
-    truth from the costs and errors its estimates produce.
+    theta is drawn uniformly from ``truth_draw``'s box (default: the action box) with
+    ``self.np_random``, or set with ``reset(options={"true_theta": ...})``. The policy sees only
+    a summary of its last trial, so it must infer the truth from the costs and errors its
+    estimates produce.
 
     ## Action Space
 
@@ -67,14 +69,15 @@ class ISSAdaptEnv(gym.Env):
     ## Info
 
     The bandit env's step info, plus ``trial`` (0-based index within the episode). The truth is
-    not in it (``true_parameters`` is, for reporting only).
+    not in it (``true_theta`` is, for reporting only).
 
     ## Arguments
 
-    - ``spec``: an ``ISSBanditSpec`` without ``truth_schedule``.
+    - ``spec``: an ``ISSBanditSpec`` without ``truth_schedule``; or, for a preset (whose
+      ``preset`` is a ``ConfiguredISSEnv``), None and the preset's keyword arguments instead.
     - ``n_trials``: K, trials per episode (integer >= 1, default 10).
-    - ``truth_low``, ``truth_high``: the box of the truth's draw (d,), default the action box
-      (finite, ``truth_low < truth_high``, with a finite width).
+    - ``truth_draw``: None (uniform over the action box) or an ``iac_gym.envs.drift.RandomDraw``
+      whose ``low``, ``high`` (d,) bound the truth's uniform draw.
     - ``error_scale``: the output error (units of y) that maps to tanh(1) in the observation
       (> 0, default 0.1).
 
@@ -85,36 +88,53 @@ class ISSAdaptEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, spec: ISSBanditSpec, n_trials: int = 10, truth_low=None, truth_high=None,
-                 error_scale: float = 0.1):
+    preset: type | None = None
+    """A ``ConfiguredISSEnv`` whose keyword arguments configure the trial (a preset sets it)."""
+
+    def __init__(self, spec: ISSBanditSpec | None = None, n_trials: int = 10, truth_draw: RandomDraw | None = None,
+                 error_scale: float = 0.1, **arguments):
+        arguments = deprecations.truth_draw_arguments(arguments, type(self).__name__)
+        truth_draw = arguments.pop("truth_draw", truth_draw)
+        if spec is None and self.preset is not None:
+            for name in ("render_mode", "record_trajectory", "truth_schedule"):
+                if arguments.pop(name, None):
+                    raise ValueError(f"{name} is not supported by the episodic env")
+            spec = self.preset.build_spec(**arguments)
+        elif arguments:
+            raise ValueError(f"unknown arguments {sorted(arguments)}: the spec configures the trial")
         if not isinstance(spec, ISSBanditSpec):
             raise ValueError(f"spec must be an ISSBanditSpec, got {type(spec).__name__}")
         if spec.truth_schedule is not None:
             raise ValueError("the episodic env draws the truth at reset; a truth_schedule is not supported")
+        if truth_draw is not None and not isinstance(truth_draw, RandomDraw):
+            raise ValueError(f"truth_draw must be None or a RandomDraw(low, high), got {truth_draw!r}")
         self.iss_spec = spec
         self.trials = ISSBanditEnv(spec)
         self.n_trials = check_integer("n_trials", n_trials, 1, 10**6)
         self.error_scale = check_positive_finite("error_scale", error_scale)
         d, m = spec.n_parameters, spec.system.n_outputs
-        self.truth_low, self.truth_high = check_box("truth_low", spec.low if truth_low is None else truth_low,
-                                                    "truth_high", spec.high if truth_high is None else truth_high, d)
+        self.truth_draw = RandomDraw() if truth_draw is None else truth_draw
+        self.truth_draw.check(d, spec.low, spec.high)
         self.action_space = self.trials.action_space
         self.observation_space = spaces.Box(-1.0, 1.0, (summary_size(m, d),), np.float32)
         self.render_mode = None
         self._k = 0
 
     @property
-    def true_parameters(self) -> np.ndarray:
+    def true_theta(self) -> np.ndarray:
         """This episode's true theta (d,), for reporting only: never for the policy."""
-        return self.trials.true_parameters
+        return self.trials.true_theta
+
+    true_parameters = deprecations.old_property("true_parameters", "true_theta")
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         if options is not None and not isinstance(options, dict):
             raise ValueError(f"options must be a dict, got {options!r}")
-        options = dict(options or {})
-        if not any(k in options for k in ("true_theta", "true_delta")):
-            options["true_theta"] = self.np_random.uniform(self.truth_low, self.truth_high)
+        options = deprecations.renamed(options or {}, deprecations.RESET_OPTIONS, "reset option")
+        if "true_theta" not in options:
+            low, high = self.truth_draw.bounds(self.iss_spec.low, self.iss_spec.high)
+            options["true_theta"] = self.np_random.uniform(low, high)
         self.trials.reset(seed=int(self.np_random.integers(2**32)), options=options)
         self._k = 0
         return np.zeros(self.observation_space.shape, dtype=np.float32), {}

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from .. import deprecations
 from ..simulate import Trajectory, TrialResult
 from ..validate import real_array
 from .spec import ISSBanditSpec
@@ -25,7 +26,7 @@ N trials of a single env's bounds each."""
 
 Views = dict[str, tuple[str, slice]]
 """Extra info (or trajectory) keys, each a copy of a generic key's entries along its last axis:
-``{"delta_hat": ("theta_hat", slice(None))}``. A preset's own names for generic quantities."""
+``{"max_abs_e_dot": ("max_abs_z", slice(1, None, 2))}``. A preset's own names for generic quantities."""
 
 
 class TrialCore:
@@ -126,7 +127,7 @@ class TrialCore:
         trial). ``thetas`` and ``clipped`` are what ``action``/``actions`` returned."""
         diverged = np.asarray(result.status) != "ok"
         J = result.J if result.J_measured is None else result.J_measured
-        err, fin = np.asarray(result.max_abs_error), np.asarray(result.final_error)
+        err, fin = np.asarray(result.max_abs_z), np.asarray(result.final_z)
         out = self.design.offsets
         info = {
             "J": np.where(diverged, self.spec.divergence_penalty, J).astype(np.float64),
@@ -156,8 +157,8 @@ class TrialCore:
     def info(self, result: TrialResult, theta: np.ndarray, clipped: bool) -> dict[str, Any]:
         """The step info of one trial: ``infos`` with Python scalars, its time series if recorded."""
         arrays, present = self.infos(result, theta, clipped)
-        info: dict[str, Any] = {key: value.item() if value.ndim == 0 else value
-                                for key, value in arrays.items() if present[key]}
+        info: dict[str, Any] = deprecations.StepInfo((key, value.item() if value.ndim == 0 else value)
+                                                     for key, value in arrays.items() if present[key])
         if result.trajectory is not None:
             info["trajectory"] = self.trajectory(result.trajectory)
         if result.estimates is not None:

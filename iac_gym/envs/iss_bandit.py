@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from .. import deprecations
 from ..simulate import TrialResult
 from ..validate import check_array
 from .core import TrialCore
@@ -54,8 +55,8 @@ class ISSBanditEnv(gym.Env):
 
     The truth: ``spec.true_theta`` for every trial, unless ``spec.truth_schedule`` changes it
     from trial to trial (trials counted from the last seeded ``reset``; random schedules use
-    ``drift.truth_rng(seed)``), or ``reset(options={"true_theta": theta})`` (also spelt
-    ``"true_delta"``) replaces it (the schedule's base) from then on.
+    ``drift.truth_rng(seed)``), or ``reset(options={"true_theta": theta})`` replaces it (the
+    schedule's base) from then on.
     With ``spec.adaptation`` (the X-swapping identifier), the least-squares gain Gamma is the
     identifier's memory: it carries from step to step, across ``reset()``, and restarts only at
     ``reset(seed=...)`` with a seed (a new experiment). The estimate itself starts each trial at
@@ -88,7 +89,7 @@ class ISSBanditEnv(gym.Env):
 
     ## Reporting
 
-    ``true_parameters`` is the plant's truth, for reporting (estimate errors) only, never for a
+    ``true_theta`` is the plant's truth, for reporting (estimate errors) only, never for a
     learner (``agents.run`` hands learners only the action space and rewards). ``core`` is the
     ``TrialCore`` that runs the trials and builds the infos (shared with the vector env);
     ``iss_spec`` the spec.
@@ -132,10 +133,12 @@ class ISSBanditEnv(gym.Env):
         return spec
 
     @property
-    def true_parameters(self) -> np.ndarray:
+    def true_theta(self) -> np.ndarray:
         """The plant's true theta (d,) (of the last trial, or the next when none ran since the truth
         was set), a copy. For the plant and for reporting only: not for learners."""
         return self._truth.copy()
+
+    true_parameters = deprecations.old_property("true_parameters", "true_theta")
 
     # -- Gymnasium API ---------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -148,19 +151,17 @@ class ISSBanditEnv(gym.Env):
 
     def reset_truth(self, seed: int | None, options: dict | None) -> None:
         """The truth's part of ``reset``: a seed restarts the schedule (trial 0, a new generator);
-        ``options["true_theta"]`` (or ``"true_delta"``, d numbers) sets the truth."""
+        ``options["true_theta"]`` (d numbers) sets the truth."""
         if options is not None and not isinstance(options, dict):
             raise ValueError(f"options must be a dict, got {options!r}")
         if seed is not None or self._truth_rng is None:
             self._trial, self._truth_rng = 0, truth_rng(seed)
             self._truth = self._base_truth = self.iss_spec.true_theta.copy()
         if options:
-            keys = [k for k in ("true_theta", "true_delta") if k in options]
-            if len(keys) > 1:
-                raise ValueError("options may set true_theta or true_delta, not both")
-            if keys:
+            options = deprecations.renamed(options, deprecations.RESET_OPTIONS, "reset option")
+            if "true_theta" in options:
                 d = self.iss_spec.n_parameters
-                theta = check_array(keys[0], options[keys[0]], (d,), " (one per parameter)")
+                theta = check_array("true_theta", options["true_theta"], (d,), " (one per parameter)")
                 self._truth = self._base_truth = theta
         self._true_E = self.iss_spec.E(self._truth)
 

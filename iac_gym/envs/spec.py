@@ -8,20 +8,24 @@ rule, plus labels and units for the info dict and the pictures. ``ISSBanditEnv(s
 into a Gymnasium environment; every registered id is a short function that builds one.
 
 The same map gives the controller's estimate ``E_hat = E(theta_hat)`` and the plant's
-``E_true = E(true_theta)``: the controller only ever receives ``E_hat``.
+``true_E = E(true_theta)``: the controller only ever receives ``E_hat``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import inspect
+import numbers
 import warnings
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from .. import deprecations
 from ..control import ISSDesign
-from ..reference import PolynomialReference
+from ..reference import PolynomialReference, preset_reference
 from ..simulate import (
     MAX_SAMPLES,
     TrialSimulator,
@@ -42,14 +46,6 @@ from ..validate import (
     real_number,
 )
 from .drift import TruthSchedule
-
-
-def entry_basis(shape: tuple[int, int], entries) -> np.ndarray:
-    """Basis matrices that each select one entry of E: ``B_k[entries[k]] = 1``, shape (d, m, p)."""
-    basis = np.zeros((len(entries), *shape))
-    for k, (i, j) in enumerate(entries):
-        basis[k, i, j] = 1.0
-    return basis
 
 
 @dataclass(frozen=True, eq=False)
@@ -215,7 +211,7 @@ class ISSBanditSpec:
         if (self.adaptation is not None or self.model_error is not None) and (
                 self.control_rate is not None or self.input_limit is not None):
             raise ValueError("adaptation and model_error run the continuous, unlimited trial: they cannot be "
-                             "combined with control_rate or input_limit (tau_max)")
+                             "combined with control_rate or input_limit")
 
     @property
     def n_parameters(self) -> int:
@@ -247,33 +243,75 @@ class ISSBanditSpec:
         return dataclasses.replace(self, **changes)
 
 
-def spec_from_config(config: dict, system_kwargs: dict | None = None, **changes) -> ISSBanditSpec:
-    """An ``ISSBanditSpec`` from a system module's recommended configuration.
+PRESET_ARGUMENTS = ("y_final",)
+"""A preset's arguments besides the spec's fields and its system's constants: ``y_final``, the
+reference's final output values (one per output, or one number for all)."""
 
-    ``config`` has the keys ``system`` (a ``ControlAffineSystem`` subclass), ``system_kwargs``,
-    ``gains``, ``reference_coeffs`` (m, K), ``cost_weight``, ``t_final``, ``basis`` (d, m, p),
-    ``theta_low``, ``theta_high`` and ``theta_true`` (as ``three_link_defaults`` and
-    ``actuator_defaults`` return). A box symmetric about 0 but not ``[-1, 1]`` is normalised to
-    ``[-1, 1]`` by scaling the basis (``B_k -> h_k B_k``, ``theta_k -> theta_k / h_k``): the same
-    E for every estimate, and the box Stable-Baselines3 expects. ``system_kwargs`` (the system's
-    physical constants, each a positive real number) and ``changes`` (any spec field, in the
-    normalised parameters for ``true_theta``) override the configuration.
+
+def spec_fields() -> tuple[str, ...]:
+    """The names of ``ISSBanditSpec``'s fields, in their order."""
+    return tuple(f.name for f in dataclasses.fields(ISSBanditSpec))
+
+
+def system_arguments(factory) -> tuple[str, ...]:
+    """The keyword arguments a system class (or factory) takes: its physical constants."""
+    return tuple(name for name, p in inspect.signature(factory).parameters.items()
+                 if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY))
+
+
+def check_arguments(given, allowed, where: str) -> None:
+    """Raise ``ValueError`` naming each of ``given`` not in ``allowed``, with the closest valid names."""
+    unknown = [name for name in given if name not in allowed]
+    if unknown:
+        hints = []
+        for name in unknown:
+            close = difflib.get_close_matches(str(name), list(allowed), n=3, cutoff=0.6)
+            hints.append(f"{name!r}" + (f" (did you mean {' or '.join(map(repr, close))}?)" if close else ""))
+        raise ValueError(f"unknown argument{'s' if len(unknown) > 1 else ''} of {where}: {', '.join(hints)}; "
+                         f"the arguments are {', '.join(sorted(allowed))}")
+
+
+def spec_from_config(config: dict, **arguments) -> ISSBanditSpec:
+    """An ``ISSBanditSpec`` from a system module's recommended configuration and a preset's arguments.
+
+    ``config`` (as ``two_link_defaults``, ``three_link_defaults`` and ``actuator_defaults`` return)
+    has the keys ``system`` (a ``ControlAffineSystem`` class or factory), ``system_kwargs`` (its
+    constants, usually empty: its defaults), ``gains``, ``cost_weight``, ``t_final``, ``basis``
+    (d, m, p), ``low``, ``high``, ``true_theta`` (spec fields) and ``y_start``, ``y_final`` (m,):
+    the reference is the rest-to-rest quintic from ``y_start`` to ``y_final`` in ``t_final``
+    (``iac_gym.reference.rest_to_rest``), so a ``t_final`` argument stretches it.
+
+    ``arguments`` are any spec field (``true_theta``, ``noise_std``, ``gains``, ``reference``, ...;
+    a ``reference`` replaces the quintic), any of the system's constants (``m1=...``), and
+    ``y_final`` (one number per output, or one for all). A box symmetric about 0 but not
+    ``[-1, 1]`` is normalised to ``[-1, 1]`` by scaling the basis (``B_k -> h_k B_k``,
+    ``theta_k -> theta_k / h_k``): the same E for every estimate, and the box Stable-Baselines3
+    expects; ``true_theta`` (given or the configuration's) is in the normalised parameters then.
+
+    Raises:
+        ValueError: an unknown argument (naming the closest valid ones), or any invalid value,
+            naming it.
     """
-    kwargs = dict(config.get("system_kwargs", {}))
-    for name, value in (system_kwargs or {}).items():
-        kwargs[name] = check_positive_finite(name, value)
+    config = deprecations.config_keys(config)
+    factory = config["system"]
+    constants = system_arguments(factory)
+    check_arguments(arguments, (*spec_fields(), *constants, *PRESET_ARGUMENTS), "this environment")
+    system = factory(**{**config.get("system_kwargs", {}),
+                        **{name: value for name, value in arguments.items() if name in constants}})
+    fields = {name: value for name, value in arguments.items() if name not in constants and name != "y_final"}
     basis = np.asarray(config["basis"], dtype=np.float64)
-    low, high = np.asarray(config["theta_low"], dtype=np.float64), np.asarray(config["theta_high"], dtype=np.float64)
-    truth = np.asarray(config["theta_true"], dtype=np.float64)
+    low, high = np.asarray(config["low"], dtype=np.float64), np.asarray(config["high"], dtype=np.float64)
+    truth = np.asarray(config["true_theta"], dtype=np.float64)
     half = (high - low) / 2
     if np.all(low == -high) and np.any(half != 1.0):
         basis, low, high, truth = basis * half[:, None, None], -np.ones_like(low), np.ones_like(high), truth / half
-    unknown = sorted(set(changes) - {f.name for f in dataclasses.fields(ISSBanditSpec)})
-    if unknown:
-        raise ValueError(f"unknown arguments {unknown}; the spec's fields are "
-                         f"{[f.name for f in dataclasses.fields(ISSBanditSpec)]}")
-    fields = dict(system=config["system"](**kwargs), basis=basis, low=low, high=high, true_theta=truth,
-                  reference=PolynomialReference(config["reference_coeffs"]), gains=list(config["gains"]),
-                  cost_weight=config["cost_weight"], t_final=config["t_final"])
-    fields.update(changes)
-    return ISSBanditSpec(**fields)
+    if "reference" not in fields:
+        y_final = arguments.get("y_final", config["y_final"])
+        if np.ndim(y_final) == 0 and isinstance(y_final, numbers.Real):
+            y_final = [y_final] * len(config["y_final"])
+        fields["reference"] = preset_reference({**config, "y_final": y_final}, fields.get("t_final"))
+    elif "y_final" in arguments:
+        raise ValueError("y_final sets the preset's reference; a reference argument replaces it: pass one of them")
+    return ISSBanditSpec(**{**dict(system=system, basis=basis, low=low, high=high, true_theta=truth,
+                                   gains=list(config["gains"]), cost_weight=config["cost_weight"],
+                                   t_final=config["t_final"]), **fields})

@@ -25,7 +25,8 @@ class ThreeLinkISSEnv(ConfiguredISSEnv):
 
     ## Action Space
 
-    ``Box(-1, 1, (3,), float32)``: ``(D_hat1, D_hat2, D_hat3)``, in 1/(kg m^2); clipped to the box.
+    ``Box(-1, 1, (3,), float32)``: ``theta_hat``, the estimate of ``(D1, D2, D3)``, in 1/(kg m^2);
+    clipped to the box.
 
     ## Observation Space
 
@@ -41,11 +42,12 @@ class ThreeLinkISSEnv(ConfiguredISSEnv):
 
     ## Arguments
 
-    ``system_kwargs`` (``m1, m2, m3`` kg; ``l1, l2, l3, lc1, lc2, lc3`` m; ``I1, I2, I3`` kg m^2;
-    ``g`` m/s^2), and any ``ISSBanditSpec`` field: ``true_theta``, ``noise_std`` (rad, rad/s),
-    ``measurement_rate`` (Hz), ``rtol``, ``atol``, ``max_steps``, ``time_limit`` (s), ``divergence_threshold``,
-    ``divergence_penalty``, ``t_final`` (s), ``gains``, ``cost_weight``; ``render_mode``,
-    ``record_trajectory``. Info keys: those of ``ISSBanditEnv`` (``theta_hat``, ``max_abs_e``, ...).
+    The arm's constants (``m1, m2, m3`` kg; ``l1, l2, l3, lc1, lc2, lc3`` m; ``I1, I2, I3``
+    kg m^2; ``g`` m/s^2), ``y_final`` (the three final reference angles, rad; the quintic takes
+    ``t_final``), and any ``ISSBanditSpec`` field: ``true_theta``, ``noise_std`` (rad, rad/s),
+    ``measurement_rate`` (Hz), ``rtol``, ``atol``, ``max_steps``, ``time_limit`` (s),
+    ``divergence_threshold``, ``divergence_penalty``, ``t_final`` (s), ``gains``, ``cost_weight``;
+    ``render_mode``, ``record_trajectory``. Info keys: those of ``ISSBanditEnv`` (``theta_hat``, ``max_abs_e``, ...).
 
     ## Version History
 

@@ -11,6 +11,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from .. import deprecations
 from .core import MAX_NUM_ENVS, TrialCore
 from .iss_bandit import ISSBanditEnv
 
@@ -80,9 +81,11 @@ class ISSBanditVectorEnv(VectorEnv):
         self._gammas: np.ndarray | None = None  # (N, d, d): each env's least-squares gain
 
     @property
-    def true_parameters(self) -> np.ndarray:
+    def true_theta(self) -> np.ndarray:
         """The plant's true theta (d,), a copy: for reporting only, never for learners."""
         return self.iss_spec.true_theta.copy()
+
+    true_parameters = deprecations.old_property("true_parameters", "true_theta")
 
     def reset(self, *, seed: int | list | None = None, options: dict | None = None):
         if seed is not None:
@@ -109,7 +112,7 @@ class ISSBanditVectorEnv(VectorEnv):
             self._gammas = np.where(ok[:, None, None], result.gamma_final, gammas)
         arrays, present = core.infos(result, thetas, clipped)
         # The layout SyncVectorEnv(SAME_STEP) builds with _add_info, built at once.
-        final_info: dict[str, Any] = {}
+        final_info: dict[str, Any] = deprecations.StepInfo()
         for key, value in arrays.items():
             final_info[key] = value
             final_info["_" + key] = present[key]

@@ -60,7 +60,6 @@ import math
 import numpy as np
 
 from ..engine.cache import jit
-from ..reference import quintic_coefficients
 from ..validate import check_positive_finite
 from .base import ControlAffineSystem
 
@@ -151,8 +150,6 @@ def actuator_defaults(uncertain: tuple[str, ...] = ("stiffness", "preload")) -> 
     for k, c in enumerate(cols):
         basis[k, 0, c] = 1.0
     d = len(cols)
-    return dict(system=SoftLandingActuator, system_kwargs={}, gains=[(10.0, 5.0)],
-                reference_coeffs=quintic_coefficients(4.0, 0.5, 4.0)[None, :],
-                cost_weight=np.diag([100.0, 10.0]), t_final=4.0, basis=basis,
-                theta_low=np.full(d, -0.3), theta_high=np.full(d, 0.3),
-                theta_true=np.array([_TRUE_ERRORS[u] for u in uncertain]))
+    return dict(system=SoftLandingActuator, system_kwargs={}, gains=[(10.0, 5.0)], cost_weight=np.diag([100.0, 10.0]),
+                t_final=4.0, y_start=np.array([4.0]), y_final=np.array([0.5]), basis=basis, low=np.full(d, -0.3),
+                high=np.full(d, 0.3), true_theta=np.array([_TRUE_ERRORS[u] for u in uncertain]))

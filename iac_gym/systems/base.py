@@ -82,6 +82,15 @@ class ControlAffineSystem:
         return b, A, Q
 
 
+def entry_basis(shape: tuple[int, int], entries) -> np.ndarray:
+    """Basis matrices that each select one entry of E: ``B_k[entries[k]] = 1``, shape (d, m, p), so
+    that ``E(theta) = sum_k theta_k B_k`` puts theta_k at ``entries[k]`` = (i, j)."""
+    basis = np.zeros((len(entries), *shape))
+    for k, (i, j) in enumerate(entries):
+        basis[k, i, j] = 1.0
+    return basis
+
+
 def check_relative_degrees(relative_degrees: tuple[int, ...]) -> tuple[int, ...]:
     """Validate a vector relative degree: a non-empty tuple of integers >= 1."""
     rd = tuple(relative_degrees)

@@ -32,9 +32,8 @@ import math
 import numpy as np
 
 from ..engine.cache import jit
-from ..reference import quintic_coefficients
 from ..validate import check_positive_finite
-from .base import ControlAffineSystem
+from .base import ControlAffineSystem, entry_basis
 
 # Index of each constant in the params array handed to the compiled code.
 _M1, _M2, _M3, _L1, _L2, _L3, _LC1, _LC2, _LC3, _I1, _I2, _I3, _G = range(13)
@@ -229,16 +228,13 @@ def three_link_defaults(uncertainty: str = "row") -> dict:
     """
     if not isinstance(uncertainty, str) or uncertainty not in ("row", "full"):
         raise ValueError(f"uncertainty must be 'row' or 'full', got {uncertainty!r}")
-    coeffs = np.stack([quintic_coefficients(0.0, qf, 2.0) for qf in (1.5, 2.0, 2.5)])
     if uncertainty == "row":
-        basis = np.zeros((3, 3, 3))
-        for k in range(3):
-            basis[k, 0, k] = 1.0
+        basis = entry_basis((3, 3), [(0, k) for k in range(3)])
         truth = np.array([0.3, 0.6, -0.5])
     else:
         basis = np.eye(9).reshape(9, 3, 3)
         truth = np.array([0.3, 0.6, -0.5, 0.2, -0.3, 0.4, -0.1, 0.5, 0.3])
     d = basis.shape[0]
-    return dict(system=ThreeLinkArm, system_kwargs={}, gains=[(10.0, 5.0)] * 3, reference_coeffs=coeffs,
-                cost_weight=100.0 * np.eye(6), t_final=2.0, basis=basis, theta_low=-np.ones(d),
-                theta_high=np.ones(d), theta_true=truth)
+    return dict(system=ThreeLinkArm, system_kwargs={}, gains=[(10.0, 5.0)] * 3, cost_weight=100.0 * np.eye(6),
+                t_final=2.0, y_start=np.zeros(3), y_final=np.array([1.5, 2.0, 2.5]), basis=basis, low=-np.ones(d),
+                high=np.ones(d), true_theta=truth)

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..engine.cache import jit
 from ..validate import check_positive_finite
-from .base import ControlAffineSystem
+from .base import ControlAffineSystem, entry_basis
 
 GRAVITY_FORMS = ("paper", "textbook")
 
@@ -144,3 +144,28 @@ class TwoLinkArm(ControlAffineSystem):
         """Kinetic plus potential energy, J (``gravity="textbook"`` only)."""
         q_dot = np.asarray(q_dot, dtype=float)
         return float(0.5 * q_dot @ self.H(q) @ q_dot) + self.potential_energy(q)
+
+
+TRUE_E = ((0.3, 0.6), (0.2, -0.4))
+"""The plant's E in the presets: the paper's first row ``(D1, D2)``, and a second row of the same
+size that is not proportional to it (this package's choice: the paper has none)."""
+PAPER_ENTRIES = ((0, 0), (0, 1))
+"""The paper's unknowns: E's first row, ``(D1, D2)`` (``TwoLinkISS-v0``)."""
+ALL_ENTRIES = ((0, 0), (0, 1), (1, 0), (1, 1))
+"""Every entry of E, row-major (``TwoLinkISSFull-v0``)."""
+
+
+def two_link_defaults(entries=PAPER_ENTRIES) -> dict:
+    """The paper's learning problem on this arm, with the entries ``entries`` ((i, j) of E,
+    row-major) unknown (fresh arrays each call; see ``iac_gym.envs.spec_from_config``).
+
+    The paper fixes the arm, the reference (both joints from 0 to 1.5 rad in 2 s) and the truth
+    ``(D1, D2) = (0.3, 0.6)``; it is silent on the gains and the weights: ``Kp = 10 1/s^2``,
+    ``Kd = 5 1/s`` per joint and ``W = 100 I``, which puts J near 1 at ``theta = 0`` so that the
+    paper's MES settings work (see the paper notes). The box is ``[-1, 1]^d``.
+    """
+    entries = tuple(tuple(e) for e in entries)
+    d = len(entries)
+    return dict(system=TwoLinkArm, system_kwargs={}, gains=[(10.0, 5.0), (10.0, 5.0)], cost_weight=100.0 * np.eye(4),
+                t_final=2.0, y_start=np.zeros(2), y_final=np.full(2, 1.5), basis=entry_basis((2, 2), entries),
+                low=-np.ones(d), high=np.ones(d), true_theta=np.array([TRUE_E[i][j] for i, j in entries]))

@@ -18,7 +18,7 @@ BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
 sys.path.insert(0, str(BENCH))
 from common import read_run_id  # noqa: E402
 
-TRUTH = np.array([0.3, 0.6])  # TwoLinkISS-v0's default true_delta
+TRUTH = np.array([0.3, 0.6])  # TwoLinkISS-v0's default true_theta
 
 
 def script(name: str, *args: str) -> str:

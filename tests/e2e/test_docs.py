@@ -30,7 +30,7 @@ DOCS = ROOT / "docs"
 PAGES = sorted(p for p in DOCS.rglob("*.md") if "_build" not in p.parts)
 USER_TEXT = [ROOT / "README.md", *PAGES]
 # What some blocks must print: a piece of the block -> a piece of its output.
-PRINTS = {'sorted(trial["trajectory"])': "'cost'", "J at D_hat = 0": "J at D_hat = 0: 1.252",
+PRINTS = {'sorted(trial["trajectory"])': "'cost'", "J at theta_hat = 0": "J at theta_hat = 0: 1.252",
           "its next step": "[nan nan]", "pendulum J": "pendulum J at E_hat = 0: 0.1049",
           "J(0) = {-reward:.4f}": "J(0) = 0.7762", "batch LS after one trial": "[0.3 0.6]",
           "dataclasses.replace(spec, t_final=-1.0)": "refused: t_final must be a positive finite number"}

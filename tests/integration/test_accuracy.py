@@ -8,17 +8,24 @@ from conftest import delta_matrix
 from iac_gym.envs import TwoLinkISSEnv
 from iac_gym.paper_model import PAPER, closed_loop, error_derivative, quintic, radau_cost, state_to_z
 
-NON_DEFAULT = dict(true_delta=(-0.2, 0.45), Kp=(15.0, 8.0), Kd=(6.0, 4.0),
-                   Q1=[[50.0, 10.0], [10.0, 20.0]], Q2=[[5.0, 0.0], [0.0, 30.0]], t_final=3.0, q_final=1.0,
+NON_DEFAULT = dict(true_theta=(-0.2, 0.45), gains=[(15.0, 6.0), (8.0, 4.0)],
+                   cost_weight=[[50.0, 0.0, 10.0, 0.0], [0.0, 5.0, 0.0, 0.0], [10.0, 0.0, 20.0, 0.0],
+                                [0.0, 0.0, 0.0, 30.0]], t_final=3.0, y_final=1.0,
                    m1=8.0, m2=4.0, l1=1.0, l2=0.8, lc1=0.45, lc2=0.35, I1=0.7, I2=0.3, g=9.81, gravity="textbook")
 
 
 def reference_kwargs(kw):
+    """The paper model's arguments (its own notation: per-joint Kp, Kd; angle and velocity weights
+    Q1, Q2 on z = [e1, e1', e2, e2']) for the environment's arguments ``kw``."""
     params = dict(PAPER)
     params.update({k: kw[k] for k in PAPER if k in kw})
-    return dict(true_delta=kw.get("true_theta", kw.get("true_delta", (0.3, 0.6))), Kp=kw.get("Kp", (10.0, 10.0)),
-                Kd=kw.get("Kd", (5.0, 5.0)), Q1=kw.get("Q1"), Q2=kw.get("Q2"), qf=kw.get("q_final", 1.5),
-                tf=kw.get("t_final", 2.0), params=params, gravity=kw.get("gravity", "paper"))
+    gains = np.asarray(kw.get("gains", [(10.0, 5.0), (10.0, 5.0)]), dtype=float)
+    W = np.asarray(kw["cost_weight"], dtype=float) if "cost_weight" in kw else None
+    assert W is None or not W[0::2, 1::2].any()  # no angle-velocity cross weights: the model has none
+    return dict(true_theta=kw.get("true_theta", (0.3, 0.6)), Kp=gains[:, 0], Kd=gains[:, 1],
+                Q1=None if W is None else W[0::2, 0::2], Q2=None if W is None else W[1::2, 1::2],
+                qf=kw.get("y_final", 1.5), tf=kw.get("t_final", 2.0), params=params,
+                gravity=kw.get("gravity", "paper"))
 
 
 @pytest.mark.parametrize("kwargs", [{}, NON_DEFAULT], ids=["default", "non-default"])
@@ -43,12 +50,12 @@ def test_vector_field_matches_paper_formula():
     for kwargs in ({}, NON_DEFAULT):
         env = TwoLinkISSEnv(**kwargs)
         ref = reference_kwargs(kwargs)
-        E_true = delta_matrix(ref["true_delta"])
+        true_E = delta_matrix(ref["true_theta"])
         for _ in range(20):
             d_hat = rng.uniform(-1, 1, 2)
             t = rng.uniform(0, ref["tf"])
             z = rng.normal(0, 0.2, 4)
-            dz, tau, _ = env.core.simulator.error_derivative(t, z, E_true, delta_matrix(d_hat))
+            dz, tau, _ = env.core.simulator.error_derivative(t, z, true_E, delta_matrix(d_hat))
             f = closed_loop(d_hat, **ref)
             qr, qrd, _ = quintic(t, ref["qf"], ref["tf"])
             q = np.array([qr + z[0], qr + z[2]])
@@ -64,24 +71,24 @@ def test_exact_estimate_gives_perfect_tracking(kwargs):
     largest terms (measured: |e| <= 1.1e-16 rad, |e'| <= 1.7e-15 rad/s, J <= 6e-29), where a
     drift of the integrator would show at its tolerance (1e-8)."""
     env = TwoLinkISSEnv(**kwargs)
-    info = env.simulate(np.array(reference_kwargs(kwargs)["true_delta"], dtype=np.float64))
+    info = env.simulate(np.array(reference_kwargs(kwargs)["true_theta"], dtype=np.float64))
     eps = np.finfo(float).eps
     assert np.all(info["max_abs_e"] <= 16 * eps), info["max_abs_e"]  # |q_ref| <= 1.5 rad
     assert np.all(info["max_abs_e_dot"] <= 16 * eps * 1e2), info["max_abs_e_dot"]
     assert 0.0 <= info["J"] <= 1e-24  # t_f tr(W) |z|^2 with |z| <= 4e-13
 
 
-def iss_margin(env, action, E_true):
+def iss_margin(env, action, true_E):
     """min over the trajectory of (-|z|^2 + 0.5 |e_Delta|^2) - dV/dt, with V = z^T P z (Theorem case3)."""
     info = env.simulate(np.asarray(action, dtype=np.float64), record=True)
     tr = info["trajectory"]
-    E_hat = delta_matrix(info["delta_hat"])
-    e_delta_sq = float(np.sum((E_true - E_hat) ** 2))
+    E_hat = delta_matrix(info["theta_hat"])
+    e_delta_sq = float(np.sum((true_E - E_hat) ** 2))
     P = env.core.design.P
     margins = []
     for t, q, qd, qr, qdr in zip(tr["t"], tr["q"], tr["q_dot"], tr["q_ref"], tr["q_dot_ref"]):
         z = np.array([q[0] - qr[0], qd[0] - qdr[0], q[1] - qr[1], qd[1] - qdr[1]])
-        dz, _, _ = env.core.simulator.error_derivative(t, z, E_true, E_hat)
+        dz, _, _ = env.core.simulator.error_derivative(t, z, true_E, E_hat)
         V_dot = 2.0 * z @ P @ dz
         margins.append(-z @ z + 0.5 * e_delta_sq - V_dot)
     return np.array(margins), e_delta_sq

@@ -52,7 +52,7 @@ def radau_adaptive(env, theta0, xswap, model_error=None, rtol=1e-11, atol=1e-12)
     law = "gradient" if xswap is None else xswap.law
     f = xswapping_closed_loop(arm_model(PAPER), arm_model(plant_params), (2, 2), [list(k) for k in spec.gains],
                               spec.reference.coeffs, spec.cost_weight,
-                              env.unwrapped.iss_spec.E(env.unwrapped.true_parameters), spec.basis, spec.low,
+                              env.unwrapped.iss_spec.E(env.unwrapped.true_theta), spec.basis, spec.low,
                               spec.high, law, xswap.gain if xswap else 0.0, xswap.filter_pole if xswap else 1.0,
                               xswap.normalisation if xswap else 0.0, viscous, coulomb, me.coulomb_speed)
     x0 = np.zeros(4 + 1 + d + 2 + 2 * d + (d * d if law == "least_squares" else 0))
@@ -99,9 +99,9 @@ def test_no_identifier_no_model_error_is_the_plain_trial():
     env = gym.make("TwoLinkISS-v0").unwrapped
     spec, sim = env.iss_spec, env.core.simulator
     for theta in ([0.0, 0.0], [1.0, -1.0], [0.25, 0.65]):
-        plain = sim.run(env.iss_spec.E(env.true_parameters), spec.E(np.array(theta)))
+        plain = sim.run(env.iss_spec.E(env.true_theta), spec.E(np.array(theta)))
         held = sim.adaptation(spec.basis, spec.low, spec.high)
-        adaptive = sim.run_adaptive(env.iss_spec.E(env.true_parameters), held, np.array(theta), record=True)
+        adaptive = sim.run_adaptive(env.iss_spec.E(env.true_theta), held, np.array(theta), record=True)
         assert abs(adaptive.J - plain.J) <= 1e-6 * plain.J
         estimates = adaptive.estimates["theta_hat"]
         np.testing.assert_array_equal(estimates, np.broadcast_to(theta, estimates.shape))
@@ -116,11 +116,11 @@ def run_identifier(sim, truth, law, trials):
     basis = entry_basis((1, 2), [(0, 0), (0, 1)])
     low, high = -5 * np.ones(2), 5 * np.ones(2)
     theta, gamma = np.zeros(2), None
-    E_true = np.tensordot(truth, basis, axes=1)
+    true_E = np.tensordot(truth, basis, axes=1)
     # least squares' gain decays like 1/t (its error too): start it high
     identifier = sim.adaptation(basis, low, high, XSwapping(law=law, gain=1000.0 if law == "least_squares" else 10.0))
     for _ in range(trials):
-        out = sim.run_adaptive(E_true, identifier, theta, gamma0=gamma)
+        out = sim.run_adaptive(true_E, identifier, theta, gamma0=gamma)
         assert out.status == "ok"
         theta = out.theta_final
         gamma = out.gamma_final if law == "least_squares" else None
@@ -140,7 +140,7 @@ def test_identifier_converges_with_persistent_excitation_and_stalls_without(law)
 
 def test_projection_keeps_the_estimate_in_the_box():
     # The truth lies outside the box and the gain is high: the estimate runs into the bound.
-    env = gym.make("TwoLinkISS-v0", true_delta=(1.6, -0.2), adaptation=XSwapping(law="gradient", gain=100.0))
+    env = gym.make("TwoLinkISS-v0", true_theta=(1.6, -0.2), adaptation=XSwapping(law="gradient", gain=100.0))
     env.reset(seed=0)
     info = env.unwrapped.simulate([0.0, 0.0], record=True)
     est = info["estimates"]["theta_hat"]
@@ -151,23 +151,23 @@ def test_projection_keeps_the_estimate_in_the_box():
     sim = inner.core.simulator
     wide_box = sim.adaptation(inner.iss_spec.basis, -5 * np.ones(2), 5 * np.ones(2),
                               XSwapping(law="gradient", gain=100.0))
-    wide = sim.run_adaptive(inner.iss_spec.E(inner.true_parameters), wide_box, np.zeros(2), record=True)
+    wide = sim.run_adaptive(inner.iss_spec.E(inner.true_theta), wide_box, np.zeros(2), record=True)
     assert wide.estimates["theta_hat"][:, 0].max() > 1.05  # without the bound the estimate would leave the box
 
 
-@pytest.mark.parametrize("true_delta", [(-1.6, 0.2), (1.6, -0.2)])
+@pytest.mark.parametrize("true_theta", [(-1.6, 0.2), (1.6, -0.2)])
 @pytest.mark.filterwarnings("ignore:true_theta .* lies outside the box")
-def test_projection_holds_the_estimate_on_either_face_at_no_extra_cost(true_delta):
+def test_projection_holds_the_estimate_on_either_face_at_no_extra_cost(true_theta):
     # The truth beyond the lower (or upper) face: the estimate runs into that face and stays on it,
     # its derivative zeroed there. A derivative left pushing outwards (the estimate only put back
     # after each step) makes the trial stiff: many times the steps of the same trial in a box wide
     # enough never to bind.
     gain = 100.0
-    env = gym.make("TwoLinkISS-v0", true_delta=true_delta, adaptation=XSwapping(law="gradient", gain=gain))
+    env = gym.make("TwoLinkISS-v0", true_theta=true_theta, adaptation=XSwapping(law="gradient", gain=gain))
     env.reset(seed=0)
     info = env.unwrapped.simulate([0.0, 0.0], record=True)
     est = info["estimates"]["theta_hat"]
-    face = float(np.sign(true_delta[0]))
+    face = float(np.sign(true_theta[0]))
     assert info["status"] == "ok"
     assert np.all(est >= -1.0) and np.all(est <= 1.0)
     assert np.any(est[:, 0] == face)  # it reached the face
@@ -175,7 +175,7 @@ def test_projection_holds_the_estimate_on_either_face_at_no_extra_cost(true_delt
     sim = inner.core.simulator
     wide_box = sim.adaptation(inner.iss_spec.basis, -5 * np.ones(2), 5 * np.ones(2),
                               XSwapping(law="gradient", gain=gain))
-    wide = sim.run_adaptive(inner.iss_spec.E(inner.true_parameters), wide_box, np.zeros(2), record=True)
+    wide = sim.run_adaptive(inner.iss_spec.E(inner.true_theta), wide_box, np.zeros(2), record=True)
     assert (face * wide.estimates["theta_hat"][:, 0]).max() > 1.05  # without the bound it would leave the box
     assert info["n_steps"] <= 1.5 * wide.n_steps, (info["n_steps"], wide.n_steps)
 
@@ -186,7 +186,7 @@ def test_batch_least_squares_is_exact_from_one_noiseless_trial(env_id):
     learner = agents.BatchLeastSquares(env.action_space)
     history = agents.run(learner, env, n_trials=1, seed=0)
     assert learner.gram_condition_ < 1e3  # well conditioned along the reference
-    truth = env.unwrapped.true_parameters
+    truth = env.unwrapped.true_theta
     np.testing.assert_allclose(history.estimates[0], truth, rtol=1e-6, atol=0)
 
 

@@ -19,7 +19,7 @@ def test_mes_with_the_paper_settings_converges(env):
     h = agents.run(agents.MES(env.action_space), env, 300)
     mean = h.estimates[250:300].mean(axis=0)
     assert np.all(np.abs(mean - TRUTH) < 0.02), mean
-    # The paper's qualitative findings: D_hat1 converges first, and the dither never stops.
+    # The paper's qualitative findings: theta_hat_1 converges first, and the dither never stops.
     first_close = [int(np.argmax(np.abs(h.estimates[:, i] - TRUTH[i]) < 0.05)) for i in range(2)]
     assert first_close[0] < first_close[1]
     assert np.ptp(h.actions[250:300, 0]) > 0.1  # +-a1 = 0.1 dither around the estimate

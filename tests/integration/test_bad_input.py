@@ -27,7 +27,7 @@ def test_non_numeric_action_raises(env):
 def test_out_of_box_action_is_clipped_and_reported(env):
     info = env.step(np.array([1.7, -3.0]))[4]
     assert info["clipped"] is True
-    np.testing.assert_array_equal(info["delta_hat"], [1.0, -1.0])
+    np.testing.assert_array_equal(info["theta_hat"], [1.0, -1.0])
     assert info["J"] == env.step(np.array([1.0, -1.0]))[4]["J"]
     assert env.step(np.array([0.5, -0.5]))[4]["clipped"] is False
 
@@ -40,20 +40,24 @@ def test_out_of_box_action_is_clipped_and_reported(env):
     (dict(lc1=np.nan), "lc1 must be a positive finite number"),
     (dict(I2=0.0), "I2 must be a positive finite number"),
     (dict(g=-9.8), "g must be a positive finite number"),
-    (dict(Kp=(0.0, 10.0)), "non-Hurwitz"),
-    (dict(Kd=(5.0, -1.0)), "non-Hurwitz"),
-    (dict(Kp=(10.0,)), "Kp must have 2 entries"),
-    (dict(Q1=[[1.0, 2.0], [0.0, 1.0]]), "Q1 must be symmetric positive semi-definite; it is not symmetric"),
-    (dict(Q2=[[1.0, 0.0], [0.0, -1.0]]), "Q2 must be symmetric positive semi-definite; its eigenvalues"),
-    (dict(Q1=np.eye(3)), "Q1 must be a 2x2 matrix"),
-    (dict(Q2=[[np.nan, 0.0], [0.0, 1.0]]), "Q2 must be finite"),
+    (dict(gains=[(0.0, 5.0), (10.0, 5.0)]), "non-Hurwitz"),
+    (dict(gains=[(10.0, 5.0), (10.0, -1.0)]), "non-Hurwitz"),
+    (dict(gains=[(10.0, 5.0)]), "gains must be 2 sequences"),
+    (dict(gains=[(10.0,), (10.0, 5.0)]), r"gains\[0\] must have 2 entries"),
+    (dict(cost_weight=np.triu(np.ones((4, 4)))), "cost_weight must be symmetric positive semi-definite; it is not"),
+    (dict(cost_weight=np.diag([1.0, 1.0, 1.0, -1.0])), "cost_weight must be symmetric positive semi-definite; its"),
+    (dict(cost_weight=np.eye(3)), "cost_weight must be a 4x4 matrix"),
+    (dict(cost_weight=np.full((4, 4), np.nan)), "cost_weight must be finite"),
     (dict(t_final=0.0), "t_final must be a positive finite number"),
     (dict(t_final=-2.0), "t_final must be a positive finite number"),
     (dict(t_final=np.inf), "t_final must be a positive finite number"),
-    (dict(true_delta=(0.3,)), "true_delta must have 2 entries"),
-    (dict(true_delta=(0.3, 0.6, 0.0)), "true_delta must have 2 entries"),
-    (dict(true_delta=(0.3, np.nan)), "true_delta must be finite"),
-    (dict(q_final=np.nan), "q_final must be finite"),
+    (dict(true_theta=(0.3,)), "true_theta must have 2 entries"),
+    (dict(true_theta=(0.3, 0.6, 0.0)), "true_theta must have 2 entries"),
+    (dict(true_theta=(0.3, np.nan)), "true_theta must be finite"),
+    (dict(y_final=np.nan), "y_final must be finite"),
+    (dict(y_final=(1.0, 1.0, 1.0)), "y_start and y_final must have one value per output"),
+    (dict(y_final=1.0, reference=None), "a reference argument replaces it"),
+    (dict(q_finall=1.0), "unknown argument .*'q_finall' \\(did you mean 'y_final'"),
     (dict(gravity="moon"), "gravity must be one of"),
     (dict(render_mode="human"), "render_mode must be None or one of"),
     (dict(divergence_penalty=0.0), "divergence_penalty must be a positive finite number"),
@@ -89,7 +93,7 @@ def test_step_budget_exhausted_is_reported_as_diverged():
 
 def test_blow_up_is_caught_not_nan():
     """A plant whose true uncertainty is far outside anything the controller assumes."""
-    env = TwoLinkISSEnv(true_delta=(1e9, -1e9), divergence_threshold=10.0)
+    env = TwoLinkISSEnv(true_theta=(1e9, -1e9), divergence_threshold=10.0)
     info = env.simulate(np.zeros(2))
     assert info["diverged"] is True and np.isfinite(info["J"])
     assert np.all(np.isfinite(info["max_abs_e"]))

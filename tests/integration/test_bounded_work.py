@@ -95,12 +95,12 @@ def test_rejected_step_attempts_count_against_the_budget():
     # A first step of 1 s at rtol 1e-10 is rejected again and again (each rejection shrinks it at
     # most five-fold) down to about 3e-6 s: more than ATTEMPTS_PER_STEP attempts for one step.
     spec = gym.make("TwoLinkISS-v0").unwrapped.iss_spec
-    E_true, E_hat = spec.E(spec.true_theta), spec.E(np.zeros(2))
+    true_E, E_hat = spec.E(spec.true_theta), spec.E(np.zeros(2))
 
     def first_steps(first_step, max_steps):
         sim = TrialSimulator(spec.system, spec.design(), spec.reference, spec.cost_weight, spec.t_final, rtol=1e-10,
                              atol=1e-12, first_step=first_step, max_step=1.0, max_steps=max_steps)
-        return sim.run(E_true, E_hat)
+        return sim.run(true_E, E_hat)
 
     tight = first_steps(1.0, 1)
     assert tight.status == "max_steps" and tight.n_steps == 0  # stopped on its 4 attempts

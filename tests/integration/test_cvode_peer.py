@@ -33,9 +33,9 @@ def sim_speed(monkeypatch):
 
 def test_peer_field_is_the_reference_closed_loop(sim_speed):
     rng = np.random.default_rng(0)
-    for delta_hat in (ESTIMATE, (1.0, -1.0), (0.3, 0.6)):
-        f = closed_loop(delta_hat)
-        p = sim_speed.cvode_params(delta_hat)
+    for theta_hat in (ESTIMATE, (1.0, -1.0), (0.3, 0.6)):
+        f = closed_loop(theta_hat)
+        p = sim_speed.cvode_params(theta_hat)
         for _ in range(20):
             t, y = rng.uniform(0, 2), rng.uniform(-2, 2, 5)
             out = np.empty(5)

@@ -43,11 +43,11 @@ def test_step_contract(env):
     assert obs2 is not obs and env.observation_space.contains(obs2)
     assert type(reward) is float and reward == -info["J"] and reward < 0
     assert terminated is True and truncated is False
-    for key in ("J", "delta_hat", "clipped", "diverged", "status", "max_abs_e", "final_e", "max_abs_e_dot",
+    for key in ("J", "theta_hat", "clipped", "diverged", "status", "max_abs_e", "final_e", "max_abs_e_dot",
                 "final_e_dot", "n_steps"):
         assert key in info
     assert "trajectory" not in info  # time series only on request
-    np.testing.assert_allclose(info["delta_hat"], np.float32([0.1, 0.2]))
+    np.testing.assert_allclose(info["theta_hat"], np.float32([0.1, 0.2]))
     assert info["diverged"] is False and info["status"] == "ok" and info["clipped"] is False
     # The uncertainty acts on q1 only: q2 tracks (almost) perfectly, q1 does not.
     assert info["max_abs_e"][0] > 1e-3 and info["max_abs_e"][1] < 1e-8
@@ -55,7 +55,7 @@ def test_step_contract(env):
 
 def test_paper_note_figures_at_zero_estimate():
     """PAPER-NOTES: with Q1 = Q2 = I and E_hat = 0, final q1 error ~0.055 rad, peak q1' error ~0.25 rad/s."""
-    env = gym.make("TwoLinkISS-v0", Q1=np.eye(2), Q2=np.eye(2)).unwrapped
+    env = gym.make("TwoLinkISS-v0", cost_weight=np.eye(4)).unwrapped
     info = env.simulate(np.zeros(2))
     assert info["final_e"][0] == pytest.approx(0.055, abs=0.002)
     assert info["max_abs_e_dot"][0] == pytest.approx(0.25, abs=0.01)

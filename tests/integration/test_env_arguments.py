@@ -1,4 +1,4 @@
-"""Every documented constructor argument of TwoLinkISS-v0 reaches the simulation.
+"""Every constructor argument of TwoLinkISS-v0 reaches the simulation.
 
 Each case changes one argument alone (on top of a base configuration where the argument only
 matters in one, e.g. a diverging trial for the penalty) and checks that the trial changes as it
@@ -6,7 +6,6 @@ must. Only the public surface is used: ``gym.make``, ``step``/``info``, ``render
 ``env.unwrapped.simulate``.
 """
 
-import re
 from pathlib import Path
 
 import gymnasium as gym
@@ -16,8 +15,11 @@ from test_accuracy import reference_kwargs
 
 import iac_gym  # noqa: F401
 from iac_gym.adaptation import ModelError, XSwapping
+from iac_gym.envs import TwoLinkISSEnv, entry_basis
 from iac_gym.envs.drift import StepChange
+from iac_gym.envs.presets import preset_arguments
 from iac_gym.paper_model import radau_cost, state_to_z
+from iac_gym.reference import rest_to_rest
 
 ARGUMENTS_PAGE = Path(__file__).resolve().parents[2] / "docs" / "guide" / "environments.md"
 ACTION = np.zeros(2, dtype=np.float32)
@@ -128,7 +130,7 @@ def saturates(kwargs, base, changed):
 
 
 def changes_the_truth(kwargs, base, changed):
-    assert changed["J"] != base["J"] and changed["J"] == trial(true_delta=(0.2, 0.5))["J"]
+    assert changed["J"] != base["J"] and changed["J"] == trial(true_theta=(0.2, 0.5))["J"]
 
 
 def adapts_the_estimate(kwargs, base, changed):
@@ -141,16 +143,41 @@ def adds_friction(kwargs, base, changed):
     assert changed["J"] > 1.01 * base["J"]
 
 
+def doubles_the_truth(kwargs, base, changed):
+    """B_k -> 2 B_k doubles E for the truth and the estimate alike: J at theta_hat = 0 is the
+    default basis's J at twice the truth."""
+    with pytest.warns(UserWarning, match="outside the box"):
+        doubled = trial(true_theta=(0.6, 1.2))
+    assert changed["J"] != base["J"] and changed["J"] == doubled["J"]
+
+
+def widens_the_box(kwargs, base, changed):
+    (name, value), = ((k, v) for k, v in kwargs.items() if k in ("low", "high"))
+    env = gym.make("TwoLinkISS-v0", **kwargs)
+    np.testing.assert_array_equal(getattr(env.action_space, name), np.asarray(value, dtype=np.float32))
+    env.reset(seed=0)
+    assert not env.step(np.array([0.5, 1.5] if name == "high" else [-1.5, -0.5], dtype=np.float32))[4]["clipped"]
+
+
+def is_the_quintic_to_y_final_1_2(kwargs, base, changed):
+    assert changed["J"] != base["J"] and changed["J"] == trial(y_final=1.2)["J"]
+
+
+def labels_the_spec(kwargs, base, changed):
+    (name, value), = kwargs.items()
+    spec = gym.make("TwoLinkISS-v0", **kwargs).unwrapped.iss_spec
+    assert getattr(spec, name) == (value if isinstance(value, tuple) else value if name == "system_name"
+                                   else (value,) * len(getattr(spec, name)))
+
+
 # argument -> (base configuration, changed value, check)
 CASES = {
     "true_theta": ({}, (0.2, 0.5), physics_changes_J),
-    "true_delta": ({}, (0.2, 0.5), physics_changes_J),
-    "Kp": ({}, (12.0, 9.0), physics_changes_J),
-    "Kd": ({}, (6.0, 4.0), physics_changes_J),
-    "Q1": ({}, [[50.0, 5.0], [5.0, 20.0]], physics_changes_J),
-    "Q2": ({}, [[30.0, 0.0], [0.0, 80.0]], physics_changes_J),
+    "gains": ({}, [(12.0, 6.0), (9.0, 4.0)], physics_changes_J),
+    "cost_weight": ({}, [[50.0, 0.0, 5.0, 0.0], [0.0, 30.0, 0.0, 0.0], [5.0, 0.0, 20.0, 0.0],
+                         [0.0, 0.0, 0.0, 80.0]], physics_changes_J),
     "t_final": ({}, 2.5, physics_changes_J),
-    "q_final": ({}, 1.2, physics_changes_J),
+    "y_final": ({}, 1.2, physics_changes_J),
     "m1": ({}, 9.0, physics_changes_J),
     "m2": ({}, 6.0, physics_changes_J),
     "l1": ({}, 1.0, physics_changes_J),
@@ -173,27 +200,29 @@ CASES = {
     "time_limit": ({"t_final": 200.0, "measurement_rate": 10.0}, 1e-3, stops_on_time),
     "control_rate": ({}, 5000.0, holds_the_torque),
     "noise_in_loop": ({"control_rate": 5000.0, "noise_std": 0.01}, True, feeds_noise_back),
-    "tau_max": ({}, (1000.0, 300.0), saturates),
+    "input_limit": ({}, (1000.0, 300.0), saturates),
     "truth_schedule": ({}, StepChange(0, (0.2, 0.5)), changes_the_truth),
     "adaptation": ({}, XSwapping("gradient"), adapts_the_estimate),
     "model_error": ({}, ModelError(viscous=2.0, coulomb=1.0), adds_friction),
+    "basis": ({}, 2.0 * entry_basis((2, 2), [(0, 0), (0, 1)]), doubles_the_truth),
+    "low": ({}, (-2.0, -1.0), widens_the_box),
+    "high": ({}, (1.0, 2.0), widens_the_box),
+    "reference": ({}, rest_to_rest([0.0, 0.0], [1.2, 1.2], 2.0), is_the_quintic_to_y_final_1_2),
+    "parameter_names": ({}, ("a", "b"), labels_the_spec),
+    "parameter_units": ({}, "m", labels_the_spec),
+    "output_names": ({}, ("x", "y"), labels_the_spec),
+    "output_units": ({}, "m", labels_the_spec),
+    "system_name": ({}, "an arm", labels_the_spec),
 }
 
 
-def documented_arguments() -> set[str]:
-    """The names in the first column of the argument table of the user guide's environment page."""
-    text = ARGUMENTS_PAGE.read_text()
-    table = text[text.index("| argument | default |"):].split("\n\n", 1)[0]
-    names = set()
-    for row in table.splitlines()[2:]:
-        first = row.split("|")[1]
-        for cell in re.findall(r"`([^`]*)`", first):
-            names.update(n.strip() for n in cell.split(","))
-    return names
-
-
-def test_every_documented_argument_has_a_case():
-    assert documented_arguments() == set(CASES)
+def test_every_argument_has_a_case():
+    """The arguments are the ones the environments guide's table lists (it is made by
+    ``preset_arguments``), and the ones the environment takes."""
+    names = [a.name for a in preset_arguments(TwoLinkISSEnv)]
+    assert len(names) == len(set(names)) and set(names) == set(CASES)
+    assert all(a.meaning for a in preset_arguments(TwoLinkISSEnv))
+    assert "{preset-arguments} iac_gym.envs.TwoLinkISSEnv" in ARGUMENTS_PAGE.read_text()
 
 
 @pytest.mark.slow

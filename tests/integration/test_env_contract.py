@@ -15,10 +15,9 @@ from hypothesis import strategies as st
 import iac_gym  # noqa: F401
 from iac_gym.envs import TwoLinkISSEnv, TwoLinkISSFullEnv, TwoLinkISSVectorEnv
 
-SCALARS = ("t_final", "q_final", "m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "g", "divergence_threshold",
+SCALARS = ("t_final", "m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "g", "divergence_threshold",
            "divergence_penalty", "rtol", "atol", "max_steps", "noise_std", "measurement_rate")
-VECTORS = ("true_delta", "Kp", "Kd")
-MATRICES = ("Q1", "Q2")
+VECTORS = ("true_theta", "y_final")
 PROPERTY = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 # Never a real number: the types of issue 11's findings d, e and f, and non-finite values.
@@ -46,7 +45,7 @@ def test_scalar_arguments_refuse_anything_but_a_finite_real_number(name, value, 
 
 @pytest.mark.parametrize("kwargs", [dict(t_final=1e62), dict(measurement_rate=1e20), dict(max_steps=1e30),
                                     dict(max_steps=2**63), dict(max_steps=float("inf")), dict(t_final=1e-4),
-                                    dict(measurement_rate=0.1), dict(q_final=1e400)])
+                                    dict(measurement_rate=0.1), dict(y_final=1e400)])
 def test_out_of_range_scalars_raise_value_errors_not_overflow(kwargs):
     """Issue 11 d and a: these raised OverflowError or ZeroDivisionError (at construction or step)."""
     (name,) = kwargs
@@ -61,7 +60,7 @@ BAD_ENTRY = st.one_of(st.none(), st.text(max_size=3), st.booleans(), st.complex_
 @PROPERTY
 @given(name=st.sampled_from(VECTORS), data=st.data())
 def test_vector_arguments_refuse_bad_entries_and_lengths(name, data):
-    size = 4 if name == "true_delta" and data.draw(st.booleans()) else 2
+    size = 4 if name == "true_theta" and data.draw(st.booleans()) else 2
     cls = TwoLinkISSFullEnv if size == 4 else TwoLinkISSEnv
     entries = [0.5] * size
     if data.draw(st.booleans()):
@@ -76,33 +75,43 @@ def test_vector_arguments_refuse_bad_entries_and_lengths(name, data):
 
 
 @PROPERTY
-@given(name=st.sampled_from(MATRICES), entry=BAD_ENTRY, where=st.tuples(st.integers(0, 1), st.integers(0, 1)))
-def test_weight_matrices_refuse_bad_entries(name, entry, where):
-    Q = [[1.0, 0.0], [0.0, 1.0]]
-    Q[where[0]][where[1]] = entry
+@given(entry=BAD_ENTRY, where=st.tuples(st.integers(0, 1), st.integers(0, 1)))
+def test_gains_refuse_bad_entries(entry, where):
+    gains = [[10.0, 5.0], [10.0, 5.0]]
+    gains[where[0]][where[1]] = entry
     with pytest.raises(ValueError) as exc:
-        TwoLinkISSEnv(**{name: Q})
-    assert _names(exc, name), str(exc.value)
+        TwoLinkISSEnv(gains=gains)
+    assert _names(exc, "gains"), str(exc.value)
+
+
+@PROPERTY
+@given(entry=BAD_ENTRY, where=st.tuples(st.integers(0, 3), st.integers(0, 3)))
+def test_cost_weight_refuses_bad_entries(entry, where):
+    W = np.eye(4).tolist()
+    W[where[0]][where[1]] = entry
+    with pytest.raises(ValueError) as exc:
+        TwoLinkISSEnv(cost_weight=W)
+    assert _names(exc, "cost_weight"), str(exc.value)
 
 
 @pytest.mark.filterwarnings("ignore:true_theta .* lies outside the box")  # truths beyond the box on purpose
 @settings(max_examples=25, deadline=None)
-@given(t_final=st.floats(0.2, 4.0), q_final=st.floats(-3.0, 3.0),
+@given(t_final=st.floats(0.2, 4.0), y_final=st.floats(-3.0, 3.0),
        masses=st.tuples(st.floats(0.5, 20.0), st.floats(0.5, 20.0)),
        lengths=st.tuples(st.floats(0.2, 2.0), st.floats(0.2, 2.0)), kp=st.floats(1.0, 50.0), kd=st.floats(1.0, 20.0),
        truth=st.lists(st.floats(-2.0, 2.0), min_size=4, max_size=4), noise=st.sampled_from([0.0, 0.01]),
        action=st.lists(st.floats(-3.0, 3.0), min_size=4, max_size=4), full=st.booleans(), integer_steps=st.booleans())
-def test_valid_configurations_give_finite_rewards(t_final, q_final, masses, lengths, kp, kd, truth, noise, action, full,
+def test_valid_configurations_give_finite_rewards(t_final, y_final, masses, lengths, kp, kd, truth, noise, action, full,
                                                    integer_steps):
     cls, d = (TwoLinkISSFullEnv, 4) if full else (TwoLinkISSEnv, 2)
-    env = cls(true_delta=truth[:d], t_final=t_final, q_final=q_final, m1=masses[0], m2=masses[1], l1=lengths[0],
-              l2=lengths[1], lc1=lengths[0] / 2, lc2=lengths[1] / 2, Kp=(kp, kp), Kd=(kd, kd), noise_std=noise,
+    env = cls(true_theta=truth[:d], t_final=t_final, y_final=y_final, m1=masses[0], m2=masses[1], l1=lengths[0],
+              l2=lengths[1], lc1=lengths[0] / 2, lc2=lengths[1] / 2, gains=[(kp, kd)] * 2, noise_std=noise,
               max_steps=20_000 if integer_steps else 2e4)
     env.reset(seed=0)
     _, reward, terminated, truncated, info = env.step(np.array(action[:d]))
     assert type(reward) is float and np.isfinite(reward) and reward <= 0
     assert terminated is True and truncated is False
-    assert np.all(np.isfinite(info["delta_hat"])) and np.all(np.abs(info["delta_hat"]) <= 1)
+    assert np.all(np.isfinite(info["theta_hat"])) and np.all(np.abs(info["theta_hat"]) <= 1)
 
 
 @pytest.fixture(scope="module")
@@ -140,7 +149,7 @@ def test_step_accepts_any_two_finite_reals_and_clips_them(env, action):
     _, reward, *_, info = env.step(action)
     a = np.asarray(action, dtype=np.float64)
     assert np.isfinite(reward) and reward <= 0
-    np.testing.assert_array_equal(info["delta_hat"], np.clip(a, -1, 1))
+    np.testing.assert_array_equal(info["theta_hat"], np.clip(a, -1, 1))
     assert info["clipped"] == bool(np.any(np.abs(a) > 1))
 
 
@@ -204,12 +213,18 @@ def test_configured_presets_refuse_bad_spec_fields(name, value, env_id):
 def test_configured_presets_refuse_bad_physical_constants(value, case):
     env_id, name = case
     with pytest.raises(ValueError) as exc:
-        gym.make(env_id, system_kwargs={name: value})
+        gym.make(env_id, **{name: value})
     assert _names(exc, name), str(exc.value)
 
 
-def test_configured_presets_refuse_unknown_arguments():
-    with pytest.raises(ValueError, match=r"unknown arguments \['Kp'\]"):
-        gym.make("ThreeLinkISS-v0", Kp=(1.0, 2.0))
-    with pytest.raises(ValueError, match="system_kwargs must be a dict"):
-        gym.make("SoftLandingISS-v0", system_kwargs=[1.0])
+@pytest.mark.parametrize("env_id", iac_gym.ENV_IDS)
+def test_unknown_arguments_name_the_closest_valid_ones(env_id):
+    with pytest.raises(ValueError, match=r"unknown argument of this environment: 'noise' \(did you mean 'noise_std'"):
+        gym.make(env_id, noise=0.01)
+    with pytest.raises(ValueError, match=r"'gain' \(did you mean 'gains'.*the arguments are .*true_theta"):
+        gym.make_vec(env_id, num_envs=2, gain=1.0)
+
+
+def test_a_system_constant_with_a_typo_names_the_constant():
+    with pytest.raises(ValueError, match=r"'kk' \(did you mean 'k'\?\)"):
+        gym.make("SoftLandingISS-v0", kk=1.0)

@@ -93,18 +93,16 @@ def test_a_truth_draw_wider_than_a_float_is_refused_naming_it(width):
     assert width - (-width) == math.inf
     with pytest.raises(ValueError, match="low|high"):
         RandomDraw(low=[-width] * 2, high=[width] * 2)
-    with pytest.raises(ValueError, match="truth_low|truth_high"):
-        gym.make("TwoLinkISSAdapt-v0", truth_low=[-width] * 2, truth_high=[width] * 2)
 
 
 def test_a_wide_finite_truth_draw_gives_finite_truths():
     env = gym.make("TwoLinkISS-v0", truth_schedule=RandomDraw(low=[-1e300] * 2, high=[1e300] * 2))
     env.reset(seed=0)
     _, reward, *_ = env.step(ZERO)
-    assert np.all(np.isfinite(env.unwrapped.true_parameters)) and np.isfinite(reward)
-    adapt = gym.make("TwoLinkISSAdapt-v0", truth_low=[-1e300] * 2, truth_high=[1e300] * 2)
+    assert np.all(np.isfinite(env.unwrapped.true_theta)) and np.isfinite(reward)
+    adapt = gym.make("TwoLinkISSAdapt-v0", truth_draw=RandomDraw(low=[-1e300] * 2, high=[1e300] * 2))
     adapt.reset(seed=0)
-    assert np.all(np.isfinite(adapt.unwrapped.true_parameters))
+    assert np.all(np.isfinite(adapt.unwrapped.true_theta))
 
 
 # -- the action box --------------------------------------------------------------------------------

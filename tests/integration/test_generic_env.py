@@ -21,9 +21,9 @@ def test_the_env_runs_the_simulators_trial_with_E_of_theta():
     ref = make_sim().run(E_TRUE, theta.reshape(2, 2))
     assert info["J"] == ref.J and info["n_steps"] == ref.n_steps
     np.testing.assert_array_equal(info["theta_hat"], theta)
-    np.testing.assert_array_equal(info["max_abs_z"], ref.max_abs_error)
-    np.testing.assert_array_equal(info["max_abs_e"], ref.max_abs_error[[0, 1]])  # outputs y1 (z0) and y2 (z1)
-    np.testing.assert_array_equal(env.iss_spec.E(env.true_parameters), E_TRUE)
+    np.testing.assert_array_equal(info["max_abs_z"], ref.max_abs_z)
+    np.testing.assert_array_equal(info["max_abs_e"], ref.max_abs_z[[0, 1]])  # outputs y1 (z0) and y2 (z1)
+    np.testing.assert_array_equal(env.iss_spec.E(env.true_theta), E_TRUE)
     assert env.simulate(E_TRUE.ravel())["J"] < 1e-20
 
 

@@ -38,7 +38,7 @@ def test_every_query_minimises_the_paper_lower_confidence_bound():
         i = int(np.argmin(np.sum((GRID - a) ** 2, axis=1)))
         assert np.abs(GRID[i] - a).max() < 1e-6  # a point of D'
         if t == 1:
-            np.testing.assert_array_equal(a, [0.0, 0.0])  # D_hat = 0 first, as the paper's MES
+            np.testing.assert_array_equal(a, [0.0, 0.0])  # theta_hat = 0 first, as the paper's MES
         else:
             mu, sd = posterior(np.array(X), np.array(y))
             beta = 2 * np.log(GRID.shape[0] * t**2 * np.pi**2 / (6 * DELTA))

@@ -39,7 +39,7 @@ ZERO, EYE = np.zeros((2, 2)), 100.0 * np.eye(2)
 
 @pytest.fixture(scope="module")
 def noiseless_samples():
-    """x_k = [e1, e2, e1', e2'] at t_k = k / RATE from a Radau solution at D_hat = 0, (K + 1, 4)."""
+    """x_k = [e1, e2, e1', e2'] at t_k = k / RATE from a Radau solution at theta_hat = 0, (K + 1, 4)."""
     _, sol = radau_cost((0.0, 0.0), rtol=1e-10, atol=1e-12, dense=True)
     t = np.arange(int(round(2.0 * RATE)) + 1) / RATE
     x = sol.sol(t)
@@ -71,7 +71,10 @@ def test_measured_cost_mean_and_variance_match_the_closed_form(noiseless_samples
     W = np.zeros((4, 4))
     W[:2, :2], W[2:, 2:] = Q1, Q2
     mean, var, kappa4 = closed_form(t, x, W, NOISE_STD)
-    vec = gym.make_vec("TwoLinkISS-v0", num_envs=N_TRIALS, Q1=Q1, Q2=Q2, noise_std=NOISE_STD, measurement_rate=RATE)
+    cost_weight = np.zeros((4, 4))  # z = [e1, e1', e2, e2']
+    cost_weight[0::2, 0::2], cost_weight[1::2, 1::2] = Q1, Q2
+    vec = gym.make_vec("TwoLinkISS-v0", num_envs=N_TRIALS, cost_weight=cost_weight, noise_std=NOISE_STD,
+                       measurement_rate=RATE)
     vec.reset(seed=2024)
     info = vec.step(np.zeros((N_TRIALS, 2), dtype=np.float32))[4]["final_info"]
     J = info["J"]

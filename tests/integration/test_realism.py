@@ -72,7 +72,7 @@ def test_each_hold_interval_agrees_with_radau_of_the_held_torque_ode(rate, noise
         i0 = np.flatnonzero(np.abs(t - k * dt) < 1e-12)[-1]  # the record after the sample: the new torque
         i1 = np.flatnonzero(np.abs(t - (k + 1) * dt) < 1e-12)[0]  # the interval's end, before the next sample
         assert np.all(tr["tau"][i0:i1] == tr["tau"][i0])  # held
-        ref = held_torque_reference(xi[i0], tr["tau"][i0], t[i0], t[i1], env.iss_spec.E(env.true_parameters))
+        ref = held_torque_reference(xi[i0], tr["tau"][i0], t[i0], t[i1], env.iss_spec.E(env.true_theta))
         np.testing.assert_allclose(xi[i1], ref, rtol=1e-8, atol=1e-10)
 
 
@@ -116,12 +116,12 @@ def test_noise_in_the_loop_changes_the_trial_and_is_seeded():
 
 @pytest.mark.parametrize("control_rate", [None, 5000.0])
 def test_torques_never_exceed_tau_max(control_rate):
-    tau_max = np.array([1000.0, 300.0])
-    env = arm(tau_max=tau_max, control_rate=control_rate)
+    limit = np.array([1000.0, 300.0])
+    env = arm(input_limit=limit, control_rate=control_rate)
     info = env.simulate(ZERO, record=True)
     tau = info["trajectory"]["tau"]
-    assert np.all(np.abs(tau) <= tau_max)
-    assert np.any(np.abs(tau) == tau_max)
+    assert np.all(np.abs(tau) <= limit)
+    assert np.any(np.abs(tau) == limit)
     assert 0.05 < info["saturated_fraction"] < 0.5
     assert info["J"] > 10 * arm().simulate(ZERO)["J"]  # the ISS bound is lost while saturated
 
@@ -130,8 +130,8 @@ def test_torques_never_exceed_tau_max(control_rate):
 def test_a_limit_above_every_torque_is_bitwise_the_unlimited_trial(theta):
     free = arm().simulate(theta, record=True)
     peak = np.abs(free["trajectory"]["tau"]).max(axis=0)
-    limited = arm(tau_max=1.01 * peak).simulate(theta, record=True)
-    noisy = [arm(noise_std=0.01, **kw) for kw in ({}, {"tau_max": 1.01 * peak})]
+    limited = arm(input_limit=1.01 * peak).simulate(theta, record=True)
+    noisy = [arm(noise_std=0.01, **kw) for kw in ({}, {"input_limit": 1.01 * peak})]
     for env in noisy:
         env.reset(seed=3)
     assert noisy[0].simulate(theta)["J"] == noisy[1].simulate(theta)["J"]  # the measured cost too
@@ -144,10 +144,10 @@ def test_a_limit_above_every_torque_is_bitwise_the_unlimited_trial(theta):
 
 def test_the_vector_env_reports_the_saturated_fraction_of_each_trial():
     thetas = np.array([[0.0, 0.0], [0.3, 0.6], [-0.5, 0.5]])
-    vec = gym.make_vec("TwoLinkISS-v0", num_envs=3, tau_max=(1000.0, 300.0), control_rate=4000.0)
+    vec = gym.make_vec("TwoLinkISS-v0", num_envs=3, input_limit=(1000.0, 300.0), control_rate=4000.0)
     vec.reset(seed=0)
     info = vec.step(thetas.astype(np.float32))[4]["final_info"]
-    env = arm(tau_max=(1000.0, 300.0), control_rate=4000.0)
+    env = arm(input_limit=(1000.0, 300.0), control_rate=4000.0)
     for i, theta in enumerate(thetas.astype(np.float32)):
         single = env.simulate(theta)
         assert info["saturated_fraction"][i] == single["saturated_fraction"] and info["J"][i] == single["J"]
@@ -160,7 +160,7 @@ def truths_seen(env, n, seed, options=None):
     out = []
     for _ in range(n):
         env.step(np.zeros(2, dtype=np.float32))
-        out.append(env.true_parameters)
+        out.append(env.true_theta)
         env.reset()
     return np.array(out)
 
@@ -172,7 +172,7 @@ def test_step_change_gives_the_stated_truths_and_costs():
     env.reset(seed=1)  # a seeded reset restarts the schedule
     rewards = [env.step(np.zeros(2, dtype=np.float32))[1] for _ in range(4)]
     assert rewards[:3] == [-arm().simulate(ZERO)["J"]] * 3
-    assert rewards[3] == -arm(true_delta=(-0.4, 0.2)).simulate(ZERO)["J"]
+    assert rewards[3] == -arm(true_theta=(-0.4, 0.2)).simulate(ZERO)["J"]
 
 
 def test_random_walk_and_draws_follow_their_generator_per_seed():
@@ -193,15 +193,15 @@ def test_random_walk_and_draws_follow_their_generator_per_seed():
 
 def test_reset_options_set_the_truth():
     env = arm()
-    env.reset(seed=0, options={"true_delta": (-0.2, 0.4)})
+    env.reset(seed=0, options={"true_theta": (-0.2, 0.4)})
     r = env.step(np.zeros(2, dtype=np.float32))[1]
-    assert r == -arm(true_delta=(-0.2, 0.4)).simulate(ZERO)["J"]
+    assert r == -arm(true_theta=(-0.2, 0.4)).simulate(ZERO)["J"]
     env.reset()
-    assert np.array_equal(env.true_parameters, [-0.2, 0.4])  # kept until changed
+    assert np.array_equal(env.true_theta, [-0.2, 0.4])  # kept until changed
     walk = arm(truth_schedule=RandomWalk(0.1))
     assert truths_seen(walk, 1, seed=3, options={"true_theta": (0.0, -0.5)})[0].tolist() == [0.0, -0.5]
-    with pytest.raises(ValueError, match="true_delta"):
-        env.reset(options={"true_delta": (1.0, "x")})
+    with pytest.raises(ValueError, match="true_theta"):
+        env.reset(options={"true_theta": (1.0, "x")})
 
 
 def test_a_drifting_vector_env_is_refused():
@@ -254,12 +254,12 @@ def test_invalid_control_rate_raises(value):
 
 @given(value=st.one_of(BAD, st.just([1.0, -2.0]), st.just([1.0, 2.0, 3.0])))
 @settings(max_examples=40, deadline=None)
-def test_invalid_tau_max_raises(value):
+def test_invalid_input_limit_raises(value):
     limits = np.asarray(value, dtype=object)
     if value is None or (limits.size in (1, 2) and all(isinstance(v, float) and v > 0 for v in limits.ravel())):
         return  # None: no limit; one or two positive numbers (inf: no limit) are valid
     with pytest.raises(ValueError, match="input_limit"):
-        arm(tau_max=value)
+        arm(input_limit=value)
 
 
 @pytest.mark.parametrize("kwargs, match", [
@@ -287,7 +287,7 @@ def test_invalid_schedules_raise(std, trial):
        limit=st.floats(50.0, 5000.0))
 @settings(max_examples=8, deadline=None)
 def test_valid_options_give_finite_costs(estimate, rate, limit):
-    info = arm(control_rate=rate, tau_max=limit).simulate(np.array(estimate))
+    info = arm(control_rate=rate, input_limit=limit).simulate(np.array(estimate))
     assert np.isfinite(info["J"]) and 0.0 <= info["saturated_fraction"] <= 1.0
 
 
@@ -304,9 +304,9 @@ def test_the_episodic_env_passes_both_checkers():
 def test_an_episode_is_K_trials_of_the_bandit_at_the_drawn_truth():
     env = TwoLinkISSAdaptEnv(n_trials=3)
     obs, info = env.reset(seed=4)
-    truth = env.true_parameters
+    truth = env.true_theta
     assert np.all(obs == 0) and info == {} and np.all(np.abs(truth) <= 1)
-    bandit = arm(true_delta=truth)
+    bandit = arm(true_theta=truth)
     for k, a in enumerate(([0.0, 0.0], [0.5, -0.5], truth)):
         obs, reward, terminated, truncated, info = env.step(np.array(a, dtype=np.float32))
         assert reward == -bandit.simulate(np.array(a, dtype=np.float32))["J"]
@@ -314,11 +314,11 @@ def test_an_episode_is_K_trials_of_the_bandit_at_the_drawn_truth():
         assert obs[-1] == pytest.approx((k + 1) / 3) and env.observation_space.contains(obs)
         assert not any(np.array_equal(np.atleast_1d(v), truth) for v in info.values() if np.ndim(v) == 1)
     env.reset(seed=4)
-    assert np.array_equal(env.true_parameters, truth)
+    assert np.array_equal(env.true_theta, truth)
     env.reset(seed=5)
-    assert not np.array_equal(env.true_parameters, truth)
-    env.reset(options={"true_delta": (0.1, 0.2)})
-    assert env.true_parameters.tolist() == [0.1, 0.2]
+    assert not np.array_equal(env.true_theta, truth)
+    env.reset(options={"true_theta": (0.1, 0.2)})
+    assert env.true_theta.tolist() == [0.1, 0.2]
 
 
 def test_the_episodic_vector_env_agrees_with_single_envs():

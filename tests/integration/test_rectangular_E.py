@@ -97,7 +97,7 @@ def test_batch_equals_single_trials_bitwise():
 def test_exact_estimate_keeps_the_error_at_zero():
     res = make_sim().run(E_TRUE, E_TRUE)
     # Only round-off moves z (A^-1 (A v) != v in floating point): about 1e-17 here.
-    assert res.status == "ok" and np.all(res.max_abs_error < 1e-14) and res.J < 1e-28
+    assert res.status == "ok" and np.all(res.max_abs_z < 1e-14) and res.J < 1e-28
 
 
 def test_iss_inequality_along_a_trajectory():

@@ -37,7 +37,7 @@ def generic_closed_loop(E_hat):
 def test_exact_estimate_tracks_perfectly():
     res = make_sim().run(E_TRUE, E_TRUE)
     assert res.status == "ok"
-    assert np.all(res.max_abs_error < 1e-8) and abs(res.J) < 1e-12
+    assert np.all(res.max_abs_z < 1e-8) and abs(res.J) < 1e-12
 
 
 @pytest.mark.slow

@@ -111,7 +111,7 @@ def test_presets_run_the_trial_of_their_system_configuration(env_id, config):
     """The env's J is the simulator's for the configuration the system tests check against Radau,
     with the box normalised to [-1, 1] (E unchanged)."""
     from iac_gym.control import ISSDesign
-    from iac_gym.reference import PolynomialReference
+    from iac_gym.reference import preset_reference
     from iac_gym.simulate import TrialSimulator
     from iac_gym.systems.actuator import actuator_defaults
     from iac_gym.systems.three_link import three_link_defaults
@@ -119,13 +119,13 @@ def test_presets_run_the_trial_of_their_system_configuration(env_id, config):
     cfg = three_link_defaults(config[1]) if config[0] == "three_link" else actuator_defaults()
     system = cfg["system"]()
     sim = TrialSimulator(system, ISSDesign(system.relative_degrees, cfg["gains"]),
-                         PolynomialReference(cfg["reference_coeffs"]), cfg["cost_weight"], cfg["t_final"])
+                         preset_reference(cfg), cfg["cost_weight"], cfg["t_final"])
     env = gym.make(env_id).unwrapped
-    half = (cfg["theta_high"] - cfg["theta_low"]) / 2
-    np.testing.assert_allclose(env.true_parameters * half, cfg["theta_true"], rtol=1e-15)
-    E_true = np.tensordot(cfg["theta_true"], cfg["basis"], 1)
+    half = (cfg["high"] - cfg["low"]) / 2
+    np.testing.assert_allclose(env.true_theta * half, cfg["true_theta"], rtol=1e-15)
+    true_E = np.tensordot(cfg["true_theta"], cfg["basis"], 1)
     for theta in np.random.default_rng(2).uniform(-1, 1, (3, len(half))):
-        J = sim.run(E_true, np.tensordot(theta * half, cfg["basis"], 1)).J
+        J = sim.run(true_E, np.tensordot(theta * half, cfg["basis"], 1)).J
         assert env.simulate(theta)["J"] == pytest.approx(J, rel=1e-12, abs=1e-15)
 
 

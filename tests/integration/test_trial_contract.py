@@ -139,7 +139,7 @@ def test_a_cost_beyond_the_float_range_reports_cost_overflow():
     """z' = 99.5 z - z^3 / 2 settles at z = 14 while z^T W z = 1e308 z^2 overflows."""
     sim = scalar_simulator(Bernoulli(), 1.0, 1.0, w=1e308, xi0=[0.1], atol=1e300)
     res = sim.run(np.array([[100.5]]), np.zeros((1, 1)))
-    assert res.status == "cost_overflow" and np.all(np.abs(res.final_error) < 20)
+    assert res.status == "cost_overflow" and np.all(np.abs(res.final_z) < 20)
 
 
 # --- the contract as properties -----------------------------------------------------------------
@@ -181,11 +181,11 @@ def sim():
 
 
 @settings(max_examples=60, deadline=None)
-@given(name=st.sampled_from(["E_true", "E_hat", "noise_std", "measurement_rate", "noise_seed"]),
+@given(name=st.sampled_from(["true_E", "E_hat", "noise_std", "measurement_rate", "noise_seed"]),
        value=st.one_of(INVALID_ANY, st.sampled_from([np.full((2, 2), np.inf), np.zeros((3, 2)), -1.0, math.nan,
                                                       2.0**32, -1, 0.5])))
 def test_invalid_run_arguments_raise_value_error_naming_them(sim, name, value):
-    args = dict(E_true=E_TRUE, E_hat=E_ZERO, noise_std=0.01, measurement_rate=100.0, noise_seed=1)
+    args = dict(true_E=E_TRUE, E_hat=E_ZERO, noise_std=0.01, measurement_rate=100.0, noise_seed=1)
     if isinstance(value, float) and (name, value) in {("noise_std", 0.5), ("noise_std", 2.0**32),
                                                        ("measurement_rate", 0.5)}:
         return  # valid values

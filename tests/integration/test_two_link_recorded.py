@@ -3,8 +3,9 @@
 ``tests/data/two_link_v0_recorded.json`` holds, for five configurations (default, noise, other
 gains/reference, textbook gravity with another truth, coarser noisy sampling) and six actions each,
 the reward as a float hex string and the integrator's step count, from one env per configuration
-reset with seed 3 and stepped through the actions in order. Any refactoring of the environment,
-the controller or the kernel must reproduce them exactly.
+reset with seed 3 and stepped through the actions in order (the configurations are written in
+today's argument names). Any refactoring of the environment, the controller or the kernel must
+reproduce them exactly.
 """
 
 import json

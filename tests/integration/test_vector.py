@@ -18,7 +18,8 @@ def sync_reference(**kwargs):
                          autoreset_mode=AutoresetMode.SAME_STEP)
 
 
-@pytest.mark.parametrize("kwargs", [{}, {"noise_std": 0.01}, {"Kp": (15.0, 8.0), "true_delta": (-0.2, 0.45)}])
+@pytest.mark.parametrize("kwargs", [{}, {"noise_std": 0.01},
+                                    {"gains": [(15.0, 5.0), (8.0, 5.0)], "true_theta": (-0.2, 0.45)}])
 def test_vector_env_matches_sync_vector_env_trial_for_trial(kwargs):
     vec, ref = gym.make_vec("TwoLinkISS-v0", num_envs=N, **kwargs), sync_reference(**kwargs)
     assert isinstance(vec, TwoLinkISSVectorEnv)
@@ -71,18 +72,18 @@ def test_batched_simulator_equals_single_trials():
     E_hats = np.zeros((5, 2, 2))
     E_hats[:, 0, :] = np.random.default_rng(1).uniform(-1, 1, (5, 2))
     for noise in (0.0, 0.02):
-        batch = sim.run_batch(env.iss_spec.E(env.true_parameters), E_hats, noise_std=noise,
+        batch = sim.run_batch(env.iss_spec.E(env.true_theta), E_hats, noise_std=noise,
                               noise_seeds=np.arange(5) + 7)
         for k in range(5):
-            one = sim.run(env.iss_spec.E(env.true_parameters), E_hats[k], noise_std=noise, noise_seed=k + 7)
+            one = sim.run(env.iss_spec.E(env.true_theta), E_hats[k], noise_std=noise, noise_seed=k + 7)
             assert batch.J[k] == one.J and batch.n_steps[k] == one.n_steps
-            np.testing.assert_array_equal(batch.max_abs_error[k], one.max_abs_error)
+            np.testing.assert_array_equal(batch.max_abs_z[k], one.max_abs_z)
             if noise:
                 assert batch.J_measured[k] == one.J_measured
     with pytest.raises(ValueError, match=r"E_hats must be finite; trials \[2\]"):
         bad = E_hats.copy()
         bad[2, 0, 0] = np.inf
-        sim.run_batch(env.iss_spec.E(env.true_parameters), bad)
+        sim.run_batch(env.iss_spec.E(env.true_theta), bad)
 
 
 def test_sb3_vec_env_matches_the_single_env():
@@ -94,7 +95,7 @@ def test_sb3_vec_env_matches_the_single_env():
 
     from iac_gym.envs.sb3_vec import TwoLinkISSSB3VecEnv
 
-    n, kwargs = 4, dict(noise_std=0.01, Kp=(12.0, 9.0))
+    n, kwargs = 4, dict(noise_std=0.01, gains=[(12.0, 5.0), (9.0, 5.0)])
     venv = TwoLinkISSSB3VecEnv(num_envs=n, seed=0, **kwargs)
     singles = [gym.make("TwoLinkISS-v0", **kwargs) for _ in range(n)]
     assert isinstance(venv, VecEnv) and venv.num_envs == n
@@ -111,7 +112,7 @@ def test_sb3_vec_env_matches_the_single_env():
         for info, (_, _, _, _, ref) in zip(infos, expected):
             assert info["J"] == ref["J"] and info["J_noiseless"] == ref["J_noiseless"]
             assert info["clipped"] == ref["clipped"] and info["n_steps"] == ref["n_steps"]
-            np.testing.assert_array_equal(info["delta_hat"], ref["delta_hat"])
+            np.testing.assert_array_equal(info["theta_hat"], ref["theta_hat"])
             np.testing.assert_array_equal(info["terminal_observation"], np.zeros(1, np.float32))
         return rewards
 

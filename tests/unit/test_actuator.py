@@ -6,7 +6,7 @@ import scipy.integrate
 from reference_models import assert_iss_inequality, central_hessian, radau_cost
 
 from iac_gym.control import ISSDesign
-from iac_gym.reference import PolynomialReference
+from iac_gym.reference import preset_reference
 from iac_gym.simulate import TrialSimulator
 from iac_gym.systems.actuator import SoftLandingActuator, actuator_defaults
 
@@ -80,7 +80,7 @@ def test_uncontrolled_armature_loses_spring_energy_to_the_damper():
 
 def make_simulator(cfg):
     return TrialSimulator(cfg["system"](**cfg["system_kwargs"]), ISSDesign((2,), cfg["gains"]),
-                          PolynomialReference(cfg["reference_coeffs"]), cfg["cost_weight"], cfg["t_final"])
+                          preset_reference(cfg), cfg["cost_weight"], cfg["t_final"])
 
 
 def si_model(errors_true):
@@ -101,12 +101,12 @@ def si_model(errors_true):
 ])
 def test_cost_matches_an_independent_closed_loop_by_radau(uncertain, theta):
     cfg = actuator_defaults(uncertain)
-    E_true = np.tensordot(cfg["theta_true"], cfg["basis"], 1)
+    true_E = np.tensordot(cfg["true_theta"], cfg["basis"], 1)
     E_hat = np.tensordot(np.asarray(theta), cfg["basis"], 1)
-    J = make_simulator(cfg).run(E_true, E_hat).J
-    xi0 = [cfg["reference_coeffs"][0, 0], 0.0]
-    J_ref = radau_cost(si_model(E_true), (2,), cfg["gains"], cfg["reference_coeffs"], cfg["cost_weight"],
-                       E_true, E_hat, cfg["t_final"], xi0)
+    J = make_simulator(cfg).run(true_E, E_hat).J
+    xi0 = [preset_reference(cfg).coeffs[0, 0], 0.0]
+    J_ref = radau_cost(si_model(true_E), (2,), cfg["gains"], preset_reference(cfg).coeffs, cfg["cost_weight"],
+                       true_E, E_hat, cfg["t_final"], xi0)
     assert J_ref > 1e-2
     assert J == pytest.approx(J_ref, rel=1e-6)
 
@@ -116,30 +116,30 @@ def test_recommended_problem_is_well_posed_and_the_magnet_only_pulls():
     current u = i^2 positive throughout; J(0) of order 1; the Hessian at the truth well conditioned."""
     cfg = actuator_defaults()
     sim = make_simulator(cfg)
-    basis, truth = cfg["basis"], cfg["theta_true"]
-    E_true = np.tensordot(truth, basis, 1)
-    grid = np.linspace(cfg["theta_low"][0], cfg["theta_high"][0], 7)
+    basis, truth = cfg["basis"], cfg["true_theta"]
+    true_E = np.tensordot(truth, basis, 1)
+    grid = np.linspace(cfg["low"][0], cfg["high"][0], 7)
     u_min, J = np.inf, []
     for a in grid:
         for c in grid:
-            res = sim.run(E_true, np.tensordot(np.array([a, c]), basis, 1), record=True)
-            assert res.status == "ok" and np.isfinite(res.J) and res.max_abs_error.max() < 1.0  # mm, mm/ms
+            res = sim.run(true_E, np.tensordot(np.array([a, c]), basis, 1), record=True)
+            assert res.status == "ok" and np.isfinite(res.J) and res.max_abs_z.max() < 1.0  # mm, mm/ms
             u_min = min(u_min, res.trajectory.u.min())
             if np.hypot(a - truth[0], c - truth[1]) > 1e-9:  # the grid holds the truth
                 J.append(res.J)
     assert u_min > 0.0
-    assert len(J) == 48 and min(J) > 1e-6 and sim.run(E_true, E_true).J < 1e-12
-    assert 0.3 < sim.run(E_true, np.zeros((1, 3))).J < 3.0
+    assert len(J) == 48 and min(J) > 1e-6 and sim.run(true_E, true_E).J < 1e-12
+    assert 0.3 < sim.run(true_E, np.zeros((1, 3))).J < 3.0
     h = 0.01
-    eig = np.linalg.eigvalsh(central_hessian(lambda th: sim.run(E_true, np.tensordot(th, basis, 1)).J, truth, h))
+    eig = np.linalg.eigvalsh(central_hessian(lambda th: sim.run(true_E, np.tensordot(th, basis, 1)).J, truth, h))
     assert eig.min() > 0.1 and eig.max() / eig.min() < 100
 
 
 def test_iss_inequality_along_a_trajectory():
     """dV/dt <= -||z||^2 + ||E - E_hat||^2 / 2 with V = z^T P z (the paper's Theorem), p = 3 > m = 1."""
     cfg = actuator_defaults(("stiffness", "damping", "preload"))
-    E_true = np.tensordot(cfg["theta_true"], cfg["basis"], 1)
-    assert_iss_inequality(make_simulator(cfg), E_true, np.zeros_like(E_true))
+    true_E = np.tensordot(cfg["true_theta"], cfg["basis"], 1)
+    assert_iss_inequality(make_simulator(cfg), true_E, np.zeros_like(true_E))
 
 
 def test_invalid_configuration_is_rejected():

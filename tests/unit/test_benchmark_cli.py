@@ -97,7 +97,7 @@ BAD_ENV_KWARGS = one(st.one_of(
     st.text(max_size=12).filter(lambda t: not _is_json(t)),  # not JSON
     JSON_VALUES.map(json.dumps),  # JSON, not an object
     st.text(min_size=1, max_size=8).map(lambda k: json.dumps({f"bogus_{k}": 1})),  # no such argument
-    st.sampled_from([{"noise_std": -1}, {"Kp": [1]}, {"max_steps": 0}, {"rtol": "x"}, {"true_delta": [9, 9, 9]}])
+    st.sampled_from([{"noise_std": -1}, {"gains": [[1]]}, {"max_steps": 0}, {"rtol": "x"}, {"true_theta": [9, 9, 9]}])
     .map(json.dumps)))  # an argument the environment refuses
 NOT_A_CHECKOUT = one(st.sampled_from(["", "/nonexistent/iac-gym", "/tmp", str(BENCH), str(ROOT / "iac_gym")]))
 
@@ -151,7 +151,7 @@ INVALID = {
         **COMMON, **QUEUE, "--rates": POSITIVE | one(st.floats(1e-300, 0.2).map(repr))  # no hold interval in 2 s
         | one(st.floats(5.1e6, 1e300).map(repr)),  # more than 1e7
         "--n-estimates": count(1), "--loop-noise": NONNEGATIVE,
-        "--tau-max": with_valid("--tau-max", ["1000", "300"], POSITIVE) | st.just(["--tau-max", "5"]),
+        "--input-limit": with_valid("--input-limit", ["1000", "300"], POSITIVE) | st.just(["--input-limit", "5"]),
         "--seeds": count(0), "--change-at": count(1), "--trials": count(2), "--window": count(1),
         "--episode-trials": count(1), "--timesteps": count(1), "--curve-points": count(1), "--eval-truths": count(1)},
     "reproduce_paper": {**COMMON, "--mes-iterations": count(1), "--gpucb-iterations": count(1), "--seed": count(0)},
@@ -203,9 +203,9 @@ def test_realism_refuses_a_change_after_the_last_trial(argv, option):
         refused[1], args
 
 
-@pytest.mark.parametrize("env_id, kwargs", [("ThreeLinkISS-v0", {"Kp": [20, 20]}),  # a two-link argument
-                                            ("SoftLandingISS-v0", {"true_delta": [0.1, 0.2]}),
-                                            ("TwoLinkISSFull-v0", {"true_delta": [0.3, 0.6]})])
+@pytest.mark.parametrize("env_id, kwargs", [("ThreeLinkISS-v0", {"gains": [[20, 5], [20, 5]]}),  # two joints of three
+                                            ("SoftLandingISS-v0", {"true_theta": [0.1, 0.2, 0.3]}),
+                                            ("TwoLinkISSFull-v0", {"true_theta": [0.3, 0.6]})])
 def test_env_kwargs_are_checked_against_the_chosen_env(env_id, kwargs):
     args, refused = parse("compare_agents", ["--env", env_id, "--env-kwargs", json.dumps(kwargs)])
     assert refused is not None and refused[0] == 2 and "error: argument --env-kwargs: " in refused[1], args
@@ -230,8 +230,8 @@ EXAMPLES = [  # script, argv, the option named
     ("sample_efficiency", "--budgets 0"), ("sample_efficiency", "--env Nope-v0"),
     ("realism", "--rates -1"), ("realism", "--rates 0"), ("realism", "--rates 0.1"), ("realism", "--trials 0"),
     ("realism", "--window 0"), ("realism", "--episode-trials 0"), ("realism", "--timesteps -1"),
-    ("realism", "--change-at -1"), ("realism", "--loop-noise nan"), ("realism", "--tau-max -5 1"),
-    ("realism", "--tau-max 5"), ("realism", "--tau-max 1 nan"), ("realism", "--seeds -1"),
+    ("realism", "--change-at -1"), ("realism", "--loop-noise nan"), ("realism", "--input-limit -5 1"),
+    ("realism", "--input-limit 5"), ("realism", "--input-limit 1 nan"), ("realism", "--seeds -1"),
     ("realism", "--n-estimates 0"), ("realism", "--curve-points 0"), ("realism", "--eval-truths 0"),
     ("sim_speed", "--env-repeats 0"), ("sim_speed", "--batch-sizes 0"), ("sim_speed", "--lsoda-rtol -1"),
     ("sim_speed", "--lsoda-tight-rtol 0"), ("sim_speed", "--sections nope"), ("sim_speed", "--estimates a,b"),
@@ -263,7 +263,8 @@ def test_a_refusal_says_why():
     messages = {("compare_agents", "--budget=-5"): "must be >= 1, got -5",
                 ("compare_agents", "--env-kwargs={bad"): "not valid JSON",
                 ("compare_agents", "--env-kwargs=[1]"): "must be a JSON object",
-                ("compare_agents", '--env-kwargs={"bogus": 1}'): "TwoLinkISS-v0 takes no argument 'bogus'",
+                ("compare_agents", '--env-kwargs={"bogus": 1}'):
+                    "TwoLinkISS-v0 refuses it: unknown argument of this environment: 'bogus'",
                 ("realism", "--loop-noise=nan"): "must be a finite number, got 'nan'",
                 ("realism", "--rates=0.1"): "control_rate * t_final must be between 1 and",
                 ("sim_speed", "--sections=nope"): "invalid choice: 'nope' (choose from single, overhead",
@@ -323,7 +324,7 @@ VALID = {
     "--runs": st.tuples(st.integers(1, 12), st.integers(2, 600)).map(lambda t: (f"{t[0]}:{t[1]}", t)),
     "--seeds": ints(0), "--seed": ints(0), "--budget": ints(1), "--budgets": ints(1), "--n-jobs": ints(1, 64),
     "--env-kwargs": ENV_KWARGS, "--estimates": ESTIMATE, "--rates": floats(1.0, 1e6),
-    "--tau-max": floats(0.0, 1e4, positive=True), "--loop-noise": floats(0.0, 1.0),
+    "--input-limit": floats(0.0, 1e4, positive=True), "--loop-noise": floats(0.0, 1.0),
     "--change-at": ints(1, 29), "--trials": ints(31, 10**6),  # realism: the default change is at trial 30
     "--other": CHECKOUT, "--source": CHECKOUT, "--step": floats(1e-6, 0.5, positive=True),
     "--samples": ints(0), "--floor-points": ints(2), "--gpucb-observations": ints(0),
@@ -417,7 +418,7 @@ def test_parsing_runs_no_trial_and_writes_nothing(tmp_path, monkeypatch):
                         (subprocess, "run"), (subprocess, "Popen")]:
         monkeypatch.setattr(owner, name, forbidden)
     monkeypatch.chdir(tmp_path)
-    checked = {"compare_agents": ["--env-kwargs", '{"Kp": [20, 20]}', "--noise-std", "0.01"],
+    checked = {"compare_agents": ["--env-kwargs", '{"gains": [[20, 5], [20, 5]]}', "--noise-std", "0.01"],
                "realism": ["--rates", "1000", "20000"], "model_based_vs_model_free": ["--payload", "2"]}
     for script in SCRIPTS:
         monkeypatch.setattr(module(script), "main", forbidden)

@@ -97,7 +97,7 @@ def test_observed_order_is_4_on_a_smooth_problem():
         res = sim.run(np.array([[dE]]), np.zeros((1, 1)))
         assert res.status == "ok" and res.n_steps == round(t_final / h)
         hs.append(h)
-        errors.append((abs(res.final_error[0] - z_exact), abs(res.J - J_exact)))
+        errors.append((abs(res.final_z[0] - z_exact), abs(res.J - J_exact)))
     orders = np.polyfit(np.log(hs), np.log(np.array(errors)), 1)[0]
     assert np.all((3.8 < orders) & (orders < 4.6)), orders
 
@@ -114,12 +114,12 @@ def test_prothero_robinson_stays_accurate_with_few_steps(tol):
     assert abs(res.J - (1.0 - math.sin(4.0) / 4.0)) <= 10 * tol  # int_0^2 sin^2
 
 
-def central_differences(sim, t, z, E_true, E_hat, step=1e-6):
+def central_differences(sim, t, z, true_E, E_hat, step=1e-6):
     """d[z', J']/d[z, J] and d/dt by central differences of the compiled vector field."""
     n = z.size
 
     def f(zz, tt):
-        return np.append(sim.error_derivative(tt, zz, E_true, E_hat)[0], zz @ sim.cost_weight @ zz)
+        return np.append(sim.error_derivative(tt, zz, true_E, E_hat)[0], zz @ sim.cost_weight @ zz)
 
     jac = np.zeros((n + 1, n + 1))  # the J column stays 0: nothing depends on J
     for k in range(n):
@@ -139,18 +139,18 @@ def two_link():
     from iac_gym.envs import TwoLinkISSEnv
 
     env = TwoLinkISSEnv()
-    return env.core.simulator, env.iss_spec.E(env.true_parameters)
+    return env.core.simulator, env.iss_spec.E(env.true_theta)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("make", [two_link, second_system])
 def test_closed_loop_jacobian_matches_finite_differences(make):
-    sim, E_true = make()
+    sim, true_E = make()
     m, n, p = sim.system.n_outputs, sim.system.n_states, sim.system.n_regressors
     rng = np.random.default_rng(1)
     for _ in range(8):
         t, z, E_hat = rng.uniform(0.0, 2.0), rng.normal(0.0, 0.2, n), rng.uniform(-1.0, 1.0, (m, p))
-        jac, f_t = sim.error_jacobian(t, z, E_true, E_hat)
-        jac_fd, f_t_fd = central_differences(sim, t, z, E_true, E_hat)
+        jac, f_t = sim.error_jacobian(t, z, true_E, E_hat)
+        jac_fd, f_t_fd = central_differences(sim, t, z, true_E, E_hat)
         assert np.abs(jac - jac_fd).max() <= 1e-6 * np.abs(jac_fd).max(), (t, z, jac - jac_fd)
         assert np.abs(f_t - f_t_fd).max() <= 1e-6 * max(1.0, np.abs(f_t_fd).max()), (t, z, f_t - f_t_fd)

@@ -8,7 +8,7 @@ import scipy.integrate
 from reference_models import assert_iss_inequality, central_hessian, radau_cost, three_link_symbolic
 
 from iac_gym.control import ISSDesign
-from iac_gym.reference import PolynomialReference
+from iac_gym.reference import preset_reference
 from iac_gym.simulate import TrialSimulator
 from iac_gym.systems import ThreeLinkArm
 from iac_gym.systems.three_link import three_link_defaults
@@ -96,7 +96,7 @@ def test_invalid_parameters_are_rejected():
 
 def make_simulator(cfg):
     return TrialSimulator(cfg["system"](**cfg["system_kwargs"]), ISSDesign((2, 2, 2), cfg["gains"]),
-                          PolynomialReference(cfg["reference_coeffs"]), cfg["cost_weight"], cfg["t_final"])
+                          preset_reference(cfg), cfg["cost_weight"], cfg["t_final"])
 
 
 def symbolic_class_form():
@@ -119,11 +119,11 @@ def symbolic_class_form():
 ])
 def test_cost_matches_an_independent_closed_loop_by_radau(uncertainty, theta):
     cfg = three_link_defaults(uncertainty)
-    E_true = np.tensordot(cfg["theta_true"], cfg["basis"], 1)
+    true_E = np.tensordot(cfg["true_theta"], cfg["basis"], 1)
     E_hat = np.tensordot(theta, cfg["basis"], 1)
-    J = make_simulator(cfg).run(E_true, E_hat).J
-    J_ref = radau_cost(symbolic_class_form(), (2, 2, 2), cfg["gains"], cfg["reference_coeffs"],
-                       cfg["cost_weight"], E_true, E_hat, cfg["t_final"], np.zeros(6))
+    J = make_simulator(cfg).run(true_E, E_hat).J
+    J_ref = radau_cost(symbolic_class_form(), (2, 2, 2), cfg["gains"], preset_reference(cfg).coeffs,
+                       cfg["cost_weight"], true_E, E_hat, cfg["t_final"], np.zeros(6))
     assert J_ref > 1e-2
     assert J == pytest.approx(J_ref, rel=1e-6)
 
@@ -135,27 +135,27 @@ def test_recommended_problem_is_well_posed(uncertainty):
     positive definite."""
     cfg = three_link_defaults(uncertainty)
     sim = make_simulator(cfg)
-    basis, truth = cfg["basis"], cfg["theta_true"]
+    basis, truth = cfg["basis"], cfg["true_theta"]
     d = len(truth)
-    E_true = np.tensordot(truth, basis, 1)
+    true_E = np.tensordot(truth, basis, 1)
     rng = np.random.default_rng(1)
     corners = np.array(np.meshgrid(*[[-1.0, 1.0]] * d)).reshape(d, -1).T
-    thetas = np.vstack([np.zeros(d), corners, rng.uniform(cfg["theta_low"], cfg["theta_high"], (100, d))])
-    res = sim.run_batch(E_true, np.tensordot(thetas, basis, 1))
+    thetas = np.vstack([np.zeros(d), corners, rng.uniform(cfg["low"], cfg["high"], (100, d))])
+    res = sim.run_batch(true_E, np.tensordot(thetas, basis, 1))
     assert set(res.status) == {"ok"} and np.all(np.isfinite(res.J))
-    assert res.max_abs_error.max() < 1.0  # rad, rad/s: no divergence anywhere in the box
+    assert res.max_abs_z.max() < 1.0  # rad, rad/s: no divergence anywhere in the box
     assert 0.3 < res.J[0] < 3.0
-    assert sim.run(E_true, E_true).J < 1e-12 < res.J.min()
+    assert sim.run(true_E, true_E).J < 1e-12 < res.J.min()
     h = 0.02
-    eig = np.linalg.eigvalsh(central_hessian(lambda th: sim.run(E_true, np.tensordot(th, basis, 1)).J, truth, h))
+    eig = np.linalg.eigvalsh(central_hessian(lambda th: sim.run(true_E, np.tensordot(th, basis, 1)).J, truth, h))
     assert eig.min() > 1e-3 and eig.max() / eig.min() < 1e3
 
 
 def test_iss_inequality_along_a_trajectory():
     """dV/dt <= -||z||^2 + ||E - E_hat||^2 / 2 with V = z^T P z (the paper's Theorem), full E."""
     cfg = three_link_defaults("full")
-    E_true = np.tensordot(cfg["theta_true"], cfg["basis"], 1)
-    assert_iss_inequality(make_simulator(cfg), E_true, np.zeros_like(E_true))
+    true_E = np.tensordot(cfg["true_theta"], cfg["basis"], 1)
+    assert_iss_inequality(make_simulator(cfg), true_E, np.zeros_like(true_E))
 
 
 def test_defaults_reject_an_unknown_uncertainty():
