@@ -1,7 +1,7 @@
 # The two commands of the README: `make demo` (a first comparison of the learners) and `make test`
 # (the whole test suite, on every core); `make test-fast` runs the unit and the fast integration
 # tests (no end-to-end runs), `make lint` runs ruff (also part of `make test`), `make docs` builds the documentation
-# site into docs/_build/html.
+# site into docs/_build/html (installing the `docs` extra only).
 # Each creates the virtual environment .venv if it is missing and installs what it needs, once per
 # version of pyproject.toml (a stamp file in .venv keyed on its hash); a second run goes straight
 # to the job.
@@ -15,6 +15,7 @@ PY := $(VENV)/bin/python
 HASH := $(shell sha256sum pyproject.toml | cut -c1-16)
 STAMP := $(VENV)/.installed-$(HASH)
 DEMO_STAMP := $(VENV)/.demo-installed-$(HASH)
+DOCS_STAMP := $(VENV)/.docs-installed-$(HASH)
 # The CPU build this machine holds; any other torch (pulled in by stable-baselines3) downloads several GB.
 TORCH := torch==2.13.0
 # The demo: the recommended learner, the paper's two and random search; 3 seeds x 50 trials.
@@ -23,7 +24,7 @@ DEMO := benchmarks/compare_agents.py --quick --agents best mes gpucb random --ou
 # pytest's workers: one per core (pytest-xdist); `make test JOBS=0` runs in one process.
 JOBS ?= auto
 
-.PHONY: demo test test-fast lint docs install install-demo
+.PHONY: demo test test-fast lint docs install install-demo install-docs
 demo: $(DEMO_STAMP)
 	$(PY) $(DEMO) $(ARGS)
 
@@ -36,12 +37,14 @@ lint: $(STAMP)
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -n $(JOBS) --dist loadgroup -m "not e2e and not slow" $(ARGS)
 
-docs: $(STAMP)
+docs: $(DOCS_STAMP)
 	$(PY) -m sphinx -W --keep-going -q -b html docs docs/_build/html
 
 install: $(STAMP)
 
 install-demo: $(DEMO_STAMP)
+
+install-docs: $(DOCS_STAMP)
 
 $(STAMP): | $(PY)
 	$(PY) -m pip install --quiet $(TORCH)
@@ -55,6 +58,13 @@ $(DEMO_STAMP): | $(PY)
 	$(PY) -m pip install --quiet -e ".[demo]"
 	$(PY) -c "import gymnasium as gym, iac_gym; gym.make('TwoLinkISS-v0').unwrapped.simulate([0.0, 0.0])"
 	rm -f $(VENV)/.demo-installed-*
+	touch $@
+
+# Only what the site needs: the package (autodoc imports it) and the `docs` extra; the optional
+# learners' libraries are mocked for autodoc (docs/conf.py).
+$(DOCS_STAMP): | $(PY)
+	$(PY) -m pip install --quiet -e ".[docs]"
+	rm -f $(VENV)/.docs-installed-*
 	touch $@
 
 $(PY):

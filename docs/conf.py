@@ -24,16 +24,17 @@ myst_enable_extensions = ["dollarmath"]
 autodoc_default_options = {"members": True, "undoc-members": False, "show-inheritance": True}
 autodoc_member_order = "bysource"
 autodoc_typehints = "none"  # the docstrings say the types and units
-# The optional learners' libraries are imported lazily by the package; mocked so that the API
-# pages build with the `docs` extra alone.
-autodoc_mock_imports = ["stable_baselines3", "sb3_contrib", "torch"]
+# The optional libraries that modules import at their top (the SB3 vector env, the Optuna sampler and
+# the lab's command line) are mocked, so that the API pages build with the `docs` extra alone
+# (`make docs` installs nothing else; tests/e2e/test_docs.py builds with the other extras hidden).
+autodoc_mock_imports = ["stable_baselines3", "sb3_contrib", "torch", "optuna"]
 napoleon_google_docstring = True
 napoleon_numpy_docstring = False
 
-html_theme = "alabaster"
+html_theme = "furo"  # Gymnasium's theme: code blocks and wide tables scroll instead of being cut or squeezed
 html_title = "iac-gym"
-html_theme_options = {"description": "Learning-based modular indirect adaptive control as Gymnasium environments",
-                      "fixed_sidebar": True}
+html_static_path = ["_static"]
+html_css_files = ["iac_gym.css"]
 
 # -- the package's docstrings -----------------------------------------------------------------
 # The docstrings are written as plain text with Markdown touches (Gymnasium's classic-control

@@ -23,7 +23,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_readme import FENCE, MARKERS, check_benchmark_command, check_marked_command, commands
+import tomllib
+from test_readme import FENCE, MARKERS, check_benchmark_command, check_marked_command, commands, make_dry_run
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
@@ -136,14 +137,80 @@ def test_a_generated_page_and_its_figures_come_from_one_run(page):
     assert {p.name for p in page.parent.glob("*.png")} == set(figures), "figures of another run beside the page"
 
 
+def _closure(requirements: list[str], own_extras: dict[str, list[str]]) -> set[str]:
+    """The distributions these requirements install, with their dependencies (as installed here)."""
+    from importlib import metadata
+
+    from packaging.requirements import Requirement
+    from packaging.utils import canonicalize_name
+
+    seen, todo = set(), [(r, "") for r in requirements]
+    while todo:
+        text, extra = todo.pop()
+        req = Requirement(text)
+        if req.marker and not req.marker.evaluate({"extra": extra}):
+            continue
+        name = canonicalize_name(req.name)
+        if name == "iac-gym":  # an extra naming others: iac-gym[plot,learn]
+            todo += [(r, "") for e in req.extras for r in own_extras[e]]
+            continue
+        new = {(name, e) for e in ("", *req.extras)} - seen
+        seen |= new
+        try:
+            requires = metadata.requires(name) or []
+        except metadata.PackageNotFoundError:
+            continue
+        todo += [(r, e) for _, e in new for r in requires]
+    return {name for name, _ in seen}
+
+
+def imports_outside_the_docs_extra() -> list[str]:
+    """Top-level modules that only the other extras install: not there where `make docs` installed
+    the package with its `docs` extra alone."""
+    from importlib import metadata
+
+    from packaging.utils import canonicalize_name
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    extras = project["optional-dependencies"]
+    needed = _closure([*project["dependencies"], *extras["docs"]], extras)
+    others = _closure([r for name, reqs in extras.items() if name != "docs" for r in reqs], extras) - needed
+    return sorted(module for module, dists in metadata.packages_distributions().items()
+                  if all(canonicalize_name(d) in others for d in dists) and module.isidentifier())
+
+
+BUILD_WITHOUT = """
+import importlib.abc, sys
+BLOCKED = set({blocked!r})
+class Absent(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.partition(".")[0] in BLOCKED:
+            raise ModuleNotFoundError(f"No module named {{name!r}} (not in the docs extra)", name=name)
+sys.meta_path.insert(0, Absent())
+from sphinx.cmd.build import main
+sys.exit(main({argv!r}))
+"""
+"""Run sphinx-build as `make docs` does, with the modules of the other extras made unimportable."""
+
+
+def test_the_docs_extra_leaves_out_the_heavy_extras():
+    blocked = imports_outside_the_docs_extra()
+    assert {"optuna", "matplotlib", "sklearn", "torch", "stable_baselines3", "dask"} <= set(blocked), blocked
+    assert not {"sphinx", "myst_parser", "furo", "numpy", "scipy", "numba", "gymnasium"} & set(blocked), blocked
+    steps = [s for s in make_dry_run("docs", "VENV=/nonexistent/venv").splitlines() if "pip install" in s]
+    assert steps == ['/nonexistent/venv/bin/python -m pip install --quiet -e ".[docs]"'], steps
+
+
 @pytest.mark.e2e
-def test_the_site_builds_without_warnings(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html", str(DOCS),
-                          str(tmp_path / "html")], cwd=ROOT, capture_output=True, text=True, timeout=600,
+def test_the_site_builds_without_warnings_from_the_docs_extra_alone(tmp_path):
+    html = tmp_path / "html"
+    argv = ["-W", "--keep-going", "-q", "-b", "html", str(DOCS), str(html)]
+    code = BUILD_WITHOUT.format(blocked=imports_outside_the_docs_extra(), argv=argv)
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600,
                          env={**os.environ, "MPLBACKEND": "Agg"})
     assert out.returncode == 0, (out.stdout + out.stderr)[-5000:]
-    api = (tmp_path / "html" / "api.html").read_text()
+    api = (html / "api.html").read_text()
     for name in ("ISSBanditSpec", "TwoLinkISSEnv", "QuadGP", "TrialSimulator", "XSwapping"):
         assert f'id="{name}' in api or f".{name}\"" in api, f"{name} is missing from the API reference"
     for page in ("guide/learners.html", "measured/compare/index.html", "measured/paper/index.html"):
-        assert (tmp_path / "html" / page).exists(), page
+        assert (html / page).exists(), page
