@@ -7,7 +7,7 @@
   subprocess (from an empty folder); it must exit cleanly and print something, and a few blocks
   must print what their comments say.
 - Every ```bash block of the docs is checked as test_readme.py checks the README's (blocks
-  marked ``# long-running`` or ``# install`` are parsed, not run).
+  marked long-running or install, by an HTML comment before the fence, are parsed, not run).
 - The user-facing text tells no development history, and refers to nothing outside the
   repository.
 - The generated results pages (docs/measured/*/index.md) carry, in each of their figures, the
@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pytest
 import tomllib
-from test_readme import FENCE, MARKERS, check_benchmark_command, check_marked_command, commands, make_dry_run
+from test_readme import check_benchmark_command, check_marked_command, commands, fences, make_dry_run
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
@@ -44,14 +44,9 @@ def rel(path: Path) -> str:
 
 
 def blocks(lang: str) -> list:
-    """pytest params (code, id) of every fenced block of that language in the user-facing text."""
-    out = []
-    for path in USER_TEXT:
-        text = path.read_text()
-        for m in FENCE.finditer(text):
-            if m.group(1) == lang:
-                out.append(pytest.param(m.group(2), id=f"{rel(path)}:{text[:m.start()].count(chr(10)) + 1}"))
-    return out
+    """pytest params (code, marker) of every fenced block of that language in the user-facing text."""
+    return [pytest.param(code, marker, id=f"{rel(path)}:{line}") for path in USER_TEXT
+            for line, kind, code, marker in fences(path.read_text()) if kind == lang]
 
 
 def test_there_are_blocks_to_run():
@@ -60,8 +55,8 @@ def test_there_are_blocks_to_run():
 
 
 @pytest.mark.e2e
-@pytest.mark.parametrize("code", blocks("python"))
-def test_python_block_runs_and_prints(code, tmp_path):
+@pytest.mark.parametrize(("code", "marker"), blocks("python"))
+def test_python_block_runs_and_prints(code, marker, tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
                          timeout=300)
@@ -72,9 +67,9 @@ def test_python_block_runs_and_prints(code, tmp_path):
             assert printed in out.stdout, out.stdout
 
 
-@pytest.mark.parametrize("code", [p for p in blocks("bash") if not p.id.startswith("README")])
-def test_docs_bash_block_is_checked(code):
-    assert code.startswith(MARKERS), "a docs bash block must be marked # long-running or # install"
+@pytest.mark.parametrize(("code", "marker"), [p for p in blocks("bash") if not p.id.startswith("README")])
+def test_docs_bash_block_is_checked(code, marker):
+    assert marker, "a docs bash block must be marked <!-- long-running: why --> or <!-- install: why -->"
     for command in commands(code):
         check_marked_command(command)
 

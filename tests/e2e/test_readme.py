@@ -3,8 +3,9 @@
 - Its ```python blocks are run by test_docs.py, with the documentation's.
 - It is at most 200 lines, and every number of its results-at-a-glance table is on the results
   page that row links to (the pages are written by the benchmark runs).
-- Every ```bash block is run, except blocks whose first line marks them ``# long-running`` or
-  ``# install``: for those each command is checked instead of run: ``make X`` with ``make -n X``
+- Every ```bash block is run, except blocks marked long-running or install by an HTML comment on
+  the line just before the fence (``<!-- long-running: why -->``, which no reader sees): for those
+  each command is checked instead of run: ``make X`` with ``make -n X``
   (the recipe it would run), ``python benchmarks/S.py ARGS`` by parsing ARGS with the script's
   own parser, ``python -m agents.study ARGS`` with that script's parser, ``pip install``
   against pyproject.toml's extras and the Makefile's torch pin.
@@ -26,18 +27,38 @@ import tomllib
 
 ROOT = Path(__file__).resolve().parents[2]
 README = (ROOT / "README.md").read_text()
-FENCE = re.compile(r"^```(\w*)\n(.*?)^```", re.M | re.S)
-MARKERS = ("# long-running", "# install")
+FENCE = re.compile(r"^(?:<!-- ([\w-]+)(?::[^\n]*)? -->\n)?```(\w*)\n(.*?)^```", re.M | re.S)
+MARKERS = ("long-running", "install")
+"""The markers of a block whose commands are checked, not run: ``<!-- long-running: why -->``."""
+
+
+def fences(text: str) -> list[tuple[int, str, str, str | None]]:
+    """(line of the fence, language, code, marker or None) of each fenced block of a Markdown text."""
+    out = []
+    for m in FENCE.finditer(text):
+        marker, lang, code = m.groups()
+        assert marker is None or marker in MARKERS, f"unknown marker {marker!r}"
+        assert not code.startswith(tuple(f"# {m}" for m in MARKERS)), "a marker inside a block: readers see it"
+        out.append((text[:m.start(2) - 3].count("\n") + 1, lang, code, marker))
+    return out
 
 
 def blocks(lang: str) -> list:
-    """(line number, code) of each fenced block of that language."""
-    return [pytest.param(code, id=f"line{README[:m.start()].count(chr(10)) + 1}")
-            for m in FENCE.finditer(README) if m.group(1) == lang for code in [m.group(2)]]
+    """pytest params (code, marker) of each fenced block of that language."""
+    return [pytest.param(code, marker, id=f"line{line}") for line, kind, code, marker in fences(README) if kind == lang]
 
 
 def test_the_readme_has_the_blocks_this_test_reads():
     assert len(blocks("python")) >= 3 and len(blocks("bash")) >= 1
+
+
+def test_a_marker_is_read_and_stays_out_of_the_block():
+    text = "<!-- long-running: checked, not run -->\n```bash\nmake demo\n```\n\n```bash\necho hi\n```\n"
+    assert fences(text) == [(2, "bash", "make demo\n", "long-running"), (6, "bash", "echo hi\n", None)]
+    with pytest.raises(AssertionError, match="unknown marker"):
+        fences("<!-- longrunning -->\n```bash\nmake demo\n```\n")
+    with pytest.raises(AssertionError, match="a marker inside a block"):
+        fences("```bash\n# long-running: checked, not run\nmake demo\n```\n")
 
 
 def commands(code: str) -> list[str]:
@@ -112,9 +133,9 @@ def check_marked_command(command: str) -> None:
         pytest.fail(f"the README's command {command!r} is neither run nor checked by this test")
 
 
-@pytest.mark.parametrize("code", blocks("bash"))
-def test_bash_block(code, tmp_path):
-    if code.startswith(MARKERS):
+@pytest.mark.parametrize(("code", "marker"), blocks("bash"))
+def test_bash_block(code, marker, tmp_path):
+    if marker:
         for command in commands(code):
             check_marked_command(command)
     else:
