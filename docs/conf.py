@@ -91,5 +91,46 @@ def _process_docstring(app, what, name, obj, options, lines):
     lines[:] = _rst_docstring(lines)
 
 
+def _no_inline_type(app, what, name, obj, options, lines):
+    """Napoleon reads an attribute's, a property's or a constant's first line as ``TYPE: text``; here
+    they are sentences ("Number of outputs m (and of inputs: A is m x m)."), so an empty type is put
+    before them and the sentence stays whole. Run before napoleon."""
+    if what in ("attribute", "property", "data") and lines and lines[0].strip():
+        lines[0] = ": " + lines[0]
+
+
+def _figures(app, doctree):
+    """A Markdown image alone in its paragraph, ``![caption](file.png)``, becomes a figure: the
+    caption under it, and the image a link to the full-size file. The pages stay plain Markdown
+    (GitHub shows them too)."""
+    from docutils import nodes
+
+    for paragraph in list(doctree.findall(nodes.paragraph)):
+        children = [c for c in paragraph.children if not (isinstance(c, nodes.Text) and not c.strip())]
+        if len(children) != 1 or not isinstance(children[0], nodes.image) or not children[0].get("alt"):
+            continue
+        image = children[0]
+        image["width"] = "100%"  # a scaled image: the HTML builder links it to the full-size file
+        figure = nodes.figure("", image.deepcopy(), nodes.caption("", image["alt"]))
+        figure.source, figure.line = paragraph.source, paragraph.line
+        doctree.set_id(figure)
+        paragraph.replace_self(figure)
+
+
+def _signature_past_mocks(app, what, name, obj, options, signature, return_annotation):
+    """A class built on a mocked base (``autodoc_mock_imports``) would show ``(*args, **kwargs)``:
+    show the arguments of its own ``__init__`` instead (without annotations, as everywhere here)."""
+    import inspect
+
+    init = vars(obj).get("__init__") if what == "class" and isinstance(obj, type) else None
+    if signature != "(*args, **kwargs)" or init is None:
+        return None
+    params = [p.replace(annotation=inspect.Parameter.empty) for p in inspect.signature(init).parameters.values()]
+    return str(inspect.Signature(params[1:])), return_annotation
+
+
 def setup(app):
+    app.connect("autodoc-process-signature", _signature_past_mocks)
+    app.connect("autodoc-process-docstring", _no_inline_type, priority=400)
     app.connect("autodoc-process-docstring", _process_docstring, priority=600)
+    app.connect("doctree-read", _figures)

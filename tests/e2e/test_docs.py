@@ -132,6 +132,51 @@ def test_a_generated_page_and_its_figures_come_from_one_run(page):
     assert {p.name for p in page.parent.glob("*.png")} == set(figures), "figures of another run beside the page"
 
 
+API = DOCS / "api"
+API_MODULES = ["iac_gym.envs", "iac_gym.envs.drift", "iac_gym.envs.sb3_vec", "iac_gym.systems", "iac_gym.control",
+               "iac_gym.reference", "iac_gym.simulate", "iac_gym.adaptation", "iac_gym.paper_model", "agents",
+               "agents.rewards", "agents.surrogate", "agents.forgetting", "agents.safety", "agents.safeopt",
+               "agents.optuna", "agents.study"]
+DIRECTIVE = re.compile(r"^\.\. auto(module|class|function|data):: ([\w.]+)", re.M)
+
+
+def module_members(name: str) -> set[str]:
+    """What ``automodule:: NAME`` with ``:members:`` documents: the names of ``__all__`` if the
+    module has one, else what the module itself defines; of those, the classes and functions and
+    the constants with a docstring."""
+    import importlib
+    import inspect
+
+    from sphinx.pycode import ModuleAnalyzer
+
+    module = importlib.import_module(name)
+    attr_docs = {key[1] for key in ModuleAnalyzer.for_module(name).find_attr_docs() if key[0] == ""}
+    names = getattr(module, "__all__", None) or [n for n, v in vars(module).items()
+                                                 if getattr(v, "__module__", name) == name or n in attr_docs]
+    return {n for n in names if not n.startswith("_")
+            and (n in attr_docs or inspect.isclass(getattr(module, n)) or inspect.isroutine(getattr(module, n)))}
+
+
+@pytest.mark.parametrize("module", API_MODULES)
+def test_an_api_page_per_module_documents_all_of_it_once(module):
+    page = API / f"{module}.md"
+    directives = DIRECTIVE.findall(page.read_text())
+    assert directives[0] == ("module", module), "the page opens with its module's docstring"
+    assert f"\n{module}\n" in (API / "index.md").read_text(), "the page is in the reference's table of contents"
+    named = [target.removeprefix(module + ".") for kind, target in directives[1:]]
+    assert all(target.startswith(module + ".") for _, target in directives[1:])
+    assert len(named) == len(set(named)), "a member documented twice"
+    if module != "agents.safeopt":  # its class is documented under agents
+        assert set(named) == module_members(module)
+    kinds = [kind for kind, _ in directives[1:]]
+    if "class" in kinds and module != "agents.study":  # the lab's commands come first there
+        assert kinds[0] == "class", "the classes come first"
+
+
+def test_the_api_pages_are_all_listed():
+    assert sorted(p.stem for p in API.glob("*.md") if p.stem != "index") == sorted(API_MODULES)
+
+
 def _closure(requirements: list[str], own_extras: dict[str, list[str]]) -> set[str]:
     """The distributions these requirements install, with their dependencies (as installed here)."""
     from importlib import metadata
@@ -204,8 +249,19 @@ def test_the_site_builds_without_warnings_from_the_docs_extra_alone(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600,
                          env={**os.environ, "MPLBACKEND": "Agg"})
     assert out.returncode == 0, (out.stdout + out.stderr)[-5000:]
-    api = (html / "api.html").read_text()
-    for name in ("ISSBanditSpec", "TwoLinkISSEnv", "QuadGP", "TrialSimulator", "XSwapping"):
-        assert f'id="{name}' in api or f".{name}\"" in api, f"{name} is missing from the API reference"
+    api = {page.stem: page.read_text() for page in (html / "api").glob("*.html")}
+    assert set(api) == {"index", *API_MODULES}
+    for module, name in (("iac_gym.envs", "ISSBanditSpec"), ("iac_gym.envs", "TwoLinkISSEnv"), ("agents", "QuadGP"),
+                         ("iac_gym.simulate", "TrialSimulator"), ("iac_gym.adaptation", "XSwapping")):
+        assert f'id="{module}.{name}"' in api[module], f"{name} is missing from the API reference"
+    for module, text in api.items():  # napoleon reads no sentence as "TYPE: description"
+        assert 'field-odd">Type<' not in text and 'field-even">Type<' not in text, module
+    assert "Number of outputs m (and of inputs: A is m x m)." in api["iac_gym.systems"]
+    sampler = re.sub(r"<[^>]+>", "", api["agents.optuna"].split('id="agents.optuna.AgentSampler"', 1)[1][:2000])
+    assert "AgentSampler(learner='best', seed=0," in sampler, sampler  # a class on a mocked base: its own arguments
     for page in ("guide/learners.html", "measured/compare/index.html", "measured/paper/index.html"):
         assert (html / page).exists(), page
+    compare = (html / "measured/compare/index.html").read_text()  # a figure: captioned, linked to its full size
+    figure = re.search(r'<figure[^>]*>\s*<a [^>]*href="([^"]+\.png)"><img [^>]*src="([^"]+)"[^>]*/>\s*</a>\s*'
+                       r'<figcaption>\s*<p><span class="caption-text">best J so far', compare)
+    assert figure and figure.group(1) == figure.group(2), compare[:3000]
