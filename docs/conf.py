@@ -129,8 +129,26 @@ def _signature_past_mocks(app, what, name, obj, options, signature, return_annot
     return str(inspect.Signature(params[1:])), return_annotation
 
 
+SHORT_CELL, LONG_CELL = 40, 100
+"""Table cells of at most SHORT_CELL characters (a number with its quartiles, a name) are kept on
+one line, cells of more than LONG_CELL (a paragraph) get a column wide enough to read; a table
+wider than the page scrolls sideways."""
+
+
+def _table_cells(app, doctree):
+    from docutils import nodes
+
+    for entry in doctree.findall(nodes.entry):
+        size = len(entry.astext())
+        if size <= SHORT_CELL:
+            entry["classes"].append("nowrap")
+        elif size > LONG_CELL:
+            entry["classes"].append("prose")
+
+
 def setup(app):
     app.connect("autodoc-process-signature", _signature_past_mocks)
     app.connect("autodoc-process-docstring", _no_inline_type, priority=400)
     app.connect("autodoc-process-docstring", _process_docstring, priority=600)
     app.connect("doctree-read", _figures)
+    app.connect("doctree-read", _table_cells)
