@@ -360,14 +360,16 @@ RUN_ID_KEY = "iac-gym run id"
 
 
 class ResultsPage:
-    """The Markdown page of one benchmark run: its tables, its figures, how to reproduce it.
+    """The Markdown page of one benchmark run: its verdict, its tables, its figures, how to reproduce it.
 
     A script creates one page at its start (``ResultsPage(title, __file__)``), adds its text and
     tables with ``add`` and its figures with ``figure`` (each saved with the run's id in its PNG
-    metadata, ``RUN_ID_KEY``, and in a corner of the image), and ends with ``write(out, page_dir)``:
-    ``out/index.md``, and with ``page_dir`` (``--page``) a copy of the page and its figures there.
-    The page's header gives the command, the date, the machine, its load and the wall time, and
-    the same run id, so a table and a figure can be checked to come from one run.
+    metadata, ``RUN_ID_KEY``, and in a corner of the image), states what the run shows with
+    ``verdict`` (a few sentences, or a claims table: see ``claims_verdict``), and ends with
+    ``write(out, page_dir)``: ``out/index.md``, and with ``page_dir`` (``--page``) a copy of the page
+    and its figures there. The page opens with the verdict, then the run (the command, the date,
+    the machine, its load, the wall time and the run id, which every figure carries too, so a
+    table and a figure can be checked to come from one run), then what was measured.
     """
 
     def __init__(self, title: str, script: str, argv: list[str] | None = None):
@@ -379,6 +381,7 @@ class ResultsPage:
         self._t0 = time.perf_counter()
         self.parts: list[str] = []
         self.figures: list[Path] = []
+        self.summary = ""
 
     @property
     def command(self) -> str:
@@ -389,6 +392,12 @@ class ResultsPage:
     def add(self, markdown: str, at: int | None = None) -> None:
         """Append Markdown (a paragraph, a table, a heading) to the page, or insert it before part ``at``."""
         self.parts.insert(len(self.parts) if at is None else at, markdown.strip("\n"))
+
+    def verdict(self, markdown: str) -> None:
+        """What the run shows, in a few sentences or a claims table: the page opens with it."""
+        if not markdown.strip():
+            raise ValueError("verdict must say what the run shows, got an empty text")
+        self.summary = markdown.strip("\n")
 
     def figure(self, fig, path: Path, caption: str) -> Path:
         """Save a matplotlib figure to ``path`` stamped with the run id, and show it on the page."""
@@ -411,15 +420,18 @@ class ResultsPage:
         self.add(buffer.getvalue(), at=at)
 
     def header(self) -> str:
+        """The run: its id, date and wall time, its command, the machine and its load."""
         load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
         date = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(self.started))
-        return (f"| run | command | date | machine | load (1, 5, 15 min) at the end | wall time |\n"
-                f"| --- | --- | --- | --- | --- | --- |\n"
-                f"| `{self.run_id}` | `{self.command}` | {date} | {machine_line()} | {load} | "
-                f"{time.perf_counter() - self._t0:.0f} s |")
+        return run_lines(self.run_id, date, f"{time.perf_counter() - self._t0:.0f} s", self.command, machine_line(),
+                         load)
 
     def text(self) -> str:
-        return "\n\n".join([f"# {self.title}", self.header(), *self.parts]) + "\n"
+        if not self.summary:
+            raise ValueError(f"the page of {self.script} has no verdict: call page.verdict(...) before write")
+        measured = [] if self.parts and self.parts[0].startswith("## ") else ["## Measured"]
+        return "\n\n".join([f"# {self.title}", "## Verdict", self.summary, "## The run", self.header(), *measured,
+                            *self.parts]) + "\n"
 
     def write(self, out: Path, page_dir: str | Path = "") -> Path:
         """Write ``out/index.md``; with ``page_dir``, copy it and its figures there too."""
@@ -439,6 +451,36 @@ class ResultsPage:
                 shutil.copy2(fig, target / fig.name)
             (target / "index.md").write_text(text)
         return path
+
+
+def run_lines(run_id: str, date: str, wall: str, command: str, machine: str, load: str) -> str:
+    """The "The run" section of a results page (``page_run_id`` reads the id back)."""
+    return (f"- run `{run_id}`, started {date}, wall time {wall}\n- command: `{command}`\n"
+            f"- machine: {machine}; load (1, 5, 15 min) at the end: {load}")
+
+
+RUN_LINE = re.compile(r"^- run `([\w.-]+-\d{8}T\d{6}Z-[0-9a-f]{6})`", re.M)
+
+
+def page_run_id(text: str) -> str | None:
+    """The run id a results page states (``ResultsPage.header``), or None."""
+    m = RUN_LINE.search(text)
+    return m.group(1) if m else None
+
+
+def claims_table(claims: list[dict], header: str = "claim") -> str:
+    """The Markdown table of a run's claims (dicts with ``claim``, ``holds``, ``evidence``)."""
+    cell = lambda text: str(text).replace("|", "\\|")  # noqa: E731
+    return markdown_table([header, "holds", "evidence"],
+                          [[cell(c["claim"]), "yes" if c["holds"] else "NO", cell(c["evidence"])] for c in claims])
+
+
+def claims_verdict(claims: list[dict], noun: str = "claims", header: str = "claim") -> str:
+    """A verdict from claims: how many hold (naming those that do not), then their table."""
+    failed = [c["claim"] for c in claims if not c["holds"]]
+    head = (f"All {len(claims)} {noun} hold." if not failed else
+            f"{len(claims) - len(failed)} of {len(claims)} {noun} hold; not: {'; '.join(failed)}.")
+    return head + "\n\n" + claims_table(claims, header)
 
 
 def read_run_id(png: Path) -> str | None:

@@ -203,6 +203,29 @@ def table(metrics: dict, args: Args, n_seeds: int, budget: int, J0: float) -> st
     return "\n".join(lines) + "\n"
 
 
+def headline(metrics: dict) -> list[tuple[str, float, int, int, float]]:
+    """Per learner: the median trials to J <= 1% J(0) (inf: never; as ``fmt`` counts them), how many
+    seeds got there, of how many, and the median final error."""
+    rows = []
+    for name, m in metrics.items():
+        trials = m["to_1pct"]
+        median = float(np.percentile(trials, 50, method="inverted_cdf")) if np.isfinite(trials).any() else np.inf
+        rows.append((name, median, int(np.isfinite(trials).sum()), trials.size, float(np.median(m["final_error"]))))
+    return rows
+
+
+def verdict(rows: list[tuple[str, float, int, int, float]], budget: int) -> str:
+    """Which learners reach J <= 1% of J(0), in how many trials (median seed), and the lowest final errors."""
+    n_seeds = rows[0][3]
+    reached = sorted((r for r in rows if np.isfinite(r[1])), key=lambda r: r[1])
+    never = [f"`{r[0]}`" for r in rows if not np.isfinite(r[1])]
+    text = (f"Fewest trials to J <= 1% of J(0) (median over {n_seeds} seeds, {budget} trials each): "
+            + (", ".join(f"`{r[0]}` {r[1]:.0f} ({r[2]}/{r[3]} seeds)" for r in reached) or "none") + "; ")
+    text += (f"the median seed of {', '.join(never)} never gets there. " if never else "every learner gets there. ")
+    low = sorted(rows, key=lambda r: r[4])[:2]
+    return text + "Lowest final error: " + ", then ".join(f"`{r[0]}` {r[4]:.2e}" for r in low) + "."
+
+
 def twins(curves: dict[str, np.ndarray]) -> dict[str, str]:
     """For each curve equal to an earlier one, the earlier one's name (they would hide each other)."""
     same = {}
@@ -322,7 +345,8 @@ def main(args: Args, argv: list[str] | None = None) -> None:
         for by_seed in runs.values():
             for r in by_seed.values():
                 w.writerows(r["rows"])
-    text = table(summarise(runs, J0), args, len(seeds), budget, J0)
+    metrics = summarise(runs, J0)
+    text = table(metrics, args, len(seeds), budget, J0)
     (out / "table.md").write_text(text)
     computed = (f"{len(todo)} of {len(pairs)} runs computed in this run, {len(pairs) - len(todo)} replayed from "
                 f"`{out}/runs`" if len(todo) < len(pairs) else f"all {len(pairs)} runs computed in this run")
@@ -331,6 +355,7 @@ def main(args: Args, argv: list[str] | None = None) -> None:
              "the cost at theta_hat = 0; the regret is the sum of the trials' J (the minimum of J is 0, at the "
              "truth); the wall time is the run's, environment included.")
     page.add(text)
+    page.verdict(verdict(headline(metrics), budget))
     learning_curves(runs, out / "learning_curves.png", f"{args.env}: {len(seeds)} seeds x {budget} trials, "
                     "median and inter-quartile band", J0, plots.parameter_unit(base), page)
     page.write(out, args.page)

@@ -136,11 +136,23 @@ def main(args: Args, argv: list[str] | None = None) -> None:
     out = Path(args.out)
     page = ResultsPage("Compile times", __file__, argv)
     with page.report(out / "report.txt"):
-        report(args, source)
+        times = report(args, source)
+    page.verdict(verdict(times))
     page.write(out, args.page)
 
 
-def report(args: Args, source: Path) -> None:
+def verdict(times: dict[str, float]) -> str:
+    """The first trial on an empty and on a warm cache, and the range over the new systems ({row: s})."""
+    text = (f"The first trial of a fresh installation compiles the kernel: {times['TwoLinkISS-v0, empty cache']:.2f} s "
+            f"on an empty cache, {times['TwoLinkISS-v0, warm cache']:.2f} s once it is cached.")
+    new = {name: s for name, s in times.items() if "new system" in name or name.startswith("system in")}
+    if new:
+        text += f" A new system compiles its own function only: {min(new.values()):.2f} to {max(new.values()):.2f} s."
+    return text
+
+
+def report(args: Args, source: Path) -> dict[str, float]:
+    """Print the page's table; return the median wall time of each row's first trial, s."""
     print(f"The first trial of each row, in a fresh process, on one new kernel cache folder in this order "
           f"(source: {'this checkout' if source == ROOT else f'`{source}`'}); medians over {args.repeats} cache "
           "folder(s). The process's CPU time (user + "
@@ -152,10 +164,13 @@ def report(args: Args, source: Path) -> None:
             base = Path(tmp) / f"run{k}"
             base.mkdir()
             runs.append(rows(base / "kernels", source))
+    times = {}
     for name in runs[0]:
         values = np.array([run[name] for run in runs])
         t, cpu = np.median(values, axis=0)
         print(markdown_row([name, f"{t:.2f}", f"{cpu:.2f}", ", ".join(f"{v:.2f}" for v in values[:, 0])]))
+        times[name] = float(t)
+    return times
 
 
 if __name__ == "__main__":

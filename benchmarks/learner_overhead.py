@@ -111,19 +111,35 @@ def main(args: Args, argv: list[str] | None = None) -> None:
     page = ResultsPage("The recommended learner's work per trial", __file__, argv)
     with page.report(out / "report.txt"):
         runs = {(d, s): run(d, n, s, args.noise_std) for d, n in args.runs for s in args.seeds}
-        report(args, runs)
+        medians, growth = report(args, runs)
         plot(args, runs, out / "overhead.png", page)
+    page.verdict(verdict(medians, growth))
     page.write(out, args.page)
 
 
-def report(args: Args, runs: dict) -> None:
+def verdict(medians: dict[int, list[tuple[int, float]]], growth: list[tuple[int, int, float]]) -> str:
+    """The range of the median time per trial for each d, and the growth exponents against their target."""
+    text = "A median of " + ", ".join(
+        f"{min(ms for _, ms in rows):.1f} to {max(ms for _, ms in rows):.1f} ms per trial at d = {d} up to "
+        f"{rows[-1][0]} trials" for d, rows in medians.items()) + "."
+    if growth:
+        met = all(p <= GROWTH_TARGET for _, _, p in growth)
+        text += (f" Past {GROWTH_FROM} trials the mean time per trial grows as "
+                 + " and ".join(f"n^{p:.2f} (d = {d})" for d, _, p in growth)
+                 + f": the target p <= {GROWTH_TARGET:g} is {'met' if met else 'NOT MET'}.")
+    return text
+
+
+def report(args: Args, runs: dict) -> tuple[dict[int, list[tuple[int, float]]], list[tuple[int, int, float]]]:
+    """Print the page's tables; return the rows' median times per trial, ms ({d: [(trials, ms)]}), and the
+    growth exponents [(d, trials, p)]."""
     print(f"`best` (QuadGP, defaults) on a noisy quadratic bowl (noise std {args.noise_std:g}; minimiser in "
           f"[-0.6, 0.6]^d, Hessian eigenvalues 0.5 to 2), seeds {[int(s) for s in args.seeds]}: the time of one "
           f"trial (ask + tell) over the trials since the previous row, median / largest over trials and seeds; "
           f"cumulative time and error |theta_hat - theta|, medians over seeds\n")
     print(markdown_table(["d", "trials", "per trial, median [ms]", "per trial, largest [ms]", "cumulative [s]",
                           "error"]))
-    verdicts = []
+    verdicts, medians = [], {}
     for d, n in args.runs:
         seeds = [runs[(d, s)] for s in args.seeds]
         counts = [k for k in CHECKPOINTS if k < n] + [n]
@@ -133,6 +149,7 @@ def report(args: Args, runs: dict) -> None:
             error = np.median([r["error"][k - 1] for r in seeds])
             print(markdown_row([d, k, f"{1e3 * np.median(window):.1f}", f"{1e3 * window.max():.0f}",
                                 f"{cumulative:.1f}", f"{error:.1e}"]))
+            medians.setdefault(d, []).append((k, 1e3 * float(np.median(window))))
         if n >= 2 * GROWTH_FROM:
             exponent = float(np.median([growth_exponent(r["time"]) for r in seeds]))
             verdicts.append((d, n, exponent))
@@ -141,6 +158,7 @@ def report(args: Args, runs: dict) -> None:
               f"8 geometric bins on log-log axes, median over seeds); target p <= {GROWTH_TARGET:g}\n")
         print(markdown_table(["d", "trials", "p", "target"],
                              [[d, n, f"{p:.2f}", "met" if p <= GROWTH_TARGET else "NOT MET"] for d, n, p in verdicts]))
+    return medians, verdicts
 
 
 def plot(args: Args, runs: dict, path: Path, page: ResultsPage) -> None:

@@ -260,10 +260,34 @@ def main(args: Args, argv: list[str] | None = None) -> None:
     page = ResultsPage("The learner suite", __file__, argv)
     with page.report(out / "report.txt"):
         results = run_all(args, out, page.run_id)
-        report(args, results)
+        outcomes = report(args, results)
         plot(args, results, out / "suite.png", page)
         print(f"\nFinished runs reused: {args.resume} ({page.run_id}).")
+    page.verdict(verdict(outcomes))
     page.write(out, args.page)
+
+
+TARGET_KINDS = {"median": "`best`'s median error <= the lowest external median",
+                "worst": "its worst seed <= the lowest external worst seed",
+                "default": "on the default configuration, its worst seed at 20 trials <= 5e-3",
+                "converges": "under noise, its median error lower at 50 and 100 trials than at 20",
+                "bound": f"under noise, its median error within {BOUND_WITHIN:g}x of the reference bound from 50 "
+                         "trials on"}
+
+
+def verdict(outcomes: list[tuple[str, str, int, bool]]) -> str:
+    """How many targets of each kind ``best`` met, naming the median-error rows it missed.
+
+    ``outcomes``: (kind, configuration, trials, met) per target row, kinds as in ``TARGET_KINDS``."""
+    lines = []
+    for kind, what in TARGET_KINDS.items():
+        rows = [(name, k, met) for kind_, name, k, met in outcomes if kind_ == kind]
+        if not rows:
+            continue
+        line = f"- {what}: met in {sum(met for *_, met in rows)} of {len(rows)}"
+        missed = [f"{name} at {k}" for name, k, met in rows if not met]
+        lines.append(line + (f" (not: {', '.join(missed)})" if missed and kind == "median" else ""))
+    return "The targets (each row is in the tables below):\n\n" + "\n".join(lines)
 
 
 def work(run: tuple) -> int:
@@ -334,7 +358,8 @@ def cell(errors: np.ndarray | None) -> str:
     return "(no model yet)" if errors is None else f"{np.median(errors):.1e} / {errors.max():.1e}"
 
 
-def report(args: Args, results: dict) -> None:
+def report(args: Args, results: dict) -> list[tuple[str, str, int, bool]]:
+    """Print the page's text; return the targets' outcomes (see ``verdict``)."""
     print(f"Seeds {[int(s) for s in args.seeds]} (fewer where a configuration says); error = "
           f"|theta_hat - theta| (Euclidean), median / worst over the seeds.\n")
     for name in args.configs:
@@ -347,11 +372,11 @@ def report(args: Args, results: dict) -> None:
         for learner, kind, cells in rows(args, config, results, name):
             print(markdown_row([learner, kind, *(cell(cells[k]) if k in cells else "" for k in budgets)]))
         print()
-    targets(args, results)
-    bounds(args, results)
+    outcomes = targets(args, results) + bounds(args, results)
     overheads(args, results)
     print()
     coverage(args, results)
+    return outcomes
 
 
 def peer_best(args: Args, config: SuiteConfig, results: dict, name: str, k: int) -> tuple[float, str]:
@@ -374,14 +399,16 @@ def peer_best_worst(args: Args, config: SuiteConfig, results: dict, name: str, k
     return best
 
 
-def targets(args: Args, results: dict) -> None:
-    """The targets as one table: best's median error against the lowest external median."""
+def targets(args: Args, results: dict) -> list[tuple[str, str, int, bool]]:
+    """The targets as one table: best's median error against the lowest external median; returns
+    (kind, configuration, trials, met) per row with external rows to compare with."""
     print("targets: `best`'s median error <= the lowest median among the external rows (at 20 trials for "
           "d = 2, at every budget for d > 2); its worst seed <= the lowest worst seed among them (\"worst\" rows: "
           "at 10 and 15 trials for d = 2, at 5d for d > 2); noisy: lower at 50 and 100 trials than at 20; "
           "default: worst seed at 20 trials <= 5e-3\n")
     print(markdown_table(["configuration", "trials", "`best` median / worst", "lowest external median (whose)",
                           "target"]))
+    outcomes = []
     for name in args.configs:
         config = CONFIGS[name]
         runs = results.get((name, "best"))
@@ -393,32 +420,39 @@ def targets(args: Args, results: dict) -> None:
             peer, who = peer_best(args, config, results, name, k)
             verdict = "no external rows" if who == "none" else ("met" if np.median(errors) <= peer else "NOT MET")
             print(markdown_row([name, k, cell(errors), f"{peer:.1e} ({who})", verdict]))
+            outcomes += [("median", name, k, verdict == "met")] if who != "none" else []
         for k in ((10, 15) if d == 2 else (5 * d,)):
             worst = float(errors_at(runs, k).max())
             peer, who = peer_best_worst(args, config, results, name, k)
             verdict = "no external rows" if who == "none" else ("met" if worst <= peer else "NOT MET")
             print(markdown_row([f"{name}, worst seed", k, f"{worst:.1e}", f"{peer:.1e} ({who}, its worst)", verdict]))
+            outcomes += [("worst", name, k, verdict == "met")] if who != "none" else []
         if name == "default":
             worst = float(errors_at(runs, 20).max())
             print(markdown_row(["default, worst seed", 20, f"{worst:.1e}", "",
                                 f"{'met' if worst <= 5e-3 else 'NOT MET'} (<= 5e-3)"]))
+            outcomes.append(("default", name, 20, worst <= 5e-3))
         for k in config.long_budgets:
             at20, later = np.median(errors_at(runs, 20)), np.median(errors_at(runs, k))
             print(markdown_row([f"{name}, converges", k, cell(errors_at(runs, k)), "",
                                 f"{'met' if later < at20 else 'NOT MET'} ({later:.1e} vs {at20:.1e} at 20)"]))
+            outcomes.append(("converges", name, k, bool(later < at20)))
+    return outcomes
 
 
-def bounds(args: Args, results: dict) -> None:
-    """On the noisy configurations: `best`'s median error against the reference bound."""
+def bounds(args: Args, results: dict) -> list[tuple[str, str, int, bool]]:
+    """On the noisy configurations: `best`'s median error against the reference bound; returns
+    ("bound", configuration, trials, met) per row with a target."""
     noisy = [name for name in args.configs if CONFIGS[name].noisy and (name, "best") in results]
     if not noisy:
-        return
+        return []
     print(f"\nthe reference bound on the noisy configurations (`minimiser_bound.py`): sigma = the standard "
           f"deviation of J at the truth over {NOISE_TRIALS} noise seeds, H = the Hessian of the noiseless J at the "
           f"truth, r = where J's quadratic model departs from J by sigma; target: `best`'s median error within "
           f"{BOUND_WITHIN:g}x of the bound at 50 and 100 trials\n")
     print(markdown_table(["configuration", "sigma", "eig(H)", "r", "trials", "bound (median)", "`best` median",
                           "ratio", "target"]))
+    outcomes = []
     for name in noisy:
         b = reference_bound(name)
         runs = results[(name, "best")]
@@ -428,6 +462,8 @@ def bounds(args: Args, results: dict) -> None:
             print(markdown_row([name, f"{b['sigma']:.2e}", ", ".join(f"{v:.2f}" for v in b["eigenvalues"]),
                                 f"{b['radius']:.3f}", k, f"{bound:.1e}", f"{median:.1e}", f"{median / bound:.1f}",
                                 verdict]))
+            outcomes += [("bound", name, k, verdict == "met")] if verdict else []
+    return outcomes
 
 
 def overheads(args: Args, results: dict) -> None:

@@ -41,6 +41,8 @@ from common import (
     CommonArgs,
     ResultsPage,
     arg,
+    claims_table,
+    claims_verdict,
     env_accepts,
     machine_line,
     markdown_table,
@@ -262,12 +264,9 @@ def claims(rows: list[dict], exc: dict, names: list[str], floor: dict) -> list[d
     return out
 
 
-def cell(text: str) -> str:
-    return text.replace("|", "\\|")
-
-
 def markdown(rows: list[dict], claim_list: list[dict], exc: dict, args: Args, seconds: float,
-             heading: bool = True) -> str:
+             heading: bool = True, with_claims: bool = True) -> str:
+    """The summary: the methods' table, the excitation table, then (``with_claims``) the claims."""
     lines = ["# Model-based against model-free", "", f"machine: {machine_line()}; run time {seconds:.0f} s", ""] \
         if heading else []
     lines.append(markdown_table(
@@ -281,9 +280,8 @@ def markdown(rows: list[dict], claim_list: list[dict], exc: dict, args: Args, se
          "cond. Gram filtered (theta_hat = 0)"],
         [[name, f"{e['filtered_reference']:.3g}", f"{e['raw_reference']:.3g}", f"{e['filtered_theta=0']:.3g}"]
          for name, e in exc.items()])]
-    lines += ["", markdown_table(["claim", "holds", "evidence"],
-                                 [[cell(c["claim"]), "yes" if c["holds"] else "NO", cell(c["evidence"])]
-                                  for c in claim_list])]
+    if with_claims:
+        lines += ["", claims_table(claim_list)]
     return "\n".join(lines) + "\n"
 
 
@@ -356,7 +354,8 @@ def main(args: Args, argv: list[str] | None = None) -> None:
              f"`ModelError(viscous={args.viscous:g}, coulomb={args.coulomb:g}, payload={args.payload:g})` "
              f"(N m s/rad, N m, kg) and `noise_std = {args.noise_std:g}`. The methods are described in "
              "[Model-based against model-free](../../guide/model-based.md).")
-    page.add(markdown(rows, claim_list, exc, args, seconds, heading=False))
+    page.add(markdown(rows, claim_list, exc, args, seconds, heading=False, with_claims=False))
+    page.verdict(claims_verdict(claim_list))
     figure(runs, names, out / "model_based_vs_model_free.png", page)
     page.write(out, args.page)
     write_csv(runs, out / "trials.csv")

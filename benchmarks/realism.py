@@ -206,7 +206,9 @@ def track_one(name: str, kwargs: dict, seed: int, args: Args) -> dict:
                 cost=c / np.where(np.arange(args.trials) < args.change_at, J0_old, J0_new))
 
 
-def tracking(args: Args) -> dict:
+def tracking(args: Args) -> tuple[dict, dict]:
+    """Section 2: ({label: costs (seeds, trials)}, {label: (median trials after the change to 1% of the
+    new J(0), inf for never; how many seeds got there; of how many)})."""
     print(f"\n## 2. Tracking a step change at trial {args.change_at} (of {args.trials})\n")
     print(f"The truth jumps from (0.3, 0.6) to a point uniform in [-0.8, 0.8]^2 drawn per seed; 'trials to 1%' "
           f"counts trials after the change until a queried cost is <= 1% of the new J(0) (over {len(args.seeds)} "
@@ -218,15 +220,17 @@ def tracking(args: Args) -> dict:
     jobs = [Job((label, seed), track_one, (name, {k: (args.window if v is None else v) for k, v in extra.items()},
                                           seed, args)) for label, (name, extra) in TRACKERS.items() for seed in seeds]
     done = run_jobs(jobs, args, desc="tracking runs")  # seeded per run
-    curves = {}
+    curves, after = {}, {}
     for label in TRACKERS:
         runs = [done[label, seed] for seed in seeds]
         errors = [r["error"] for r in runs]
         curves[label] = np.array([r["cost"] for r in runs])
+        reached = np.isfinite(np.asarray([r["after"] for r in runs], dtype=float))
+        after[label] = (float(np.median([r["after"] for r in runs])), int(reached.sum()), len(runs))
         print(markdown_row([label, spread([r["before"] for r in runs]), spread([r["after"] for r in runs]),
                             f"{np.median(errors):.2e} [{np.min(errors):.1e}, {np.max(errors):.1e}]",
                             f"{np.median([r['seconds'] for r in runs]):.2f}"]))
-    return curves
+    return curves, after
 
 
 def spread(values) -> str:
@@ -379,6 +383,28 @@ def style(label: str) -> dict:
     return {**kw, "ls": "--"} if "window" in label else kw
 
 
+def verdict(diverged: dict[float, tuple[int, int]], after: dict[str, tuple[float, int, int]],
+            final: dict[str, float], J_zero: float) -> str:
+    """One line per section: the control rates at which trials diverge, who tracks the step change
+    (median trials after it to 1% of the new J(0), with how many seeds got there), and the episode's
+    last-trial J per learner or policy (medians over the truths)."""
+    bad = [r for r, (k, _) in diverged.items() if k]
+    good = [r for r, (k, _) in diverged.items() if not k]
+    n = next(iter(diverged.values()))[1] if diverged else 0
+    if good and bad and max(bad) < min(good):
+        rates = f"diverges at {max(bad):g} Hz and below, at {min(good):g} Hz and above none of {n} estimates does"
+    else:
+        rates = "; ".join(f"{r:g} Hz: {k}/{m} estimates diverge" for r, (k, m) in diverged.items()) or "not run"
+    back = [f"`{label}` in {median:g} trials ({k}/{m} seeds)" for label, (median, k, m) in after.items()
+            if np.isfinite(median)]
+    episodic = "; ".join(f"{label} {J:.3g}" for label, J in sorted(final.items(), key=lambda item: item[1]))
+    return (f"- Control rate: a zero-order hold {rates}.\n"
+            f"- A step change of the truth: back to 1% of the new J(0) (median seed): "
+            f"{', '.join(back) or 'no learner'}.\n"
+            f"- Episodic adaptation, J at the episode's last trial (median over the truths; {J_zero:.3g} at "
+            f"D_hat = 0): {episodic}.")
+
+
 def main(argv=None) -> None:
     args = parse_args(Args, __doc__.split("\n")[0], argv)
     out = Path(args.out)
@@ -386,9 +412,13 @@ def main(argv=None) -> None:
     with page.report(out / "report.txt"):
         rows = rate_sweep(args)
         plot_rates(rows, args, out / "realism_rate.png", page)
-        curves = tracking(args)
+        curves, after = tracking(args)
         adapt = adaptation(args)
         plot_adaptation(curves, adapt, args, out / "realism_adapt.png", page)
+    diverged = {rate: (int(np.sum(rows[rate]["exact"].status != "ok")), len(rows[rate]["exact"].status))
+                for rate in args.rates}
+    final = {label: float(np.median(J[:, -1])) for label, (J, _) in adapt["results"].items()}
+    page.verdict(verdict(diverged, after, final, float(np.median(adapt["zero"]))))
     page.write(out, args.page)
     print(f"results in {out} (page: {out}/index.md, run {page.run_id})")
 

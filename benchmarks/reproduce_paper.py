@@ -20,7 +20,18 @@ from pathlib import Path
 
 import numpy as np
 import plots
-from common import CommonArgs, ResultsPage, arg, machine_line, make_env, page_field, parse_args, seed_arg
+from common import (
+    CommonArgs,
+    ResultsPage,
+    arg,
+    claims_table,
+    claims_verdict,
+    machine_line,
+    make_env,
+    page_field,
+    parse_args,
+    seed_arg,
+)
 
 import agents
 import iac_gym  # noqa: F401
@@ -122,12 +133,8 @@ def never(value: int | None) -> str:
     return "never" if value is None else str(value)
 
 
-def cell(text: str) -> str:
-    """Text safe in a Markdown table cell: its pipes escaped."""
-    return text.replace("|", "\\|")
-
-
-def markdown(results: dict, claim_list: list[dict], args: Args, heading: bool = True) -> str:
+def markdown(results: dict, claim_list: list[dict], args: Args, heading: bool = True, with_claims: bool = True) -> str:
+    """The summary: the learners' table, then (``with_claims``) the paper's findings."""
     lines = [f"# Paper reproduction (TwoLinkISS-v0, noise_std = {args.noise_std})", "",
              f"machine: {machine_line()}", ""] if heading else []
     lines += ["| learner | iterations | final estimate | error | J before | J after | to 5% of J(0) | to 1% of J(0) |",
@@ -136,9 +143,20 @@ def markdown(results: dict, claim_list: list[dict], args: Args, heading: bool = 
         est = ", ".join(f"{v:.4f}" for v in r["final_estimate"])
         lines.append(f"| {name} | {r['iterations']} | ({est}) | {r['estimate_error']:.2e} | {r['J_before']:.3g} | "
                      f"{r['J_after']:.3g} | {never(r['iterations_to_5pct'])} | {never(r['iterations_to_1pct'])} |")
-    lines += ["", "| paper's finding | holds | evidence |", "| --- | --- | --- |"]
-    lines += [f"| {cell(c['claim'])} | {'yes' if c['holds'] else 'NO'} | {cell(c['evidence'])} |" for c in claim_list]
+    if with_claims:
+        lines += ["", claims_table(claim_list, FINDING)]
     return "\n".join(lines) + "\n"
+
+
+FINDING = "paper's finding"
+
+
+def verdict(results: dict, claim_list: list[dict]) -> str:
+    """The findings that hold, the learners' final errors, then the findings' table."""
+    head, table = claims_verdict(claim_list, "of the paper's findings", FINDING).split("\n\n", 1)
+    errors = ", ".join(f"{name.upper().replace('GPUCB', 'GP-UCB')} ends {r['estimate_error']:.2e} from the truth "
+                       f"after {r['iterations']} iterations" for name, r in results.items())
+    return f"{head} {errors[0].upper()}{errors[1:]}.\n\n{table}"
 
 
 def main(args: Args, argv: list[str] | None = None) -> None:
@@ -163,7 +181,8 @@ def main(args: Args, argv: list[str] | None = None) -> None:
                                                       args=dataclasses.asdict(args)), indent=2))
     text = markdown(results, claim_list, args)
     (out / "summary.md").write_text(text)
-    page.add(markdown(results, claim_list, args, heading=False), at=tables_at)
+    page.add(markdown(results, claim_list, args, heading=False, with_claims=False), at=tables_at)
+    page.verdict(verdict(results, claim_list))
     page.write(out, args.page)
     print(text)
     print(f"figures, summary and results page (index.md, run {page.run_id}) in {out}/")

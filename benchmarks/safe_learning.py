@@ -98,13 +98,14 @@ def fmt_error(values: np.ndarray) -> str:
     return f"{np.median(values):.2e} / {np.max(values):.2e}"
 
 
-def summarise(runs: dict, configs: list, args: Args, limits: dict, budgets: dict) -> tuple[str, list]:
-    """The results table, and the rows of (config, learner, targets met)."""
+def summarise(runs: dict, configs: list, args: Args, limits: dict, budgets: dict) -> tuple[str, list, list]:
+    """The results table, the rows of (config, learner, targets met), and per row of the table
+    (learner, unsafe trials, unsafe <= safeopt, error <= ERROR_FACTOR x best) for the verdict."""
     tpp = args.trials_per_parameter
     header = ["env", "limit [rad]", "noise_std", "learner", "unsafe trials", "worst excess [rad]",
               f"error at {tpp // 2}d (median / worst)", f"error at {tpp}d (median / worst)", "overhead per trial [ms]",
               "unsafe <= safeopt", f"error <= {ERROR_FACTOR:g}x best"]
-    rows, verdicts = [], []
+    rows, verdicts, counts = [], [], []
     for env_id, factor, noise in configs:
         limit, budget = limits[env_id, factor], budgets[env_id]
         half = (tpp // 2) * (budget // tpp)  # trial (tpp // 2) d
@@ -124,10 +125,25 @@ def summarise(runs: dict, configs: list, args: Args, limits: dict, budgets: dict
                 error_ok = ("met" if np.median(s["end"]) <= ERROR_FACTOR * np.median(stats[REFERENCE]["end"])
                             else "not met")
                 verdicts.append((env_id, factor, noise, learner, unsafe_ok, error_ok))
+            counts.append((learner, s["unsafe"], unsafe_ok, error_ok))
             rows.append([env_id, f"{limit:.3f} ({factor:g}x)", f"{noise:g}", learner, s["unsafe"], f"{s['excess']:.3g}",
                          fmt_error(s["half"]), fmt_error(s["end"]), f"{1e3 * s['overhead']:.1f}", unsafe_ok,
                          error_ok])
-    return markdown_table(header, rows), verdicts
+    return markdown_table(header, rows), verdicts, counts
+
+
+def verdict(counts: list[tuple[str, int, str, str]]) -> str:
+    """Each safe learner's unsafe trials against the unconstrained reference's, and how often its
+    error at the end is within ERROR_FACTOR of the reference's."""
+    n = sum(learner == REFERENCE for learner, *_ in counts)
+    worst = max(unsafe for learner, unsafe, *_ in counts if learner == REFERENCE)
+    safe = [learner for learner in dict.fromkeys(learner for learner, *_ in counts) if learner != REFERENCE]
+    rows = {learner: [c for c in counts if c[0] == learner] for learner in safe}
+    unsafe = ", ".join(f"`{learner}` {sum(c[1] for c in rows[learner])}" for learner in safe)
+    close = ", ".join(f"`{learner}` in {sum(c[3] == 'met' for c in rows[learner])}" for learner in safe)
+    return (f"Unsafe trials over the {n} configurations: {unsafe}, where `{REFERENCE}` without a limit had up to "
+            f"{worst} in one configuration. Median error at the end within {ERROR_FACTOR:g}x the unconstrained "
+            f"`{REFERENCE}`'s: {close} of {n} configurations.")
 
 
 def figure(runs: dict, args: Args, limits: dict, page: ResultsPage, path: Path) -> Path:
@@ -174,7 +190,7 @@ def main(args: Args, argv: list[str] | None = None) -> None:
         for (env_id, f, noise, learner, s), r in runs.items():
             for k, (sig, err) in enumerate(zip(r["signal"], r["error"])):
                 w.writerow([env_id, f, limits[env_id, f], noise, learner, s, k + 1, sig, err])
-    table, verdicts = summarise(runs, configs, args, limits, budgets)
+    table, verdicts, counts = summarise(runs, configs, args, limits, budgets)
     (out / "table.md").write_text(table + "\n")
     measured = "; ".join(f"{env_id}: {zero[env_id]:.4f} rad" for env_id in args.envs)
     met = sum(v[4] == "met" for v in verdicts), sum(v[5] == "met" for v in verdicts)
@@ -189,6 +205,7 @@ def main(args: Args, argv: list[str] | None = None) -> None:
              f"error at the end within {ERROR_FACTOR:g}x the unconstrained best's (met in {met[1]} of "
              f"{len(verdicts)}).")
     page.add(table)
+    page.verdict(verdict(counts))
     figure(runs, args, limits, page, out / "max_abs_e.png")
     page.write(out, args.page)
     print(table)

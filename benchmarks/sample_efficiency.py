@@ -78,11 +78,23 @@ def main(args: Args, argv: list[str] | None = None) -> None:
     out = Path(args.out)
     page = ResultsPage(f"Sample efficiency on {env_id_of(args)}", __file__, argv)
     with page.report(out / "report.txt"):
-        report(args, out, page)
+        medians = report(args, out, page)
+    page.verdict(verdict(medians))
     page.write(out, args.page)
 
 
-def report(args: Args, out: Path, page: ResultsPage | None = None) -> None:
+def verdict(medians: dict[str, dict[int, float]]) -> str:
+    """For each budget, the learner with the lowest median error and the runner-up."""
+    parts = []
+    for b in next(iter(medians.values())):
+        ranked = sorted(medians, key=lambda name: medians[name][b])
+        parts.append(f"after {b} trials `{ranked[0]}` ({medians[ranked[0]][b]:.1e})"
+                     + (f", then `{ranked[1]}` ({medians[ranked[1]][b]:.1e})" if len(ranked) > 1 else ""))
+    return "Lowest median estimate error: " + "; ".join(parts) + "."
+
+
+def report(args: Args, out: Path, page: ResultsPage | None = None) -> dict[str, dict[int, float]]:
+    """Run the learners, print the page's text and draw its figure; return each learner's median error per budget."""
     budgets = sorted(int(b) for b in args.budgets)
     n = budgets[-1]
     env_id = env_id_of(args)
@@ -110,6 +122,7 @@ def report(args: Args, out: Path, page: ResultsPage | None = None) -> None:
           f"observations: {seconds * 1e3:.1f} ms (median of 5).")
     figure(errors, budgets, f"{env_id}, noise_std = {args.noise_std}: {len(args.seeds)} seeds",
            plots.parameter_unit(base), out / "errors.png", page)
+    return {name: {b: float(np.median(errors[name][:, b - 1])) for b in budgets} for name in args.learners}
 
 
 def figure(errors: dict, budgets: list[int], title: str, unit: str, path: Path,

@@ -113,14 +113,14 @@ def main(args: Args, argv: list[str] | None = None) -> None:
     out = Path(args.out)
     page = ResultsPage("Speed and accuracy of a trial", __file__, argv)
     with page.report(out / "report.txt"):
-        for name in args.sections:
-            {"single": single, "overhead": overhead, "cvode": cvode, "batched": batched, "suite": suite,
-             "adapting": adapting}[name](args)
+        headlines = [{"single": single, "overhead": overhead, "cvode": cvode, "batched": batched, "suite": suite,
+                      "adapting": adapting}[name](args) for name in args.sections]
+    page.verdict("\n".join(f"- {line}" for line in headlines))
     page.write(out, args.page)
 
 
-def single(args: Args) -> None:
-    """One trial's time and accuracy, the env against LSODA, per estimate."""
+def single(args: Args) -> str:
+    """One trial's time and accuracy, the env against LSODA, per estimate; returns the headline."""
     env = make_env(args)
     env.reset(seed=0)
     t0 = time.perf_counter()
@@ -147,9 +147,11 @@ def single(args: Args) -> None:
     print(f"\nMedian over estimates: env {t_env * 1e3:.3f} ms per trial; LSODA rtol={args.lsoda_rtol:g}: "
           f"{t_ls * 1e3:.1f} ms ({t_ls / t_env:.0f}x); LSODA rtol={args.lsoda_tight_rtol:g}: "
           f"{t_lt * 1e3:.1f} ms ({t_lt / t_env:.0f}x)")
+    return (f"One trial takes {t_env * 1e3:.3f} ms (median over estimates), scipy's LSODA {t_ls / t_env:.0f}x "
+            f"as long at rtol={args.lsoda_rtol:g} and {t_lt / t_env:.0f}x at rtol={args.lsoda_tight_rtol:g}.")
 
 
-def overhead(args: Args) -> None:
+def overhead(args: Args) -> str:
     """What ``env.step`` adds to the compiled trial: env.step against the kernel's entry point
     called with the same trial's arguments built once, alternated in rounds, per estimate."""
     from iac_gym.engine.kernel import entry
@@ -184,6 +186,7 @@ def overhead(args: Args) -> None:
         print(f"| {text} | {np.median(times['kernel']) * 1e3:.3f} | {np.median(times['step']) * 1e3:.3f} | "
               f"{(ratio - 1) * 100:.1f} % |")
     print(f"\nMedian over estimates: env.step overhead {(np.median(ratios) - 1) * 100:.1f} % of the kernel's time")
+    return f"`env.step` adds {(np.median(ratios) - 1) * 100:.1f} % to the bare kernel call (median over estimates)."
 
 
 # The CVODE peer. The closed loop's constants packed in one float vector p, indices below. scikit-sundae
@@ -301,7 +304,7 @@ class CvodePeer:
         return float(res.y[4])
 
 
-def cvode(args: Args) -> None:
+def cvode(args: Args) -> str:
     """CVODE (scikit-sundae) on the same closed loop at the env's accuracy on J, timed alternately with env.step."""
     try:
         import sksundae  # noqa: F401
@@ -355,16 +358,21 @@ def cvode(args: Args) -> None:
     print(f"\nMedian over estimates: CVODE / env = {np.median(ratios):.1f}x (range {min(ratios):.1f}x-"
           f"{max(ratios):.1f}x) at equal accuracy on J" + (f"; target missed at {', '.join(missed)}: CVODE at the "
                                                            "tightest rtol of the sweep" if missed else ""))
+    return (f"SUNDIALS CVODE (numba right-hand side) takes {np.median(ratios):.1f}x the env's time at equal accuracy "
+            f"on J (median over estimates, range {min(ratios):.1f}x-{max(ratios):.1f}x)"
+            + (f"; its target was missed at {', '.join(missed)}." if missed else "."))
 
 
-def suite(args: Args) -> None:
-    """Per registered id: d, J(theta = 0), ms per trial, and vector trials/s at N = suite_batch."""
+def suite(args: Args) -> str:
+    """Per registered id: d, J(theta = 0), ms per trial, and vector trials/s at N = suite_batch; returns
+    the headline."""
     N = int(args.suite_batch)
     print(f"\n## Every registered id\n\nEach with its defaults; ms per trial: median env.step over "
           f"{args.suite_repeats} uniform random estimates; vector: one make_vec step of N = {N} such estimates "
           f"(median of {args.batch_repeats}).\n")
     print(markdown_table(["id", "system", "d", "J(theta = 0)", "ms per trial", f"vector N={N} [trials/s]"]))
     rng = np.random.default_rng(0)
+    per_trial = {}
     for env_id in iac_gym.ENV_IDS:
         env = gym.make(env_id, **env_settings(args))
         env.reset(seed=0)
@@ -384,10 +392,15 @@ def suite(args: Args) -> None:
         t_vec = median_seconds(lambda: vec.step(actions[:N]), args.batch_repeats)
         print(markdown_row([f"`{env_id}`", spec.system_name, d, f"{J0:.4g}", f"{np.median(times) * 1e3:.3f}",
                             f"{N / t_vec:.0f}"]))
+        per_trial[env_id] = np.median(times) * 1e3
+    fast, slow = min(per_trial, key=per_trial.get), max(per_trial, key=per_trial.get)
+    return (f"Over the registered ids a trial takes {per_trial[fast]:.3f} ms (`{fast}`) to {per_trial[slow]:.3f} ms "
+            f"(`{slow}`).")
 
 
-def batched(args: Args) -> None:
-    """Trials per second of gym.make_vec steps against N sequential single-env steps, same actions."""
+def batched(args: Args) -> str:
+    """Trials per second of gym.make_vec steps against N sequential single-env steps, same actions;
+    returns the headline."""
     import tracemalloc
 
     print("\n## Batched trials\n\nOne `gym.make_vec('TwoLinkISS-v0', num_envs=N)` step against N env.step calls "
@@ -396,6 +409,7 @@ def batched(args: Args) -> None:
     env = make_env(args)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
+    speed_ups = {}
     for N in (int(n) for n in args.batch_sizes):
         vec = make_vec(args, N)
         vec.reset(seed=0)
@@ -410,9 +424,12 @@ def batched(args: Args) -> None:
         tracemalloc.stop()
         print(markdown_row([N, f"{N / t_vec:.0f}", f"{1 / t_seq:.0f}", f"{t_seq * N / t_vec:.2f}x",
                             f"{peak / 1024:.0f} KiB ({peak / N:.0f} B/trial)"]))
+        speed_ups[N] = t_seq * N / t_vec
+    return ("A `make_vec` step of N trials against N single steps: "
+            + ", ".join(f"{s:.2f}x as fast at N = {N}" for N, s in speed_ups.items()) + ".")
 
 
-def adapting(args: Args) -> None:
+def adapting(args: Args) -> str:
     """An adapting trial (X-swapping identifier, extra states of the trial) against a plain one.
 
     Per id and law: the median of ``env.step`` over the same estimates for the plain env and for
@@ -425,6 +442,7 @@ def adapting(args: Args) -> None:
           f"{args.adapt_repeats} alternated steps at uniform random estimates.\n")
     print(markdown_table(["id", "law", "plain [ms]", "adapting [ms]", "ratio", "steps plain / adapting"]))
     rng = np.random.default_rng(0)
+    ratios = {}
     for env_id in ("TwoLinkISS-v0", "TwoLinkISSFull-v0"):
         plain = gym.make(env_id)
         plain.reset(seed=0)
@@ -447,6 +465,10 @@ def adapting(args: Args) -> None:
             tp, ta = np.median(t_plain), np.median(t_adapt)
             print(markdown_row([f"`{env_id}`", law, f"{tp * 1e3:.3f}", f"{ta * 1e3:.3f}", f"{ta / tp:.2f}x",
                                 f"{np.median(s_plain):.0f} / {np.median(s_adapt):.0f}"]))
+            ratios[env_id, law] = ta / tp
+    low, high = min(ratios, key=ratios.get), max(ratios, key=ratios.get)
+    return (f"An adapting trial takes {ratios[low]:.2f}x ({low[1]}, `{low[0]}`) to {ratios[high]:.2f}x ({high[1]}, "
+            f"`{high[0]}`) a plain one.")
 
 
 if __name__ == "__main__":

@@ -105,10 +105,6 @@ def generated_pages() -> list[Path]:
     return sorted(p for p in (DOCS / "measured").glob("*/index.md"))
 
 
-def page_run_id(text: str) -> str:
-    m = re.search(r"^\| `([\w.-]+-\d{8}T\d{6}Z-[0-9a-f]{6})` \|", text, re.M)
-    assert m, "the page's header names no run id"
-    return m.group(1)
 
 
 def test_the_docs_ship_generated_pages():
@@ -120,11 +116,13 @@ def test_the_docs_ship_generated_pages():
 def test_a_generated_page_and_its_figures_come_from_one_run(page):
     sys.path.insert(0, str(ROOT / "benchmarks"))
     try:
-        from common import read_run_id
+        from common import page_run_id, read_run_id
     finally:
         sys.path.remove(str(ROOT / "benchmarks"))
     text = page.read_text()
     run_id = page_run_id(text)
+    assert run_id, "the page names no run id"
+    assert re.findall(r"^#{1,2} .*$", text, re.M)[1:3] == ["## Verdict", "## The run"], "a page opens with its verdict"
     figures = re.findall(r"!\[[^\]]*\]\(([^)]+\.png)\)", text)
     assert figures or page.parent.name in TABLES_ONLY, "a generated page shows its figures"
     for name in figures:

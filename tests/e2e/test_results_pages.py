@@ -1,6 +1,7 @@
-"""The benchmark scripts write their results page from one run: tables, figures, command, run id.
+"""The benchmark scripts write their results page from one run: verdict, tables, figures, command, run id.
 
-Tiny runs of the scripts (a few trials) with ``--page``: the page's
+Tiny runs of the scripts (a few trials) with ``--page``: the page opens with its verdict, then the
+run; the page's
 run id is the one in every figure's PNG metadata, in ``--out`` and in the page folder; the page
 holds the table the script printed; a second run replays or (``--fresh``) recomputes, says
 which, and its page and figures carry the new run's id, with no figure of the old run left.
@@ -18,7 +19,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 BENCH = ROOT / "benchmarks"
 sys.path.insert(0, str(BENCH))
-from common import RUN_ID_KEY, ResultsPage, read_run_id  # noqa: E402
+from common import RUN_ID_KEY, ResultsPage, page_run_id, read_run_id  # noqa: E402
 
 
 def run(script: str, *args: str) -> str:
@@ -29,9 +30,14 @@ def run(script: str, *args: str) -> str:
 
 
 def run_id_of(page: Path) -> str:
-    m = re.search(r"^\| `([\w.-]+-\d{8}T\d{6}Z-[0-9a-f]{6})` \|", page.read_text(), re.M)
-    assert m, page.read_text()[:500]
-    return m.group(1)
+    run_id = page_run_id(page.read_text())
+    assert run_id, page.read_text()[:500]
+    return run_id
+
+
+def sections(text: str) -> list[str]:
+    """The page's title and second-level headings, in order."""
+    return re.findall(r"^#{1,2} .*$", text, re.M)
 
 
 def figures_of(page: Path) -> list[str]:
@@ -41,6 +47,7 @@ def figures_of(page: Path) -> list[str]:
 def check_one_run(out: Path, page_dir: Path) -> str:
     page = out / "index.md"
     run_id = run_id_of(page)
+    assert sections(page.read_text())[1:3] == ["## Verdict", "## The run"], sections(page.read_text())
     assert (page_dir / "index.md").read_text() == page.read_text()
     names = figures_of(page)
     assert names
@@ -60,6 +67,8 @@ def test_compare_agents_page_table_and_figure_are_one_run(tmp_path):
     first_id = check_one_run(out, page_dir)
     assert first_id in first
     text = (out / "index.md").read_text()
+    assert re.search(r"## Verdict\n\nFewest trials to J <= 1% of J\(0\) \(median over 2 seeds, 5 trials each\): .*"
+                     r"Lowest final error: `(best|random)` \d\.\d\de-\d\d, then `(best|random)`", text), text[:800]
     assert (out / "table.md").read_text().strip() in text and "all 4 runs computed in this run" in text
     assert "python benchmarks/compare_agents.py --out" in text and "wall time" in text
     second = run("compare_agents.py", *args)
@@ -78,7 +87,10 @@ def test_reproduce_paper_page_table_and_figures_are_one_run(tmp_path):
         "--page", str(page_dir))
     check_one_run(out, page_dir)
     text = (out / "index.md").read_text()
-    assert "| paper's finding | holds | evidence |" in text
+    verdict = text.split("## Verdict", 1)[1].split("## The run", 1)[0]
+    assert "| paper's finding | holds | evidence |" in verdict and "of the paper's findings hold" in verdict
+    assert re.search(r"MES ends \d\.\d\de-\d\d from the truth after 4 iterations, GP-UCB .* after 3 iterations",
+                     verdict), verdict
     assert len(figures_of(out / "index.md")) == 6
     assert text.index("| learner | iterations |") < text.index("![")  # the tables, then the figures
 
@@ -90,7 +102,9 @@ def test_model_based_vs_model_free_page_table_and_figure_are_one_run(tmp_path):
         "--methods", "batch-ls", "best", "--page", str(page_dir))
     check_one_run(out, page_dir)
     text = (out / "index.md").read_text()
-    assert "| claim | holds | evidence |" in text and "| TwoLinkISS-v0 | batch-ls |" in text
+    verdict = text.split("## Verdict", 1)[1].split("## The run", 1)[0]
+    assert "| claim | holds | evidence |" in verdict and " claims hold" in verdict
+    assert "| TwoLinkISS-v0 | batch-ls |" in text.split("## Measured", 1)[1]
 
 
 @pytest.mark.e2e
@@ -104,6 +118,7 @@ def test_sample_efficiency_page_table_and_figure_are_one_run(tmp_path):
     for name in ("best", "gp_minimize", "bayes_opt"):
         assert f"| `{name}` | " in text
     assert "GP-UCB (paper settings, 10201 grid points)" in text
+    assert re.search(r"## Verdict\n\nLowest median estimate error: after 3 trials `\w+` \(.*\); after 6 trials", text)
     assert (out / "report.txt").read_text() in stdout  # the printed report is the page's text
     assert text.index("| learner |") < text.index("![")
 
@@ -118,6 +133,7 @@ def test_learner_overhead_page_table_and_figure_are_one_run(tmp_path):
     assert "| d | trials | per trial, median [ms] | per trial, largest [ms] | cumulative [s] | error |" in text
     assert re.search(r"^\| 2 \| 25 \| [\d.]+ \| \d+ \| [\d.]+ \| \d\.\de[-+]\d\d \|$", text, re.M)
     assert re.search(r"^\| 2 \| 30 \| ", text, re.M) and "growth of the mean time" not in text  # too short
+    assert re.search(r"## Verdict\n\nA median of [\d.]+ to [\d.]+ ms per trial at d = 2 up to 30 trials\.\n", text)
     assert (out / "report.txt").read_text() in stdout
 
 
@@ -129,11 +145,28 @@ def test_sim_speed_writes_its_tables_as_a_page(tmp_path):
                  "--page", str(page_dir))
     text = (out / "index.md").read_text()
     assert run_id_of(out / "index.md") and (page_dir / "index.md").read_text() == text
+    assert sections(text)[1:4] == ["## Verdict", "## The run", "## One trial against scipy"]
+    assert re.search(r"## Verdict\n\n- One trial takes [\d.]+ ms .*\n- A `make_vec` step of N trials against N "
+                     r"single steps: [\d.]+x as fast at N = 2\.\n", text), text[:1000]
     assert (out / "report.txt").read_text() in stdout and (out / "report.txt").read_text().strip() in text
     for heading, columns in (("## One trial against scipy", "| estimate | J (Radau) | env [ms] |"),
                              ("## Batched trials", "| N | vector [trials/s] |")):
         assert heading in text and columns in text
     assert re.search(r"^\| 0,0 \| 1\.25\de\+00 \|", text, re.M) and re.search(r"^\| 2 \| \d+ \|", text, re.M)
+
+
+def test_a_page_opens_with_its_verdict_and_needs_one(tmp_path):
+    page = ResultsPage("A title", "x.py", ["--out", "o"])
+    page.add("| a | b |\n| --- | --- |\n| 1 | 2 |")
+    with pytest.raises(ValueError, match="no verdict"):
+        page.write(tmp_path)
+    with pytest.raises(ValueError, match="verdict must say"):
+        page.verdict(" \n")
+    page.verdict("It works.")
+    text = page.write(tmp_path).read_text()
+    assert sections(text) == ["# A title", "## Verdict", "## The run", "## Measured"]
+    assert text.index("It works.") < text.index("- run `") < text.index("| a | b |")
+    assert run_id_of(tmp_path / "index.md") == page.run_id and "- command: `python benchmarks/x.py --out o`" in text
 
 
 def test_a_figure_saved_by_another_run_is_told_apart(tmp_path):

@@ -367,10 +367,10 @@ def test_the_realism_benchmark_runs_and_writes_its_report(tmp_path):
     page = (tmp_path / "index.md").read_text()
     assert report.strip() in page
     sys.path.insert(0, str(bench))
-    from common import read_run_id
+    from common import page_run_id, read_run_id
 
     assert {read_run_id(tmp_path / name) for name in ("realism_rate.png", "realism_adapt.png")} == {
-        page.split("`")[1]}  # the page's run id, in both figures
+        page_run_id(page)}  # the page's run id, in both figures
     assert "| 1000 | diverged |" in report and "| 3000 | 1.25" in report
     for row in ("| quadgp, window |", "| gpucb, window |", "| mes |", "| 3 | "):
         assert row in report
