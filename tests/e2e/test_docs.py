@@ -7,7 +7,7 @@
   subprocess (from an empty folder); it must exit cleanly and print something, and a few blocks
   must print what their comments say.
 - Every ```bash block of the docs is checked as test_readme.py checks the README's (blocks
-  marked ``# long-running`` or ``# install`` are parsed, not run).
+  marked long-running or install, by an HTML comment before the fence, are parsed, not run).
 - The user-facing text tells no development history, and refers to nothing outside the
   repository.
 - The generated results pages (docs/measured/*/index.md) carry, in each of their figures, the
@@ -23,7 +23,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_readme import FENCE, MARKERS, check_benchmark_command, check_marked_command, commands
+import tomllib
+from test_readme import check_benchmark_command, check_marked_command, commands, fences, make_dry_run
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
@@ -43,14 +44,9 @@ def rel(path: Path) -> str:
 
 
 def blocks(lang: str) -> list:
-    """pytest params (code, id) of every fenced block of that language in the user-facing text."""
-    out = []
-    for path in USER_TEXT:
-        text = path.read_text()
-        for m in FENCE.finditer(text):
-            if m.group(1) == lang:
-                out.append(pytest.param(m.group(2), id=f"{rel(path)}:{text[:m.start()].count(chr(10)) + 1}"))
-    return out
+    """pytest params (code, marker) of every fenced block of that language in the user-facing text."""
+    return [pytest.param(code, marker, id=f"{rel(path)}:{line}") for path in USER_TEXT
+            for line, kind, code, marker in fences(path.read_text()) if kind == lang]
 
 
 def test_there_are_blocks_to_run():
@@ -59,8 +55,8 @@ def test_there_are_blocks_to_run():
 
 
 @pytest.mark.e2e
-@pytest.mark.parametrize("code", blocks("python"))
-def test_python_block_runs_and_prints(code, tmp_path):
+@pytest.mark.parametrize(("code", "marker"), blocks("python"))
+def test_python_block_runs_and_prints(code, marker, tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
                          timeout=300)
@@ -71,9 +67,9 @@ def test_python_block_runs_and_prints(code, tmp_path):
             assert printed in out.stdout, out.stdout
 
 
-@pytest.mark.parametrize("code", [p for p in blocks("bash") if not p.id.startswith("README")])
-def test_docs_bash_block_is_checked(code):
-    assert code.startswith(MARKERS), "a docs bash block must be marked # long-running or # install"
+@pytest.mark.parametrize(("code", "marker"), [p for p in blocks("bash") if not p.id.startswith("README")])
+def test_docs_bash_block_is_checked(code, marker):
+    assert marker, "a docs bash block must be marked <!-- long-running: why --> or <!-- install: why -->"
     for command in commands(code):
         check_marked_command(command)
 
@@ -109,10 +105,6 @@ def generated_pages() -> list[Path]:
     return sorted(p for p in (DOCS / "measured").glob("*/index.md"))
 
 
-def page_run_id(text: str) -> str:
-    m = re.search(r"^\| `([\w.-]+-\d{8}T\d{6}Z-[0-9a-f]{6})` \|", text, re.M)
-    assert m, "the page's header names no run id"
-    return m.group(1)
 
 
 def test_the_docs_ship_generated_pages():
@@ -124,11 +116,13 @@ def test_the_docs_ship_generated_pages():
 def test_a_generated_page_and_its_figures_come_from_one_run(page):
     sys.path.insert(0, str(ROOT / "benchmarks"))
     try:
-        from common import read_run_id
+        from common import page_run_id, read_run_id
     finally:
         sys.path.remove(str(ROOT / "benchmarks"))
     text = page.read_text()
     run_id = page_run_id(text)
+    assert run_id, "the page names no run id"
+    assert re.findall(r"^#{1,2} .*$", text, re.M)[1:3] == ["## Verdict", "## The run"], "a page opens with its verdict"
     figures = re.findall(r"!\[[^\]]*\]\(([^)]+\.png)\)", text)
     assert figures or page.parent.name in TABLES_ONLY, "a generated page shows its figures"
     for name in figures:
@@ -136,14 +130,136 @@ def test_a_generated_page_and_its_figures_come_from_one_run(page):
     assert {p.name for p in page.parent.glob("*.png")} == set(figures), "figures of another run beside the page"
 
 
+API = DOCS / "api"
+API_MODULES = ["iac_gym.envs", "iac_gym.envs.drift", "iac_gym.envs.sb3_vec", "iac_gym.systems", "iac_gym.control",
+               "iac_gym.reference", "iac_gym.simulate", "iac_gym.adaptation", "iac_gym.paper_model", "agents",
+               "agents.rewards", "agents.surrogate", "agents.forgetting", "agents.safety", "agents.safeopt",
+               "agents.optuna", "agents.study"]
+DIRECTIVE = re.compile(r"^\.\. auto(module|class|function|data):: ([\w.]+)", re.M)
+
+
+def module_members(name: str) -> set[str]:
+    """What ``automodule:: NAME`` with ``:members:`` documents: the names of ``__all__`` if the
+    module has one, else what the module itself defines; of those, the classes and functions and
+    the constants with a docstring."""
+    import importlib
+    import inspect
+
+    from sphinx.pycode import ModuleAnalyzer
+
+    module = importlib.import_module(name)
+    attr_docs = {key[1] for key in ModuleAnalyzer.for_module(name).find_attr_docs() if key[0] == ""}
+    names = getattr(module, "__all__", None) or [n for n, v in vars(module).items()
+                                                 if getattr(v, "__module__", name) == name or n in attr_docs]
+    return {n for n in names if not n.startswith("_")
+            and (n in attr_docs or inspect.isclass(getattr(module, n)) or inspect.isroutine(getattr(module, n)))}
+
+
+@pytest.mark.parametrize("module", API_MODULES)
+def test_an_api_page_per_module_documents_all_of_it_once(module):
+    page = API / f"{module}.md"
+    directives = DIRECTIVE.findall(page.read_text())
+    assert directives[0] == ("module", module), "the page opens with its module's docstring"
+    assert f"\n{module}\n" in (API / "index.md").read_text(), "the page is in the reference's table of contents"
+    named = [target.removeprefix(module + ".") for kind, target in directives[1:]]
+    assert all(target.startswith(module + ".") for _, target in directives[1:])
+    assert len(named) == len(set(named)), "a member documented twice"
+    if module != "agents.safeopt":  # its class is documented under agents
+        assert set(named) == module_members(module)
+    kinds = [kind for kind, _ in directives[1:]]
+    if "class" in kinds and module != "agents.study":  # the lab's commands come first there
+        assert kinds[0] == "class", "the classes come first"
+
+
+def test_the_api_pages_are_all_listed():
+    assert sorted(p.stem for p in API.glob("*.md") if p.stem != "index") == sorted(API_MODULES)
+
+
+def _closure(requirements: list[str], own_extras: dict[str, list[str]]) -> set[str]:
+    """The distributions these requirements install, with their dependencies (as installed here)."""
+    from importlib import metadata
+
+    from packaging.requirements import Requirement
+    from packaging.utils import canonicalize_name
+
+    seen, todo = set(), [(r, "") for r in requirements]
+    while todo:
+        text, extra = todo.pop()
+        req = Requirement(text)
+        if req.marker and not req.marker.evaluate({"extra": extra}):
+            continue
+        name = canonicalize_name(req.name)
+        if name == "iac-gym":  # an extra naming others: iac-gym[plot,learn]
+            todo += [(r, "") for e in req.extras for r in own_extras[e]]
+            continue
+        new = {(name, e) for e in ("", *req.extras)} - seen
+        seen |= new
+        try:
+            requires = metadata.requires(name) or []
+        except metadata.PackageNotFoundError:
+            continue
+        todo += [(r, e) for _, e in new for r in requires]
+    return {name for name, _ in seen}
+
+
+def imports_outside_the_docs_extra() -> list[str]:
+    """Top-level modules that only the other extras install: not there where `make docs` installed
+    the package with its `docs` extra alone."""
+    from importlib import metadata
+
+    from packaging.utils import canonicalize_name
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    extras = project["optional-dependencies"]
+    needed = _closure([*project["dependencies"], *extras["docs"]], extras)
+    others = _closure([r for name, reqs in extras.items() if name != "docs" for r in reqs], extras) - needed
+    return sorted(module for module, dists in metadata.packages_distributions().items()
+                  if all(canonicalize_name(d) in others for d in dists) and module.isidentifier())
+
+
+BUILD_WITHOUT = """
+import importlib.abc, sys
+BLOCKED = set({blocked!r})
+class Absent(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.partition(".")[0] in BLOCKED:
+            raise ModuleNotFoundError(f"No module named {{name!r}} (not in the docs extra)", name=name)
+sys.meta_path.insert(0, Absent())
+from sphinx.cmd.build import main
+sys.exit(main({argv!r}))
+"""
+"""Run sphinx-build as `make docs` does, with the modules of the other extras made unimportable."""
+
+
+def test_the_docs_extra_leaves_out_the_heavy_extras():
+    blocked = imports_outside_the_docs_extra()
+    assert {"optuna", "matplotlib", "sklearn", "torch", "stable_baselines3", "dask"} <= set(blocked), blocked
+    assert not {"sphinx", "myst_parser", "furo", "numpy", "scipy", "numba", "gymnasium"} & set(blocked), blocked
+    steps = [s for s in make_dry_run("docs", "VENV=/nonexistent/venv").splitlines() if "pip install" in s]
+    assert steps == ['/nonexistent/venv/bin/python -m pip install --quiet -e ".[docs]"'], steps
+
+
 @pytest.mark.e2e
-def test_the_site_builds_without_warnings(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html", str(DOCS),
-                          str(tmp_path / "html")], cwd=ROOT, capture_output=True, text=True, timeout=600,
+def test_the_site_builds_without_warnings_from_the_docs_extra_alone(tmp_path):
+    html = tmp_path / "html"
+    argv = ["-W", "--keep-going", "-q", "-b", "html", str(DOCS), str(html)]
+    code = BUILD_WITHOUT.format(blocked=imports_outside_the_docs_extra(), argv=argv)
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600,
                          env={**os.environ, "MPLBACKEND": "Agg"})
     assert out.returncode == 0, (out.stdout + out.stderr)[-5000:]
-    api = (tmp_path / "html" / "api.html").read_text()
-    for name in ("ISSBanditSpec", "TwoLinkISSEnv", "QuadGP", "TrialSimulator", "XSwapping"):
-        assert f'id="{name}' in api or f".{name}\"" in api, f"{name} is missing from the API reference"
+    api = {page.stem: page.read_text() for page in (html / "api").glob("*.html")}
+    assert set(api) == {"index", *API_MODULES}
+    for module, name in (("iac_gym.envs", "ISSBanditSpec"), ("iac_gym.envs", "TwoLinkISSEnv"), ("agents", "QuadGP"),
+                         ("iac_gym.simulate", "TrialSimulator"), ("iac_gym.adaptation", "XSwapping")):
+        assert f'id="{module}.{name}"' in api[module], f"{name} is missing from the API reference"
+    for module, text in api.items():  # napoleon reads no sentence as "TYPE: description"
+        assert 'field-odd">Type<' not in text and 'field-even">Type<' not in text, module
+    assert "Number of outputs m (and of inputs: A is m x m)." in api["iac_gym.systems"]
+    sampler = re.sub(r"<[^>]+>", "", api["agents.optuna"].split('id="agents.optuna.AgentSampler"', 1)[1][:2000])
+    assert "AgentSampler(learner='best', seed=0," in sampler, sampler  # a class on a mocked base: its own arguments
     for page in ("guide/learners.html", "measured/compare/index.html", "measured/paper/index.html"):
-        assert (tmp_path / "html" / page).exists(), page
+        assert (html / page).exists(), page
+    compare = (html / "measured/compare/index.html").read_text()  # a figure: captioned, linked to its full size
+    figure = re.search(r'<figure[^>]*>\s*<a [^>]*href="([^"]+\.png)"><img [^>]*src="([^"]+)"[^>]*/>\s*</a>\s*'
+                       r'<figcaption>\s*<p><span class="caption-text">best J so far', compare)
+    assert figure and figure.group(1) == figure.group(2), compare[:3000]
