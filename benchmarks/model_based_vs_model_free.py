@@ -41,6 +41,8 @@ from common import (
     CommonArgs,
     ResultsPage,
     arg,
+    claims_table,
+    claims_verdict,
     env_accepts,
     machine_line,
     markdown_table,
@@ -129,7 +131,7 @@ def excitation(sc: Scenario) -> dict:
     at the truth (on the reference, nominal plant) and at theta_hat = 0 (the scenario's plant)."""
     out = {}
     base = gym.make(sc.env_id).unwrapped
-    truth = base.true_parameters
+    truth = base.true_theta
     for label, theta, kwargs in (("reference", truth, {}),
                                  ("theta=0", np.zeros_like(truth), {k: v for k, v in sc.kwargs.items()
                                                                     if k == "model_error"})):
@@ -167,7 +169,7 @@ def cost_floor(sc: Scenario, points: int) -> dict:
 
 def run_one(method: str, sc: Scenario, args: Args, seed: int) -> dict:
     learner, env = learner_and_env(method, sc, args, seed)
-    truth = env.unwrapped.true_parameters  # reporting only
+    truth = env.unwrapped.true_theta  # reporting only
     t0 = time.perf_counter()
     history = agents.run(learner, env, args.trials, seed=seed)
     seconds = time.perf_counter() - t0
@@ -262,12 +264,9 @@ def claims(rows: list[dict], exc: dict, names: list[str], floor: dict) -> list[d
     return out
 
 
-def cell(text: str) -> str:
-    return text.replace("|", "\\|")
-
-
 def markdown(rows: list[dict], claim_list: list[dict], exc: dict, args: Args, seconds: float,
-             heading: bool = True) -> str:
+             heading: bool = True, with_claims: bool = True) -> str:
+    """The summary: the methods' table, the excitation table, then (``with_claims``) the claims."""
     lines = ["# Model-based against model-free", "", f"machine: {machine_line()}; run time {seconds:.0f} s", ""] \
         if heading else []
     lines.append(markdown_table(
@@ -281,14 +280,13 @@ def markdown(rows: list[dict], claim_list: list[dict], exc: dict, args: Args, se
          "cond. Gram filtered (theta_hat = 0)"],
         [[name, f"{e['filtered_reference']:.3g}", f"{e['raw_reference']:.3g}", f"{e['filtered_theta=0']:.3g}"]
          for name, e in exc.items()])]
-    lines += ["", markdown_table(["claim", "holds", "evidence"],
-                                 [[cell(c["claim"]), "yes" if c["holds"] else "NO", cell(c["evidence"])]
-                                  for c in claim_list])]
+    if with_claims:
+        lines += ["", claims_table(claim_list)]
     return "\n".join(lines) + "\n"
 
 
 def figure(runs: list[dict], names: list[str], path: Path, page: ResultsPage | None = None) -> Path:
-    """Row 1: D_hat1, D_hat2 over trials on TwoLinkISS-v0 (truth dashed); row 2: J_eval over trials,
+    """Row 1: theta_hat_1, theta_hat_2 over trials on TwoLinkISS-v0 (truth dashed); row 2: J_eval over trials,
     log scale, on TwoLinkISS-v0 and with model error (median over seeds)."""
     fig, axes = plots.new_figure(11.0, 7.0, rows=2, cols=2)
     v0, _, err = names
@@ -307,8 +305,8 @@ def figure(runs: list[dict], names: list[str], path: Path, page: ResultsPage | N
     truth = next(r["truth"] for r in runs if r["scenario"] == v0)
     for i in range(2):
         axes[0, i].axhline(truth[i], color="k", ls="--", lw=1.0, label=f"true D{i + 1}")
-        axes[0, i].set_ylabel(plots.unit_label(f"D_hat{i + 1}", "1/(kg m^2)"))
-        axes[0, i].set_title(f"{v0}: estimate D_hat{i + 1} after each trial")
+        axes[0, i].set_ylabel(plots.unit_label(f"theta_hat_{i + 1}", "1/(kg m^2)"))
+        axes[0, i].set_title(f"{v0}: estimate theta_hat_{i + 1} after each trial")
     axes[1, 0].set_title(f"{v0}: J at the estimate (plain trial)")
     axes[1, 1].set_title("model error + noise: J at the estimate (median of seeds)")
     for ax in axes.ravel():
@@ -356,7 +354,8 @@ def main(args: Args, argv: list[str] | None = None) -> None:
              f"`ModelError(viscous={args.viscous:g}, coulomb={args.coulomb:g}, payload={args.payload:g})` "
              f"(N m s/rad, N m, kg) and `noise_std = {args.noise_std:g}`. The methods are described in "
              "[Model-based against model-free](../../guide/model-based.md).")
-    page.add(markdown(rows, claim_list, exc, args, seconds, heading=False))
+    page.add(markdown(rows, claim_list, exc, args, seconds, heading=False, with_claims=False))
+    page.verdict(claims_verdict(claim_list))
     figure(runs, names, out / "model_based_vs_model_free.png", page)
     page.write(out, args.page)
     write_csv(runs, out / "trials.csv")

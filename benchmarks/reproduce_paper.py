@@ -1,8 +1,8 @@
 """Reproduce the paper's two experiments on TwoLinkISS-v0: MES and GP-UCB with the paper's settings.
 
 For each learner it writes, into ``--out``, the paper's figures as PNG files (cost over learning
-iterations; D_hat1 and D_hat2 over iterations with the true values marked; q1 against q1_ref and
-q1_dot against q1_dot_ref before learning, D_hat = 0, and with the learned estimate), and a
+iterations; theta_hat_1 and theta_hat_2 over iterations with the true values marked; q1 against q1_ref and
+q1_dot against q1_dot_ref before learning, theta_hat = 0, and with the learned estimate), and a
 summary (``summary.md``, ``summary.json``): final estimates and errors, J before and after,
 iterations to reach 5% and 1% of the initial cost, and, claim by claim, whether the paper's
 qualitative findings hold; and the run's results page (``index.md``: the summary and the
@@ -20,7 +20,18 @@ from pathlib import Path
 
 import numpy as np
 import plots
-from common import CommonArgs, ResultsPage, arg, machine_line, make_env, page_field, parse_args, seed_arg
+from common import (
+    CommonArgs,
+    ResultsPage,
+    arg,
+    claims_table,
+    claims_verdict,
+    machine_line,
+    make_env,
+    page_field,
+    parse_args,
+    seed_arg,
+)
 
 import agents
 import iac_gym  # noqa: F401
@@ -94,10 +105,10 @@ def claims(results: dict, mes_a: np.ndarray) -> list[dict]:
     mes, gp = results["mes"], results["gpucb"]
     s1, s2 = mes["settling_iteration_within_0.05"]
     out = [
-        dict(claim="MES: D_hat1 converges faster than D_hat2",
+        dict(claim="MES: theta_hat_1 converges faster than theta_hat_2",
              holds=s1 is not None and (s2 is None or s1 < s2),
-             evidence=f"settles within 0.05 of the truth at iteration {never(s1)} (D_hat1) and {never(s2)} "
-                      "(D_hat2)"),
+             evidence=f"settles within 0.05 of the truth at iteration {never(s1)} (theta_hat_1) and {never(s2)} "
+                      "(theta_hat_2)"),
         dict(claim="MES keeps a permanent dither oscillation",
              holds=bool(np.all(np.array(mes["late_dither_peak_to_peak"]) >= mes_a)),
              evidence=f"peak-to-peak of the applied estimates over the last 50 iterations "
@@ -122,12 +133,8 @@ def never(value: int | None) -> str:
     return "never" if value is None else str(value)
 
 
-def cell(text: str) -> str:
-    """Text safe in a Markdown table cell: its pipes escaped."""
-    return text.replace("|", "\\|")
-
-
-def markdown(results: dict, claim_list: list[dict], args: Args, heading: bool = True) -> str:
+def markdown(results: dict, claim_list: list[dict], args: Args, heading: bool = True, with_claims: bool = True) -> str:
+    """The summary: the learners' table, then (``with_claims``) the paper's findings."""
     lines = [f"# Paper reproduction (TwoLinkISS-v0, noise_std = {args.noise_std})", "",
              f"machine: {machine_line()}", ""] if heading else []
     lines += ["| learner | iterations | final estimate | error | J before | J after | to 5% of J(0) | to 1% of J(0) |",
@@ -136,9 +143,20 @@ def markdown(results: dict, claim_list: list[dict], args: Args, heading: bool = 
         est = ", ".join(f"{v:.4f}" for v in r["final_estimate"])
         lines.append(f"| {name} | {r['iterations']} | ({est}) | {r['estimate_error']:.2e} | {r['J_before']:.3g} | "
                      f"{r['J_after']:.3g} | {never(r['iterations_to_5pct'])} | {never(r['iterations_to_1pct'])} |")
-    lines += ["", "| paper's finding | holds | evidence |", "| --- | --- | --- |"]
-    lines += [f"| {cell(c['claim'])} | {'yes' if c['holds'] else 'NO'} | {cell(c['evidence'])} |" for c in claim_list]
+    if with_claims:
+        lines += ["", claims_table(claim_list, FINDING)]
     return "\n".join(lines) + "\n"
+
+
+FINDING = "paper's finding"
+
+
+def verdict(results: dict, claim_list: list[dict]) -> str:
+    """The findings that hold, the learners' final errors, then the findings' table."""
+    head, table = claims_verdict(claim_list, "of the paper's findings", FINDING).split("\n\n", 1)
+    errors = ", ".join(f"{name.upper().replace('GPUCB', 'GP-UCB')} ends {r['estimate_error']:.2e} from the truth "
+                       f"after {r['iterations']} iterations" for name, r in results.items())
+    return f"{head} {errors[0].upper()}{errors[1:]}.\n\n{table}"
 
 
 def main(args: Args, argv: list[str] | None = None) -> None:
@@ -146,10 +164,10 @@ def main(args: Args, argv: list[str] | None = None) -> None:
     out.mkdir(parents=True, exist_ok=True)
     page = ResultsPage(f"The paper's experiment (TwoLinkISS-v0, noise_std = {args.noise_std})", __file__, argv)
     env = make_env(args)
-    truth = np.array(env.unwrapped.true_parameters)  # reporting only
+    truth = np.array(env.unwrapped.true_theta)  # reporting only
     mes = agents.MES(env.action_space)  # the paper's a, omega, t_f, x(0) = 0
     page.add(f"MES ({args.mes_iterations} iterations) and GP-UCB ({args.gpucb_iterations} iterations) with the "
-             "paper's settings on `TwoLinkISS-v0`, true (D1, D2) = (0.3, 0.6), starting from D_hat = 0. "
+             "paper's settings on `TwoLinkISS-v0`, true (D1, D2) = (0.3, 0.6), starting from theta_hat = 0. "
              "J(0) is the cost of the first trial; an iteration is one closed-loop trial, counted from 1, in the "
              "tables as in the figures.")
     tables_at = len(page.parts)  # the tables go before the figures, which the runs add
@@ -163,7 +181,8 @@ def main(args: Args, argv: list[str] | None = None) -> None:
                                                       args=dataclasses.asdict(args)), indent=2))
     text = markdown(results, claim_list, args)
     (out / "summary.md").write_text(text)
-    page.add(markdown(results, claim_list, args, heading=False), at=tables_at)
+    page.add(markdown(results, claim_list, args, heading=False, with_claims=False), at=tables_at)
+    page.verdict(verdict(results, claim_list))
     page.write(out, args.page)
     print(text)
     print(f"figures, summary and results page (index.md, run {page.run_id}) in {out}/")
