@@ -1,15 +1,17 @@
 """The project's recommended sample-efficient learner: Bayesian optimisation with a quadratic prior.
 
 For small estimation errors the ISS error dynamics are linear in ``E - E_hat``, so the cost is
-close to a quadratic bowl around the true parameters (over the whole box of the registered ids
-within 0.6 to 1.4 times its quadratic model at the truth). So the surrogate
+close to a quadratic bowl around the true parameters (on the two-link arm and the actuator, over
+the whole box, within 0.6 to 1.4 times its quadratic model at the truth). So the surrogate
 (``agents.surrogate.QuadraticGP``) is a Gaussian process whose prior holds every quadratic plus a
 squared-exponential term for the rest, with a fitted noise level. ``QuadGP`` runs four stages,
 each with its thresholds in ``Rules``:
 
 1. design: the box centre plus a scrambled Latin hypercube, 2d + 1 points;
 2. fit: the hyperparameters by the marginal likelihood times a weak prior (``QUADRATIC_PRIOR``);
-3. query: the point whose cost would say most about where the minimiser is (``locate_scores``);
+3. query: mirrored pairs of the points whose costs would say most about where the minimiser is
+   (``locate_scores``), within the region where the model's quadratic holds to the noise level,
+   and the estimate itself while the model is unsure of the cost there;
 4. estimate: the posterior mean's minimiser within a trust region around the best observation.
 
 It only ever sees actions and costs. ``credible_region`` reports how sure the estimate is.
@@ -94,6 +96,10 @@ class Rules:
         mirror: query: every other query is the mirror image, through the estimate, of the one
             before (when inside the box): pairs of opposite points cancel the cost's odd terms
             (beyond the quadratic) in the estimate's bias.
+        centre: query: before a new pair, the estimate itself is queried while the posterior
+            standard deviation of the cost there exceeds the fitted noise level: the design's
+            centre point, which tests the model where it matters (a minimiser that an observation
+            would contradict does not stay the estimate for long).
         trust_radius: estimate: the posterior mean is minimised over the box within this
             distance (per coordinate) of the observation with the lowest posterior mean: a
             minimiser extrapolated far from every trial is no estimate to hand to a plant. None:
@@ -109,6 +115,7 @@ class Rules:
     region_max: float | None = 0.25
     region_signal: float = 4.0
     mirror: bool = True
+    centre: bool = True
     trust_radius: float | None = 0.25
 
     def check(self) -> "Rules":
@@ -118,7 +125,7 @@ class Rules:
         check_int("rules.fit_every_trial_until", self.fit_every_trial_until, 2)
         check_int("rules.locate_candidates", self.locate_candidates, 2, MAX_CANDIDATES)
         check_real("rules.region_signal", self.region_signal, 0.0, 1e6)
-        for name in ("hyperprior", "locate", "mirror"):
+        for name in ("hyperprior", "locate", "mirror", "centre"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"rules.{name} must be True or False, got {getattr(self, name)!r:.100}")
         for name in ("region_max", "trust_radius"):
@@ -133,7 +140,8 @@ class Rules:
         return replace(self, **{name: ABLATIONS[name]})
 
 
-ABLATIONS = {"hyperprior": False, "locate": False, "region_max": None, "mirror": False, "trust_radius": None}
+ABLATIONS = {"hyperprior": False, "locate": False, "region_max": None, "mirror": False, "centre": False,
+             "trust_radius": None}
 """Each rule that can be switched off, and its value when off (``Rules.without``)."""
 RULE_NAMES = tuple(f.name for f in fields(Rules))
 
@@ -157,8 +165,8 @@ def locate_scores(model: QuadraticGP, u, candidates: np.ndarray) -> np.ndarray:
     if values[-1] <= 0:
         values = np.ones_like(values)
     values = np.maximum(values, 1e-6 * values[-1])
-    c = model.gradient_covariance(u, candidates) @ (vectors / values) @ vectors.T  # (m, d): H^-1 c(x)
-    _, var = model.latent(candidates)
+    c, var = model.gradient_covariance(u, candidates, return_var=True)
+    c = c @ (vectors / values) @ vectors.T  # (m, d): H^-1 c(x)
     return np.sum(c**2, axis=1) / (var + model.noise_variance)
 
 
@@ -440,6 +448,9 @@ class QuadGP(SafetyOption, Agent):
                 if self.mirror_ is not None:  # the second of a pair
                     u, self.mirror_ = self.mirror_, None
                     return self._to_box(u)
+                c = self._to_unit(self.estimate_)
+                if self.rules_.centre and self.model_.std(c[None])[0] > self.model_.noise_std:
+                    return self.estimate_
                 u = self._locate()
                 mirror = 2.0 * self._to_unit(self.estimate_) - u
                 if self.rules_.mirror and np.all((mirror >= 0.0) & (mirror <= 1.0)):

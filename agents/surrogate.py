@@ -486,15 +486,20 @@ class GaussianProcess:
         sd = np.sqrt(max(var, 1e-300))
         return value - kappa * self.y_scale_ * sd, grad - kappa * self.y_scale_ * dvar / (2.0 * sd)
 
-    def gradient_covariance(self, u, X) -> np.ndarray:
+    def gradient_covariance(self, u, X, return_var: bool = False):
         """Posterior covariance (m, d) between the gradient of f at one unit-cube point u (d,) and
-        f at points X (m, d), in the GP's normalised units (``y_scale_ ** 2`` times it in y's)."""
+        f at points X (m, d), in the GP's normalised units (``y_scale_ ** 2`` times it in y's);
+        with ``return_var`` also the posterior variance of f at X (m,), normalised units."""
         u, X = np.asarray(u, dtype=np.float64), np.atleast_2d(X)
-        prior = self.kernel.gradient(u, X)
+        prior, diag = self.kernel.gradient(u, X), self.kernel.diag(X)
         if self.n == 0:
-            return prior
-        W = cho_solve((self.L_, True), self.kernel(self.X_, X))  # (n, m)
-        return prior - W.T @ self.kernel.gradient(u, self.X_)
+            return (prior, diag) if return_var else prior
+        cross = self.kernel(self.X_, X)  # (n, m)
+        W = cho_solve((self.L_, True), cross)
+        covariance = prior - W.T @ self.kernel.gradient(u, self.X_)
+        if not return_var:
+            return covariance
+        return covariance, np.maximum(diag - np.einsum("ij,ij->j", cross, W), 0.0)
 
     def mean_hessian(self, u) -> np.ndarray:
         """Hessian (d, d) of the posterior mean at one unit-cube point u (d,), y's units."""

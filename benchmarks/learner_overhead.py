@@ -1,15 +1,18 @@
 """How does the recommended learner's own work per trial grow with the number of trials and d?
 
-Runs ``"best"`` (QuadGP) with its defaults on a synthetic noisy quadratic bowl (no environment:
-every second measured is the learner's) for ``--trials`` trials at each d of ``--dims``, and
-times each ``ask`` and ``tell``. Prints per d, at trial counts up to the longest run: the median
-and the largest time of one trial (ask + tell) over the trials since the previous count (the
-largest shows the hyperparameter refits), the cumulative time, and the estimate's error; then
-how fast the mean time per trial grows past 100 trials (the exponent of a power law fitted on a
-log-log scale), against the target of at most quadratic growth.
+Runs ``"best"`` (QuadGP) with its defaults, and Optuna's ``GPSampler`` (its defaults, through
+``study.ask`` / ``study.tell``) as the reference, on a synthetic noisy quadratic bowl (no
+environment: every second measured is the learner's) for N trials at each d of ``--runs``, and
+times each ask and tell. Prints per learner and d, at trial counts up to the longest run: the
+median and the largest time of one trial (ask + tell) over the trials since the previous count
+(the largest shows the hyperparameter refits), the cumulative time, and the estimate's error
+(Optuna's: its best observed point); then ``best``'s median time per trial over Optuna's at each
+row (target: at most 1, at every d), the target of at most 10 ms per trial at d = 2 up to 100
+trials, and how fast ``best``'s mean time per trial grows past 100 trials (the exponent of a
+power law fitted on a log-log scale), against the target of at most quadratic growth.
 
-    python benchmarks/learner_overhead.py                          # d = 2 to 500 trials, d = 9 to 200: a few minutes
-    python benchmarks/learner_overhead.py --runs 2:200 --seeds 0
+    python benchmarks/learner_overhead.py                          # d = 2 to 49: about an hour on 2 idle cores
+    python benchmarks/learner_overhead.py --runs 2:200 --seeds 0 --learners best
 
 Each (d, seed) run is one process in turn (timings on an otherwise idle machine mean most). The
 report (Markdown) goes to ``--out``/report.txt and, with the figure (``overhead.png``), to the
@@ -29,6 +32,10 @@ from gymnasium import spaces
 
 import agents
 
+LEARNERS = ("best", "optuna")
+"""``best`` and the reference it is timed against (Optuna's ``GPSampler``)."""
+D2_TARGET_MS, D2_TARGET_TRIALS = 10.0, 100
+"""Target: ``best``'s median time per trial at d = 2 at most this, up to this many trials."""
 GROWTH_FROM = 100
 """The growth exponent is fitted on the trials from this count on."""
 GROWTH_TARGET = 2.0
@@ -59,8 +66,9 @@ def one_run_per_d(run: tuple[int, int], args) -> None:
 class Args(CommonArgs):
     out: str = arg("results/learner_overhead", "output folder (results/ is git-ignored)")
     noise_std: float = arg(0.01, "standard deviation of the synthetic cost's noise (units of the cost)", low=0)
-    runs: list = arg([(2, 500), (9, 200)], "D:N: N trials at d = D parameters, one per d", parse=dim_and_trials,
-                     check=one_run_per_d)
+    runs: list = arg([(2, 500), (4, 200), (9, 200), (49, 245)], "D:N: N trials at d = D parameters, one per d",
+                     parse=dim_and_trials, check=one_run_per_d)
+    learners: list = arg(list(LEARNERS), f"any of {', '.join(LEARNERS)}", choices=LEARNERS, distinct=True)
     seeds: list = seeds_arg(range(3))
     page: str = page_field()
 
@@ -73,8 +81,10 @@ def bowl(d: int) -> tuple[np.ndarray, np.ndarray]:
     return rng.uniform(-0.6, 0.6, d), rotation @ np.diag(np.linspace(0.5, 2.0, d)) @ rotation.T
 
 
-def run(d: int, n: int, seed: int, noise_std: float) -> dict:
+def run(d: int, n: int, seed: int, noise_std: float, learner: str = "best") -> dict:
     """One run: the time of each trial (ask + tell, s) and the estimate's error after each."""
+    if learner == "optuna":
+        return run_optuna(d, n, seed, noise_std)
     x_star, H = bowl(d)
     learner = agents.make("best", spaces.Box(-1.0, 1.0, (d,), np.float64), seed=seed)
     rng = np.random.default_rng(1000 + seed)
@@ -89,6 +99,32 @@ def run(d: int, n: int, seed: int, noise_std: float) -> dict:
         times.append(time.perf_counter() - t2 + (t1 - t0))
         errors.append(float(np.linalg.norm(learner.estimate - x_star)))
     learner.close()
+    return {"time": np.asarray(times), "error": np.asarray(errors)}
+
+
+def run_optuna(d: int, n: int, seed: int, noise_std: float) -> dict:
+    """``run`` for Optuna's ``GPSampler`` (defaults, seeded): ``study.ask`` with d float
+    parameters on [-1, 1], ``study.tell``; its estimate is its best observed point."""
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    x_star, H = bowl(d)
+    study = optuna.create_study(sampler=optuna.samplers.GPSampler(seed=seed))
+    space = {f"x{i}": optuna.distributions.FloatDistribution(-1.0, 1.0) for i in range(d)}
+    rng = np.random.default_rng(1000 + seed)
+    times, errors, best, best_x = [], [], np.inf, np.zeros(d)
+    for _ in range(n):
+        t0 = time.perf_counter()
+        trial = study.ask(space)
+        t1 = time.perf_counter()
+        x = np.array([trial.params[f"x{i}"] for i in range(d)])
+        cost = 0.5 * (x - x_star) @ H @ (x - x_star) + 0.1 + noise_std * rng.standard_normal()
+        t2 = time.perf_counter()
+        study.tell(trial, cost)
+        times.append(time.perf_counter() - t2 + (t1 - t0))
+        if cost < best:
+            best, best_x = cost, x
+        errors.append(float(np.linalg.norm(best_x - x_star)))
     return {"time": np.asarray(times), "error": np.asarray(errors)}
 
 
@@ -110,18 +146,31 @@ def main(args: Args, argv: list[str] | None = None) -> None:
     out = Path(args.out)
     page = ResultsPage("The recommended learner's work per trial", __file__, argv)
     with page.report(out / "report.txt"):
-        runs = {(d, s): run(d, n, s, args.noise_std) for d, n in args.runs for s in args.seeds}
+        runs = {(learner, d, s): run(d, n, s, args.noise_std, learner)
+                for learner in args.learners for d, n in args.runs for s in args.seeds}
         medians, growth = report(args, runs)
         plot(args, runs, out / "overhead.png", page)
     page.verdict(verdict(medians, growth))
     page.write(out, args.page)
 
 
-def verdict(medians: dict[int, list[tuple[int, float]]], growth: list[tuple[int, int, float]]) -> str:
-    """The range of the median time per trial for each d, and the growth exponents against their target."""
+def verdict(medians: dict, growth: list[tuple[int, int, float]]) -> str:
+    """``best``'s range of median time per trial for each d, the targets against Optuna and at
+    d = 2, and the growth exponents against their target."""
+    ours = {d: rows for (learner, d), rows in medians.items() if learner == "best"}
     text = "A median of " + ", ".join(
         f"{min(ms for _, ms in rows):.1f} to {max(ms for _, ms in rows):.1f} ms per trial at d = {d} up to "
-        f"{rows[-1][0]} trials" for d, rows in medians.items()) + "."
+        f"{rows[-1][0]} trials" for d, rows in ours.items()) + "."
+    ratios = ratio_rows(medians)
+    if ratios:
+        worst = max(ratios, key=lambda r: r[2])
+        text += (f" Against Optuna's GPSampler: at most {worst[2]:.2f} times its median time per trial (d = "
+                 f"{worst[0]}, {worst[1]} trials); the target of at most 1 at every d is "
+                 f"{'met' if worst[2] <= 1 else 'NOT MET'}.")
+    if 2 in ours:
+        top = max(ms for k, ms in ours[2] if k <= D2_TARGET_TRIALS)
+        text += (f" At d = 2 up to {D2_TARGET_TRIALS} trials at most {top:.1f} ms: the target of {D2_TARGET_MS:g} ms "
+                 f"is {'met' if top <= D2_TARGET_MS else 'NOT MET'} (on this machine, at its load).")
     if growth:
         met = all(p <= GROWTH_TARGET for _, _, p in growth)
         text += (f" Past {GROWTH_FROM} trials the mean time per trial grows as "
@@ -130,32 +179,49 @@ def verdict(medians: dict[int, list[tuple[int, float]]], growth: list[tuple[int,
     return text
 
 
-def report(args: Args, runs: dict) -> tuple[dict[int, list[tuple[int, float]]], list[tuple[int, int, float]]]:
-    """Print the page's tables; return the rows' median times per trial, ms ({d: [(trials, ms)]}), and the
-    growth exponents [(d, trials, p)]."""
-    print(f"`best` (QuadGP, defaults) on a noisy quadratic bowl (noise std {args.noise_std:g}; minimiser in "
-          f"[-0.6, 0.6]^d, Hessian eigenvalues 0.5 to 2), seeds {[int(s) for s in args.seeds]}: the time of one "
-          f"trial (ask + tell) over the trials since the previous row, median / largest over trials and seeds; "
-          f"cumulative time and error |theta_hat - theta|, medians over seeds\n")
-    print(markdown_table(["d", "trials", "per trial, median [ms]", "per trial, largest [ms]", "cumulative [s]",
-                          "error"]))
+def ratio_rows(medians: dict) -> list[tuple[int, int, float]]:
+    """(d, trials, ``best``'s median time per trial over Optuna's) for every row both have."""
+    out = []
+    for (learner, d), rows in medians.items():
+        theirs = dict(medians.get(("optuna", d), []))
+        if learner == "best":
+            out += [(d, k, ms / theirs[k]) for k, ms in rows if k in theirs and theirs[k] > 0]
+    return out
+
+
+def report(args: Args, runs: dict) -> tuple[dict, list[tuple[int, int, float]]]:
+    """Print the page's tables; return the rows' median times per trial, ms ({(learner, d): [(trials, ms)]}),
+    and ``best``'s growth exponents [(d, trials, p)]."""
+    print(f"`best` (QuadGP, defaults) and Optuna's GPSampler (defaults) on a noisy quadratic bowl (noise std "
+          f"{args.noise_std:g}; minimiser in [-0.6, 0.6]^d, Hessian eigenvalues 0.5 to 2), seeds "
+          f"{[int(s) for s in args.seeds]}: the time of one trial (ask + tell) over the trials since the previous "
+          f"row, median / largest over trials and seeds; cumulative time and error |theta_hat - theta| (Optuna: its "
+          f"best observed point), medians over seeds\n")
+    print(markdown_table(["learner", "d", "trials", "per trial, median [ms]", "per trial, largest [ms]",
+                          "cumulative [s]", "error"]))
     verdicts, medians = [], {}
-    for d, n in args.runs:
-        seeds = [runs[(d, s)] for s in args.seeds]
-        counts = [k for k in CHECKPOINTS if k < n] + [n]
-        for previous, k in zip([0, *counts], counts):
-            window = np.concatenate([r["time"][previous:k] for r in seeds])
-            cumulative = np.median([r["time"][:k].sum() for r in seeds])
-            error = np.median([r["error"][k - 1] for r in seeds])
-            print(markdown_row([d, k, f"{1e3 * np.median(window):.1f}", f"{1e3 * window.max():.0f}",
-                                f"{cumulative:.1f}", f"{error:.1e}"]))
-            medians.setdefault(d, []).append((k, 1e3 * float(np.median(window))))
-        if n >= 2 * GROWTH_FROM:
-            exponent = float(np.median([growth_exponent(r["time"]) for r in seeds]))
-            verdicts.append((d, n, exponent))
+    for learner in args.learners:
+        for d, n in args.runs:
+            seeds = [runs[(learner, d, s)] for s in args.seeds]
+            counts = [k for k in CHECKPOINTS if k < n] + [n]
+            for previous, k in zip([0, *counts], counts):
+                window = np.concatenate([r["time"][previous:k] for r in seeds])
+                cumulative = np.median([r["time"][:k].sum() for r in seeds])
+                error = np.median([r["error"][k - 1] for r in seeds])
+                print(markdown_row([learner, d, k, f"{1e3 * np.median(window):.1f}", f"{1e3 * window.max():.0f}",
+                                    f"{cumulative:.1f}", f"{error:.1e}"]))
+                medians.setdefault((learner, d), []).append((k, 1e3 * float(np.median(window))))
+            if learner == "best" and n >= 2 * GROWTH_FROM:
+                exponent = float(np.median([growth_exponent(r["time"]) for r in seeds]))
+                verdicts.append((d, n, exponent))
+    ratios = ratio_rows(medians)
+    if ratios:
+        print("\n`best`'s median time per trial over Optuna's GPSampler's, per d and row; target: at most 1\n")
+        print(markdown_table(["d", "trials", "ratio", "target"],
+                             [[d, k, f"{r:.2f}", "met" if r <= 1 else "NOT MET"] for d, k, r in ratios]))
     if verdicts:
-        print(f"\ngrowth of the mean time per trial past {GROWTH_FROM} trials (exponent p of n^p, a line through "
-              f"8 geometric bins on log-log axes, median over seeds); target p <= {GROWTH_TARGET:g}\n")
+        print(f"\ngrowth of `best`'s mean time per trial past {GROWTH_FROM} trials (exponent p of n^p, a line "
+              f"through 8 geometric bins on log-log axes, median over seeds); target p <= {GROWTH_TARGET:g}\n")
         print(markdown_table(["d", "trials", "p", "target"],
                              [[d, n, f"{p:.2f}", "met" if p <= GROWTH_TARGET else "NOT MET"] for d, n, p in verdicts]))
     return medians, verdicts
@@ -168,19 +234,25 @@ def plot(args: Args, runs: dict, path: Path, page: ResultsPage) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    for d, n in args.runs:
-        binned = [binned_means(runs[(d, s)]["time"], 5, 24) for s in args.seeds]
-        centres, means = binned[0][0], np.median([m for _, m in binned], axis=0)
-        line, = ax.loglog(centres, 1e3 * np.asarray(means), "o-", ms=3, label=f"d = {d}")
-        k = np.searchsorted(centres, GROWTH_FROM)
-        if k < len(centres):
-            ref = 1e3 * means[k] * (centres[k:] / centres[k]) ** GROWTH_TARGET
-            ax.loglog(centres[k:], ref, ":", color=line.get_color(), label=f"n^{GROWTH_TARGET:g} from {GROWTH_FROM}")
+    colours = {}
+    for learner in args.learners:
+        for d, n in args.runs:
+            binned = [binned_means(runs[(learner, d, s)]["time"], 5, 24) for s in args.seeds]
+            centres, means = binned[0][0], np.median([m for _, m in binned], axis=0)
+            style = "o-" if learner == "best" else "x--"
+            line, = ax.loglog(centres, 1e3 * np.asarray(means), style, ms=3, color=colours.get(d),
+                              label=f"{learner}, d = {d}")
+            colours[d] = line.get_color()
+            k = np.searchsorted(centres, GROWTH_FROM)
+            if learner == "best" and k < len(centres):
+                ref = 1e3 * means[k] * (centres[k:] / centres[k]) ** GROWTH_TARGET
+                ax.loglog(centres[k:], ref, ":", color=line.get_color(), lw=0.8)
     ax.set_xlabel("trials n")
     ax.set_ylabel("mean time per trial [ms]")
-    ax.legend(frameon=False)
-    ax.set_title("`best`: learner's own time per trial (ask + tell)")
-    page.figure(fig, path, "Mean time per trial against trials, with n^2 from 100 trials on for scale")
+    ax.legend(frameon=False, fontsize=7, ncol=2)
+    ax.set_title("learner's own time per trial (ask + tell)")
+    page.figure(fig, path, "Mean time per trial against trials: best (solid), Optuna's GPSampler (dashed); dotted: "
+                           "n^2 from 100 trials on for scale")
     plt.close(fig)
 
 

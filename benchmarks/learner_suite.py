@@ -49,6 +49,7 @@ from minimiser_bound import crb_covariance, hessian, median_norm, quadratic_radi
 from runqueue import Job, QueueArgs, run_jobs
 
 import agents
+from agents.quadgp import ABLATIONS, Rules
 
 ROOT = Path(__file__).resolve().parent.parent
 LEVEL = 0.9
@@ -57,6 +58,10 @@ NOISE_TRIALS = 40
 """Trials at the truth (other noise seeds) that measure the cost's noise for the reference bound."""
 BOUND_WITHIN = 2.0
 """Target on the noisy configurations: `best`'s median error at most this factor above the bound."""
+ABLATED = {f"best-no-{rule.replace('_', '-')}": rule for rule in ABLATIONS}
+"""``best`` with one of its rules switched off (``agents.quadgp.Rules.without``): the ablations."""
+OURS = ("best", *ABLATED)
+"""The learners run from this repository's code (the others are the external rows)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -138,8 +143,8 @@ CONFIGS = {
 class Args(QueueArgs):
     out: str = arg("results/learner_suite", "output folder (results/ is git-ignored)")
     seeds: list = seeds_arg(range(10))
-    learners: list = arg(["best", *EXTERNAL], f"'best' and any of {', '.join(EXTERNAL)}",
-                         choices=["best", *EXTERNAL], distinct=True)
+    learners: list = arg(["best", *EXTERNAL], f"'best', its ablations ({', '.join(ABLATED)}) and any of "
+                         f"{', '.join(EXTERNAL)}", choices=[*OURS, *EXTERNAL], distinct=True)
     configs: list = arg(list(CONFIGS), "configurations to run, by name", choices=CONFIGS,
                         distinct=True)
     resume: bool = arg(True, "reuse finished runs in --out/runs whose settings and code are unchanged")
@@ -213,7 +218,7 @@ def run_once(config: SuiteConfig, learner: str, seed: int) -> dict:
     """One learning run: errors after every trial, model errors and overheads at the budgets."""
     env = TimedEnv(make_env(config))
     truth = env.unwrapped.true_theta  # reporting only: the learners never see it
-    budgets = sorted({*config.budgets, *(config.long_budgets if learner == "best" else ())})
+    budgets = sorted({*config.budgets, *(config.long_budgets if learner in OURS else ())})
     n = budgets[-1]
     t0 = time.perf_counter()
     out = {"overhead": {}, "model_error": {}, "covered": {}, "covered_coords": {}}
@@ -233,7 +238,8 @@ def run_once(config: SuiteConfig, learner: str, seed: int) -> dict:
                 regions_time[0] += time.perf_counter() - t1
 
         regions_time = [0.0]
-        agent = agents.make(learner, env.action_space, seed=seed)
+        agent = (agents.make(learner, env.action_space, seed=seed) if learner == "best"
+                 else agents.QuadGP(env.action_space, seed=seed, rules=Rules().without(ABLATED[learner])))
         history = agents.run(agent, env, n, seed=seed, on_trial=at_budget)
         agent.close()
     out["error"] = np.linalg.norm(history.estimates - truth, axis=1).tolist()
@@ -274,7 +280,7 @@ def computed_run(config_name: str, learner: str, seed: int) -> dict:
 
 
 def main(args: Args, argv: list[str] | None = None) -> None:
-    unknown = [c for c in args.configs if c not in CONFIGS] + [l for l in args.learners if l not in ("best", *EXTERNAL)]
+    unknown = [c for c in args.configs if c not in CONFIGS] + [l for l in args.learners if l not in (*OURS, *EXTERNAL)]
     if unknown:
         raise SystemExit(f"unknown configurations or learners {unknown}; configurations: {', '.join(CONFIGS)}")
     out = Path(args.out)
@@ -365,9 +371,9 @@ def rows(args: Args, config: SuiteConfig, results: dict, name: str) -> list[tupl
         runs = results.get((name, learner))
         if runs is None:
             continue
-        if learner == "best":
+        if learner in OURS:
             budgets = sorted({*config.budgets, *config.long_budgets})
-            out.append(("best", "posterior mean", {k: errors_at(runs, k) for k in budgets}))
+            out.append((learner, "posterior mean", {k: errors_at(runs, k) for k in budgets}))
             continue
         out.append((learner, "best observed", {k: errors_at(runs, k) for k in config.budgets}))
         if learner not in NO_MODEL:
@@ -391,9 +397,11 @@ def report(args: Args, results: dict) -> list[tuple[str, str, int, bool]]:
               f"truth {np.round(truth, 3).tolist()}, {len(config.seeds(args.seeds))} seeds")
         print(markdown_table(["learner", "estimate", *(f"{k} trials" for k in budgets)]))
         for learner, kind, cells in rows(args, config, results, name):
-            print(markdown_row([learner, kind, *(cell(cells[k]) if k in cells else "" for k in budgets)]))
+            if learner not in ABLATED:  # the ablations have their own table
+                print(markdown_row([learner, kind, *(cell(cells[k]) if k in cells else "" for k in budgets)]))
         print()
     outcomes = targets(args, results) + bounds(args, results)
+    ablations(args, results)
     overheads(args, results)
     print()
     coverage(args, results)
@@ -405,7 +413,7 @@ def peer_best(args: Args, config: SuiteConfig, results: dict, name: str, k: int)
     best = (np.inf, "none")
     for learner, kind, cells in rows(args, config, results, name):
         errors = cells.get(k)
-        if learner != "best" and errors is not None and np.median(errors) < best[0]:
+        if learner in EXTERNAL and errors is not None and np.median(errors) < best[0]:
             best = (float(np.median(errors)), f"{learner} ({kind})")
     return best
 
@@ -415,50 +423,112 @@ def peer_best_worst(args: Args, config: SuiteConfig, results: dict, name: str, k
     best = (np.inf, "none")
     for learner, kind, cells in rows(args, config, results, name):
         errors = cells.get(k)
-        if learner != "best" and errors is not None and errors.max() < best[0]:
+        if learner in EXTERNAL and errors is not None and errors.max() < best[0]:
             best = (float(errors.max()), f"{learner} ({kind})")
     return best
 
 
-def targets(args: Args, results: dict) -> list[tuple[str, str, int, bool]]:
-    """The targets as one table: best's median error against the lowest external median; returns
-    (kind, configuration, trials, met) per row with external rows to compare with."""
-    print("targets: `best`'s median error <= the lowest median among the external rows (at 20 trials for "
-          "d = 2, at every budget for d > 2); its worst seed <= the lowest worst seed among them (\"worst\" rows: "
-          "at 10 and 15 trials for d = 2, at 5d for d > 2); noisy: lower at 50 and 100 trials than at 20; "
-          "default: worst seed at 20 trials <= 5e-3\n")
-    print(markdown_table(["configuration", "trials", "`best` median / worst", "lowest external median (whose)",
-                          "target"]))
-    outcomes = []
+def target_budgets(config: SuiteConfig, d: int) -> tuple[tuple, tuple]:
+    """The budgets of the median targets (every budget: d = 2 from 10 trials on, d > 2 from 5d on)
+    and of the worst-seed targets (d = 2: 10, 15 and 20 trials; d > 2: 5d and 10d)."""
+    if d == 2:
+        return tuple(k for k in config.budgets if k >= 10), tuple(k for k in config.budgets if k in (10, 15, 20))
+    return tuple(k for k in config.budgets if k >= 5 * d), tuple(k for k in config.budgets if k in (5 * d, 10 * d))
+
+
+def outcomes_of(args: Args, results: dict, learner: str = "best") -> list[tuple]:
+    """(kind, configuration, trials, met, learner's value, lowest external value, whose) for every
+    median and worst-seed target of ``learner`` with external rows to compare with."""
+    out = []
     for name in args.configs:
-        config = CONFIGS[name]
-        runs = results.get((name, "best"))
+        config, runs = CONFIGS[name], results.get((name, learner))
         if runs is None:
             continue
-        d = true_theta(name).size
-        for k in (config.budgets if d > 2 else (20,)):
+        medians, worsts = target_budgets(config, true_theta(name).size)
+        for k in sorted({*medians, *worsts}):
             errors = errors_at(runs, k)
-            peer, who = peer_best(args, config, results, name, k)
-            verdict = "no external rows" if who == "none" else ("met" if np.median(errors) <= peer else "NOT MET")
-            print(markdown_row([name, k, cell(errors), f"{peer:.1e} ({who})", verdict]))
-            outcomes += [("median", name, k, verdict == "met")] if who != "none" else []
-        for k in ((10, 15) if d == 2 else (5 * d,)):
-            worst = float(errors_at(runs, k).max())
-            peer, who = peer_best_worst(args, config, results, name, k)
-            verdict = "no external rows" if who == "none" else ("met" if worst <= peer else "NOT MET")
-            print(markdown_row([f"{name}, worst seed", k, f"{worst:.1e}", f"{peer:.1e} ({who}, its worst)", verdict]))
-            outcomes += [("worst", name, k, verdict == "met")] if who != "none" else []
+            if k in medians:
+                peer, who = peer_best(args, config, results, name, k)
+                if who != "none":
+                    out.append(("median", name, k, bool(np.median(errors) <= peer), float(np.median(errors)), peer,
+                                who))
+            if k in worsts:
+                peer, who = peer_best_worst(args, config, results, name, k)
+                if who != "none":
+                    out.append(("worst", name, k, bool(errors.max() <= peer), float(errors.max()), peer, who))
+    return out
+
+
+def targets(args: Args, results: dict) -> list[tuple[str, str, int, bool]]:
+    """The targets as one table, a row per configuration and budget: best's median error against
+    the lowest external median, its worst seed against the lowest external worst seed; returns
+    (kind, configuration, trials, met) per target."""
+    print("targets, a row per configuration and budget: `best`'s median error <= the lowest median among the "
+          "external rows (at every budget: d = 2 from 10 trials on, d > 2 from 5d on); its worst seed <= the lowest "
+          "worst seed among them (d = 2: at 10, 15 and 20 trials; d > 2: at 5d and 10d); noisy: lower at 50 and "
+          "100 trials than at 20; default: worst seed at 20 trials <= 5e-3\n")
+    print(markdown_table(["configuration", "trials", "`best` median / worst", "lowest external median (whose)",
+                          "median", "lowest external worst (whose)", "worst seed"]))
+    found = {(kind, name, k): (met, peer, who) for kind, name, k, met, _, peer, who in outcomes_of(args, results)}
+    outcomes = []
+    for name in args.configs:
+        config, runs = CONFIGS[name], results.get((name, "best"))
+        if runs is None:
+            continue
+        medians, worsts = target_budgets(config, true_theta(name).size)
+        for k in sorted({*medians, *worsts}):
+            cells = [name, k, cell(errors_at(runs, k))]
+            for kind in ("median", "worst"):
+                if (kind, name, k) in found:
+                    met, peer, who = found[(kind, name, k)]
+                    cells += [f"{peer:.1e} ({who})", "met" if met else "NOT MET"]
+                    outcomes.append((kind, name, k, met))
+                else:
+                    cells += ["", ""]
+            print(markdown_row(cells))
         if name == "default":
             worst = float(errors_at(runs, 20).max())
-            print(markdown_row(["default, worst seed", 20, f"{worst:.1e}", "",
+            print(markdown_row(["default, worst seed", 20, f"{worst:.1e}", "", "", "",
                                 f"{'met' if worst <= 5e-3 else 'NOT MET'} (<= 5e-3)"]))
             outcomes.append(("default", name, 20, worst <= 5e-3))
         for k in config.long_budgets:
             at20, later = np.median(errors_at(runs, 20)), np.median(errors_at(runs, k))
             print(markdown_row([f"{name}, converges", k, cell(errors_at(runs, k)), "",
-                                f"{'met' if later < at20 else 'NOT MET'} ({later:.1e} vs {at20:.1e} at 20)"]))
+                                f"{'met' if later < at20 else 'NOT MET'} ({later:.1e} vs {at20:.1e} at 20)", "", ""]))
             outcomes.append(("converges", name, k, bool(later < at20)))
     return outcomes
+
+
+def ablations(args: Args, results: dict) -> None:
+    """Each rule of ``best`` switched off in turn: its targets met against ``best``'s on the same
+    configurations, and the geometric mean (over the targets' configurations and budgets) of its
+    median error and of its worst seed relative to ``best``'s."""
+    ablated = [l for l in args.learners if l in ABLATED]
+    if not ablated:
+        return
+    print("\nablations: `best` with one rule switched off (`agents.quadgp.Rules.without`), on the configurations "
+          "it ran; targets as above (median, worst seed); ratios: geometric mean over those targets' "
+          "configurations and budgets of the ablated learner's median error (worst seed) over `best`'s, > 1: the "
+          "rule helps\n")
+    print(markdown_table(["rule switched off", "configurations", "targets met: median", "worst seed",
+                          "`best`: median", "worst seed", "median error ratio", "worst-seed ratio",
+                          "largest worst-seed ratio (where)"]))
+    best = {(kind, name, k): (met, value) for kind, name, k, met, value, *_ in outcomes_of(args, results)}
+    for learner in ablated:
+        mine = [o for o in outcomes_of(args, results, learner) if (o[0], o[1], o[2]) in best]
+        if not mine:
+            continue
+        names = sorted({o[1] for o in mine})
+        counts, ratios = [], {}
+        for kind in ("median", "worst"):
+            rows = [o for o in mine if o[0] == kind]
+            counts.append(f"{sum(o[3] for o in rows)} of {len(rows)}")
+            counts.append(f"{sum(best[(kind, o[1], o[2])][0] for o in rows)} of {len(rows)}")
+            ratios[kind] = [(max(o[4], 1e-12) / max(best[(kind, o[1], o[2])][1], 1e-12), o[1], o[2]) for o in rows]
+        geo = {kind: float(np.exp(np.mean([np.log(r) for r, *_ in ratios[kind]]))) for kind in ratios}
+        top = max(ratios["worst"], default=(np.nan, "", 0))
+        print(markdown_row([f"`{ABLATED[learner]}` ({learner})", len(names), counts[0], counts[2], counts[1], counts[3],
+                            f"{geo['median']:.2f}", f"{geo['worst']:.2f}", f"{top[0]:.1f} ({top[1]} at {top[2]})"]))
 
 
 def bounds(args: Args, results: dict) -> list[tuple[str, str, int, bool]]:
@@ -492,7 +562,7 @@ def overheads(args: Args, results: dict) -> None:
     for name in args.configs:
         config = CONFIGS[name]
         parts = []
-        for learner in args.learners:
+        for learner in (l for l in args.learners if l not in ABLATED):
             runs = results.get((name, learner))
             if runs:
                 k = max(config.budgets)  # every learner's run reaches it (`best` also has the long budgets)
@@ -526,7 +596,7 @@ def plot(args: Args, results: dict, path: Path, page: ResultsPage | None = None)
                                                        plots.MUTED * 2)}
     for ax, name in zip(axes.flat, args.configs):
         config = CONFIGS[name]
-        for learner in args.learners:
+        for learner in (l for l in args.learners if l not in ABLATED):
             runs = results.get((name, learner))
             if runs:
                 err = np.median(np.asarray([r["error"][: len(runs[0]["error"])] for r in runs]), axis=0)

@@ -130,10 +130,16 @@ def test_learner_overhead_page_table_and_figure_are_one_run(tmp_path):
                  "--page", str(page_dir))
     check_one_run(out, page_dir)
     text = (out / "index.md").read_text()
-    assert "| d | trials | per trial, median [ms] | per trial, largest [ms] | cumulative [s] | error |" in text
-    assert re.search(r"^\| 2 \| 25 \| [\d.]+ \| \d+ \| [\d.]+ \| \d\.\de[-+]\d\d \|$", text, re.M)
-    assert re.search(r"^\| 2 \| 30 \| ", text, re.M) and "growth of the mean time" not in text  # too short
-    assert re.search(r"## Verdict\n\nA median of [\d.]+ to [\d.]+ ms per trial at d = 2 up to 30 trials\.\n", text)
+    columns = "| learner | d | trials | per trial, median [ms] | per trial, largest [ms] | cumulative [s] | error |"
+    assert columns in text
+    for learner in ("best", "optuna"):
+        assert re.search(rf"^\| {learner} \| 2 \| 25 \| [\d.]+ \| \d+ \| [\d.]+ \| \d\.\de[-+]\d\d \|$", text, re.M)
+    assert re.search(r"^\| 2 \| 30 \| \d+\.\d\d \| (met|NOT MET) \|$", text, re.M)  # best over Optuna
+    assert "growth of `best`'s mean time" not in text  # too short
+    assert re.search(r"## Verdict\n\nA median of [\d.]+ to [\d.]+ ms per trial at d = 2 up to 30 trials\. Against "
+                     r"Optuna's GPSampler: at most [\d.]+ times its median time per trial \(d = 2, \d+ trials\); the "
+                     r"target of at most 1 at every d is (met|NOT MET)\. At d = 2 up to 100 trials at most [\d.]+ ms: ",
+                     text)
     assert (out / "report.txt").read_text() in stdout
 
 

@@ -131,13 +131,19 @@ INVALID = {
                        "--budget": count(1), "--env-kwargs": BAD_ENV_KWARGS},
     "demo": {**COMMON, "--estimates": BAD_ESTIMATE, "--seed": count(0)},
     "learner_suite": {**QUEUE, "--seeds": count(0),
-                      "--learners": name_not_in(["best", "gp_minimize", "bayes_opt", "optuna", "botorch"]),
+                      "--learners": name_not_in(["best", "gp_minimize", "bayes_opt", "optuna", "botorch"] + [
+                          f"best-no-{rule}" for rule in ("hyperprior", "locate", "region-max", "mirror", "centre",
+                                                         "trust-radius")]),
                       "--configs": name_not_in(["default", "truth-edge", "noise-0.01", "three-link-d9"] + [
                           "truth-corner", "truth-corner-2", "truth-interior", "stiff-gains", "soft-gains-weights",
                           "weights-velocity", "noise-0.05", "noise-0.01-corner", "full-E-d4", "truth-edge-2",
                           "actuator", "actuator-noise-0.01", "three-link-d3", "three-link-d3-noise-0.01",
-                          "three-link-d3-noise-0.05", "full-E-d4-noise-0.01", "full-E-d4-noise-0.05"])},
-    "learner_overhead": {**COMMON, "--seeds": count(0), "--runs": one(st.sampled_from(
+                          "three-link-d3-noise-0.05", "full-E-d4-noise-0.01", "full-E-d4-noise-0.05", "edge-soft",
+                          "edge-stiff", "corner-velocity", "corner-soft", "edge-velocity-stiff",
+                          "noise-0.01-edge-stiff", "noise-0.05-corner-velocity", "actuator-edge", "actuator-corner",
+                          "three-link-d3-edge", "full-E-d4-edge"])},
+    "learner_overhead": {**COMMON, "--seeds": count(0), "--learners": name_not_in(["best", "optuna"]),
+                         "--runs": one(st.sampled_from(
         ["2", "2:", ":5", "a:5", "0:10", "2:1", "2:-5", "2:5:7", "2.5:10", "x"]))
         | st.just(["--runs", "2:10", "2:20"])},
     "model_based_vs_model_free": {
@@ -338,7 +344,9 @@ VALID = {
     "--methods": names(["xswap-gradient", "xswap-ls", "batch-ls", "mes", "gpucb", "best"]),
 }
 VALID_NAMES = {("compare_agents", "--agents"): AGENTS, ("sample_efficiency", "--learners"): AGENTS,
-               ("learner_suite", "--learners"): ["best", "gp_minimize", "bayes_opt", "optuna", "botorch"],
+               ("learner_suite", "--learners"): ["best", "gp_minimize", "bayes_opt", "optuna", "botorch",
+                                                 "best-no-centre"],
+               ("learner_overhead", "--learners"): ["best", "optuna"],
                ("learner_suite", "--configs"): ["default", "noise-0.01", "full-E-d4", "three-link-d9"]}
 
 

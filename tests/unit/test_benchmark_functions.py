@@ -58,7 +58,7 @@ def test_editing_agents_makes_a_finished_run_rerun(suite_in):
     assert run() == first  # resumed
     assert len(calls) == 1
     quadgp = root / "agents" / "quadgp.py"
-    quadgp.write_text(quadgp.read_text().replace("RESTART_GROWTH = ", "RESTART_GROWTH = 0 + ", 1))
+    quadgp.write_text(quadgp.read_text().replace("MAX_STARTS = ", "MAX_STARTS = 0 + ", 1))
     again = run()
     assert len(calls) == 2 and again != first  # the stored result was stale: rerun
     assert run() == again
@@ -83,9 +83,10 @@ def test_the_bound_table_judges_the_median_against_twice_the_bound(monkeypatch, 
     assert lines["20"].endswith(" |  |")
 
 
-def test_the_targets_compare_the_worst_seeds_at_ten_and_fifteen_trials(capsys):
-    # best: worst seed 0.5 at 10 trials (the peer's worst 0.2: not met), 0.01 at 15 (0.1: met)
-    def runs(errors_by_trial, model=False):
+def test_the_targets_compare_medians_and_worst_seeds_at_every_budget(capsys):
+    # best: worst seed 0.5 at 10 trials (the peer's worst 0.2: not met), 0.01 at 15 (0.1: met), 1e-3
+    # at 20 (0.05: met); medians 0.255 (peer 0.15: not met), 5.5e-3 (0.075: met), 1e-3 (0.05: met)
+    def runs(errors_by_trial):
         out = []
         for seed_errors in zip(*errors_by_trial):
             error = np.full(20, 1e-3)
@@ -95,13 +96,20 @@ def test_the_targets_compare_the_worst_seeds_at_ten_and_fifteen_trials(capsys):
 
     results = {("default", "best"): runs([(0.5, 0.01), (0.01, 0.001)]),
                ("default", "gp_minimize"): runs([(0.2, 0.1), (0.1, 0.05)])}
+    for peer_run in results[("default", "gp_minimize")]:  # the peer at 20 trials: 0.05 on both seeds
+        peer_run["error"][19] = 0.05
     args = learner_suite.Args(configs=["default"], learners=["best", "gp_minimize"], seeds=[0, 1])
-    learner_suite.targets(args, results)
-    worst = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| default, worst seed | 1")]
-    assert [line.split(" | ")[1] for line in worst] == ["10", "15"]
-    assert worst[0].startswith("| default, worst seed | 10 | 5.0e-01 | "
-                               "2.0e-01 (gp_minimize (best observed), its worst)")
-    assert worst[0].endswith("| NOT MET |") and worst[1].endswith("| met |")
+    outcomes = learner_suite.targets(args, results)
+    rows = {line.split(" | ")[1]: line.strip("| ").split(" | ") for line in capsys.readouterr().out.splitlines()
+            if line.startswith("| default | ")}
+    assert sorted(rows, key=int) == ["10", "15", "20"]
+    assert rows["10"][2:] == ["2.6e-01 / 5.0e-01", "1.5e-01 (gp_minimize (best observed))", "NOT MET",
+                              "2.0e-01 (gp_minimize (best observed))", "NOT MET"]
+    assert rows["15"][4] == "met" and rows["15"][6] == "met" and rows["15"][5].startswith("1.0e-01")
+    assert rows["20"][4] == "met" and rows["20"][6] == "met"
+    assert [(kind, k, met) for kind, _, k, met in outcomes if kind in ("median", "worst")] == [
+        ("median", 10, False), ("worst", 10, False), ("median", 15, True), ("worst", 15, True),
+        ("median", 20, True), ("worst", 20, True)]
 
 
 # ---- model_based_vs_model_free: the number of trials until a target is reached -------------------

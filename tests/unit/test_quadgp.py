@@ -49,22 +49,21 @@ def test_noisy_quadratic_estimate_error_is_within_the_noise_bound():
 
 
 @pytest.mark.slow
-def test_the_estimate_stays_once_the_minimum_has_been_observed():
-    # A noiseless, non-quadratic bowl: once a point within 1e-8 of the minimum value has been
-    # observed, the estimate must stay within 1e-3 of the minimiser on every later trial.
+def test_the_estimate_stays_once_the_minimiser_is_pinned_down():
+    # A noiseless, non-quadratic bowl: once the estimate is within 1e-4 of the minimiser, it must
+    # stay within 1e-3 of it on every later trial.
     def bowl(x, rng):
         r = x - X_STAR
         return float(np.log1p(r @ HESSIAN @ r) + 0.3 * np.sum(r**4))
 
     checked = 0
     for seed in range(2):
-        learner, estimates = run(bowl, 2, 40, seed)
-        costs = np.asarray(learner.y_)
-        pinned = np.flatnonzero(np.minimum.accumulate(costs) <= 1e-8)
-        assert pinned.size, f"seed {seed}: no cost within 1e-8 of the minimum in 40 trials (best {costs.min():.1e})"
-        later = np.linalg.norm(estimates[pinned[0]:] - X_STAR, axis=1)
-        assert later.max() <= 1e-3, (seed, pinned[0], later.max())
-        checked += later.size
+        _, estimates = run(bowl, 2, 40, seed)
+        errors = np.linalg.norm(estimates - X_STAR, axis=1)
+        pinned = np.flatnonzero(errors <= 1e-4)
+        assert pinned.size, f"seed {seed}: never within 1e-4 of the minimiser in 40 trials (best {errors.min():.1e})"
+        assert errors[pinned[0]:].max() <= 1e-3, (seed, pinned[0], errors[pinned[0]:].max())
+        checked += errors.size - pinned[0]
     assert checked > 10
 
 
@@ -356,3 +355,24 @@ def test_past_a_hundred_trials_the_hyperparameters_are_refitted_on_a_geometric_s
     assert [n for n in fits if n <= rules.fit_every_trial_until] == list(range(2, rules.fit_every_trial_until + 1))
     assert 1 <= len(late) <= 3 and set(late) <= set(restarts)
     assert all(b >= rules.restart_growth * a for a, b in zip(restarts, restarts[1:]))
+
+
+@pytest.mark.slow
+def test_the_worst_of_twenty_bowls_with_minimisers_near_edges_and_corners_is_close_after_fifteen_trials():
+    # EdgeBowl (tests/bandits.py): 20 exact costs shaped like the arms' (within 0.6 to 1.4 of their
+    # quadratic at the minimiser), condition numbers up to 300, minimisers within 0.15 of a face
+    # or two. Measured after 15 trials, the worst of the 20 errors: 2.1e-3; with the likelihood
+    # alone (Rules.hyperprior off) 3.7e-2, the lower confidence bound instead of the locating
+    # queries 4.0e-2, no mirrored pairs 1.3e-2; a lower-confidence-bound learner without the prior
+    # and the trust region, estimating on unsupported faces from the best observation, 0.11.
+    from bandits import EdgeBowl
+
+    errors = []
+    for seed in range(20):
+        bowl = EdgeBowl(2, seed)
+        learner = agents.QuadGP(spaces.Box(-1.0, 1.0, (2,), np.float64), seed=seed)
+        for _ in range(15):
+            x = learner.ask()
+            learner.tell(x, -bowl.measure(x))
+        errors.append(float(np.linalg.norm(learner.estimate - bowl.minimiser)))
+    assert max(errors) <= 1e-2, sorted(errors)[-3:]

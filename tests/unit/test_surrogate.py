@@ -187,3 +187,41 @@ def test_unit_box_round_trip_and_a_parameter_without_width():
     np.testing.assert_allclose(box.to_unit(x), [[0.75, 0.5, 0.5], [0.0, 1.0, 0.5]])
     np.testing.assert_allclose(box.to_box(box.to_unit(x)), x)
     assert UnitBox.length(0.2) == pytest.approx(0.1)  # a length in [-1, 1] coordinates, in unit widths
+
+
+def test_the_locating_score_is_the_drop_in_the_minimisers_variance_from_one_more_observation():
+    """``locate_scores`` against its definition, computed from the public posterior only: the
+    trace of H^-1 Cov(g) H^-1 at the estimate u, with Cov(g) the gradient's posterior covariance by
+    central differences of the joint posterior covariance, before and after conditioning on one
+    more observation at x (any value: the covariance does not depend on it)."""
+    from agents.quadgp import locate_scores
+
+    rng = np.random.default_rng(8)
+    X = rng.uniform(0, 1, (25, 2))
+    r = X - 0.4
+    y = 1.0 + 0.5 * np.einsum("ij,jk,ik->i", r, np.array([[3.0, 0.5], [0.5, 1.0]]), r) + 1e-3 * rng.standard_normal(25)
+    gp = QuadraticGP().fit(X, y, random_state=0)
+    u = np.array([0.42, 0.38])
+    H = gp.mean_hessian(u) / gp.y_scale_
+    assert np.all(np.linalg.eigvalsh(H) > 0)
+    Hinv = np.linalg.inv(H)
+
+    def gradient_covariance_drop(first, second):
+        """H^-1-weighted trace of Cov(g) under ``first`` minus under ``second``, Cov(g) by central
+        differences (step h) of the difference of their joint posterior covariances."""
+        h, e = 1e-3, np.eye(2)
+        C = np.empty((2, 2))
+        for i in range(2):
+            for j in range(2):
+                P = np.array([u + h * e[i], u - h * e[i], u + h * e[j], u - h * e[j]])
+                K = (first.posterior_covariance(P) / first.y_scale_**2
+                     - second.posterior_covariance(P) / second.y_scale_**2)
+                C[i, j] = (K[0, 2] - K[0, 3] - K[1, 2] + K[1, 3]) / (4 * h * h)
+        return np.trace(Hinv @ C @ Hinv)
+
+    candidates = rng.uniform(0, 1, (4, 2))
+    for x, score in zip(candidates, locate_scores(gp, u, candidates)):
+        more = GaussianProcess(gp.kernel, gp.noise_variance)
+        more.fit(np.vstack([X, x]), np.r_[(y - gp.y_mean_) / gp.y_scale_, 0.0])
+        drop = gradient_covariance_drop(gp, more)
+        assert score == pytest.approx(drop, rel=1e-4), (x, score, drop)
