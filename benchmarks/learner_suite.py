@@ -73,6 +73,7 @@ class SuiteConfig:
     budgets: tuple
     long_budgets: tuple = ()  # QuadGP only: does its estimate keep improving?
     max_seeds: int | None = None  # the first this many of --seeds only (compute)
+    ablations: bool = True  # the ablation learners run here too (compute)
 
     def key(self) -> dict:
         """What a run's result depends on (``max_seeds`` only picks runs)."""
@@ -134,8 +135,9 @@ CONFIGS = {
     "full-E-d4-edge": SuiteConfig("TwoLinkISSFull-v0", {"true_theta": (0.9, -0.7, -0.9, 0.5)}, (20, 40, 80)),
     "full-E-d4-noise-0.01": SuiteConfig("TwoLinkISSFull-v0", {"noise_std": 0.01}, (20, 40, 80)),
     "full-E-d4-noise-0.05": SuiteConfig("TwoLinkISSFull-v0", {"noise_std": 0.05}, (20, 40, 80)),
-    # seeds beyond 5 left out: one 90-trial run of BoTorch takes about 200 s on this machine, of gp_minimize 110 s
-    "three-link-d9": SuiteConfig("ThreeLinkISSFull-v0", {}, (45, 90, 180), max_seeds=5),
+    # seeds beyond 5, and the ablations, left out: one 90-trial run of BoTorch takes about 200 s on this machine,
+    # of gp_minimize 110 s
+    "three-link-d9": SuiteConfig("ThreeLinkISSFull-v0", {}, (45, 90, 180), max_seeds=5, ablations=False),
 }
 
 
@@ -328,7 +330,8 @@ def run_all(args: Args, out: Path, run_id: str = "") -> dict:
     """{(config, learner): [result per seed]}: the stored runs reused (``--resume``), the others
     computed through the run queue and stored as each finishes (with ``run_id``). Prints how many
     runs were computed and which earlier runs computed the reused ones."""
-    runs = [(c, l, int(s)) for c in args.configs for l in args.learners for s in CONFIGS[c].seeds(args.seeds)]
+    runs = [(c, l, int(s)) for c in args.configs for l in args.learners for s in CONFIGS[c].seeds(args.seeds)
+            if l not in ABLATED or CONFIGS[c].ablations]
     keys = {run: run_key(*run) for run in runs}
     results = {run: stored_run(run_path(out, *run), keys[run]) if args.resume else None for run in runs}
     todo = sorted((run for run in runs if results[run] is None), key=work, reverse=True)
