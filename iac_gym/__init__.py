@@ -18,6 +18,9 @@ _PRESETS = {
     "ThreeLinkISS-v0": ("three_link_iss", "ThreeLinkISSEnv", "ThreeLinkISSVectorEnv"),
     "ThreeLinkISSFull-v0": ("three_link_iss", "ThreeLinkISSFullEnv", "ThreeLinkISSFullVectorEnv"),
     "SoftLandingISS-v0": ("actuator_iss", "SoftLandingISSEnv", "SoftLandingISSVectorEnv"),
+    "PandaISS-v0": ("robot_iss", "PandaISSEnv", "PandaISSVectorEnv"),
+    "PandaISSFull-v0": ("robot_iss", "PandaISSFullEnv", "PandaISSFullVectorEnv"),
+    "UR5ISS-v0": ("robot_iss", "UR5ISSEnv", "UR5ISSVectorEnv"),
 }
 ENV_IDS = tuple(_PRESETS)
 """The registered environment ids."""

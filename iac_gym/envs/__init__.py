@@ -12,6 +12,14 @@ from .core import TrialCore
 from .infos import trial_costs
 from .iss_bandit import ISSBanditEnv
 from .presets import ConfiguredISSEnv
+from .robot_iss import (
+                        PandaISSEnv,
+                        PandaISSFullEnv,
+                        PandaISSFullVectorEnv,
+                        PandaISSVectorEnv,
+                        UR5ISSEnv,
+                        UR5ISSVectorEnv,
+)
 from .spec import ISSBanditSpec, entry_basis, spec_from_config
 from .three_link_iss import ThreeLinkISSEnv, ThreeLinkISSFullEnv, ThreeLinkISSFullVectorEnv, ThreeLinkISSVectorEnv
 from .two_link_iss import (
@@ -25,8 +33,9 @@ from .two_link_iss import (
 from .vector import ISSBanditVectorEnv
 
 __all__ = ["ConfiguredISSEnv", "ISSAdaptEnv", "ISSAdaptVectorEnv", "ISSBanditEnv", "ISSBanditSpec",
-           "ISSBanditVectorEnv", "SoftLandingISSEnv", "SoftLandingISSVectorEnv", "ThreeLinkISSEnv",
+           "ISSBanditVectorEnv", "PandaISSEnv", "PandaISSFullEnv", "PandaISSFullVectorEnv", "PandaISSVectorEnv",
+           "SoftLandingISSEnv", "SoftLandingISSVectorEnv", "ThreeLinkISSEnv",
            "ThreeLinkISSFullEnv", "ThreeLinkISSFullVectorEnv", "ThreeLinkISSVectorEnv", "TrialCore",
            "TwoLinkISSEnv", "TwoLinkISSFullEnv", "TwoLinkISSFullVectorEnv", "TwoLinkISSVectorEnv",
            "TwoLinkISSAdaptEnv", "TwoLinkISSAdaptVectorEnv", "entry_basis", "spec_from_config",
-           "trial_costs"]
+           "trial_costs", "UR5ISSEnv", "UR5ISSVectorEnv"]

@@ -13,7 +13,8 @@ class ConfiguredISSEnv(ISSBanditEnv):
 
     Subclasses set ``config`` (a function returning the configuration dict) and ``labels``
     (``parameter_names``, ``parameter_units``, ``output_names``, ``output_units``,
-    ``system_name``), or, for arguments of their own, override ``build_spec``; ``info_views``
+    ``system_name``; a dict, or a function returning one when the labels come from data read at
+    construction, as the robots' joint names), or, for arguments of their own, override ``build_spec``; ``info_views``
     and ``trajectory_views`` add their own names to the infos. Keyword arguments: ``render_mode``,
     ``record_trajectory``, ``system_kwargs`` (the system's physical constants) and any ``ISSBanditSpec`` field
     (``true_theta``, ``noise_std``, ``rtol``, ``cost_weight``, ...). The reference is the
@@ -23,7 +24,9 @@ class ConfiguredISSEnv(ISSBanditEnv):
     """
 
     config: Callable[[], dict]
-    labels: dict = {}
+    labels: dict | Callable[[], dict] = {}
+    spec_defaults: dict = {}
+    """Spec fields this preset sets unless the caller does (e.g. a smaller ``max_steps``)."""
 
     def __init__(self, render_mode: str | None = None, record_trajectory: bool = False, **arguments):
         super().__init__(self.build_spec(**arguments), render_mode=render_mode, record_trajectory=record_trajectory)
@@ -37,4 +40,5 @@ class ConfiguredISSEnv(ISSBanditEnv):
         if "true_delta" in spec_fields:
             raise ValueError(f"true_delta is not an argument of {cls.__name__}: use true_theta for the "
                              f"plant's true parameters")
-        return spec_from_config(cls.config(), system_kwargs, **{**cls.labels, **spec_fields})
+        labels = cls.labels() if callable(cls.labels) else cls.labels
+        return spec_from_config(cls.config(), system_kwargs, **{**labels, **cls.spec_defaults, **spec_fields})
