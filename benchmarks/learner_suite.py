@@ -5,17 +5,20 @@ Runs ``"best"`` (QuadGP) and the external Bayesian optimisers (``external.py``: 
 defaults) on every configuration of ``CONFIGS`` (``TwoLinkISS-v0`` with six truths across the
 box, other gains and cost weights, noise of std 0.01 and 0.05; ``SoftLandingISS-v0``, the
 actuator, with and without noise; ``ThreeLinkISS-v0``, d = 3, and ``TwoLinkISSFull-v0``, d = 4,
-each without noise and at both noise levels; ``ThreeLinkISSFull-v0``, d = 9), 10 seeds each (5
-at d = 9), and prints per configuration the median and the worst estimate error
+each without noise and at both noise levels; ``ThreeLinkISSFull-v0``, d = 9; the robots from their
+URDFs, ``PandaISS-v0``, d = 7, ``UR5ISS-v0``, d = 6, and ``PandaISSFull-v0``, d = 49), 10 seeds each
+(5 at d = 9, 3 at d = 49), and prints per configuration the median and the worst estimate error
 ``|theta_hat - theta|`` over the seeds at its budgets (d = 2: 10, 15, 20 trials; d > 2: 5d, 10d,
-20d; d = 9: 5d and 10d). Each library's estimate is given twice: its best observed point,
-and the minimiser of its own model's posterior mean fitted on the same trials. QuadGP's
-estimate is always its posterior-mean minimiser; on the noisy d = 2 configurations it also runs to 50
-and 100 trials (does it converge?). Then the targets, each met or not with the figures,
+20d; d = 9: 5d and 10d; d = 49: 5d for every learner, 10d and 20d for QuadGP only). Each
+library's estimate is given twice: its best observed point, and the minimiser of its own model's
+posterior mean fitted on the same trials. QuadGP's estimate is always its posterior-mean
+minimiser; on the noisy d = 2 configurations it also runs to 50 and 100 trials (does it
+converge?). Then the targets, each met or not with the figures,
 the learners' overhead (wall time minus time in the environment) and the coverage of QuadGP's
 90 % credible regions (``QuadGP.credible_region``) of the truth.
 
-    python benchmarks/learner_suite.py                       # everything: about 2 hours on 2 cores
+    python benchmarks/learner_suite.py                       # the configurations before the robots: about 2 hours
+    python benchmarks/learner_suite.py --configs panda-d7 ur5-d6 panda-d49 --learners best optuna --seeds 0 1 2
     python benchmarks/learner_suite.py --configs default noise-0.01 --seeds 0 1 2
     python benchmarks/learner_suite.py --backend dask --scheduler tcp://HOST:8786   # on a Dask cluster
     python benchmarks/learner_suite.py --backend ray --scheduler auto              # on a Ray cluster
@@ -110,6 +113,10 @@ CONFIGS = {
     # 20d = 180 trials and seeds beyond 5 left out: one 90-trial run of BoTorch takes 197 s on
     # this machine, of gp_minimize 113 s.
     "three-link-d9": SuiteConfig("ThreeLinkISSFull-v0", {}, (45, 90), max_seeds=5),
+    "panda-d7": SuiteConfig("PandaISS-v0", {}, (35, 70, 140)),
+    "ur5-d6": SuiteConfig("UR5ISS-v0", {}, (30, 60, 120)),
+    # The libraries' Gaussian processes in 49 dimensions past 245 trials would take hours per run.
+    "panda-d49": SuiteConfig("PandaISSFull-v0", {}, (245,), (490, 980), max_seeds=3),
 }
 
 
@@ -402,10 +409,11 @@ def targets(args: Args, results: dict) -> None:
             worst = float(errors_at(runs, 20).max())
             print(markdown_row(["default, worst seed", 20, f"{worst:.1e}", "",
                                 f"{'met' if worst <= 5e-3 else 'NOT MET'} (<= 5e-3)"]))
+        base = max(config.budgets)  # every learner's longest run
         for k in config.long_budgets:
-            at20, later = np.median(errors_at(runs, 20)), np.median(errors_at(runs, k))
+            before, later = np.median(errors_at(runs, base)), np.median(errors_at(runs, k))
             print(markdown_row([f"{name}, converges", k, cell(errors_at(runs, k)), "",
-                                f"{'met' if later < at20 else 'NOT MET'} ({later:.1e} vs {at20:.1e} at 20)"]))
+                                f"{'met' if later < before else 'NOT MET'} ({later:.1e} vs {before:.1e} at {base})"]))
 
 
 def bounds(args: Args, results: dict) -> None:

@@ -19,6 +19,14 @@ every tighter one of the sweep; then env.step and CVODE trials timed alternately
 Then, for every registered id: d, J at theta = 0, ms per trial (env.step) and the vector env's
 trials/s at N = 256, in the same run.
 
+Section ``robots``: per robot id (a URDF's kinematic tree, ``iac_gym.systems.rigid_body``), ms per
+trial, the system evaluations a trial makes (counted by a wrapper that increments a counter) and
+so the trial's time per evaluation, and one evaluation of the system's ``affine_terms`` (CRBA,
+RNEA, H's LU and inverse) timed alone: in a compiled loop through the kernel's function pointer,
+and called from Python, beside Pinocchio's ``crba`` + ``nonLinearEffects`` and ``aba`` called
+from Python on the same URDF (Pinocchio's C++ is faster than its Python binding shows: most of a
+call from Python is the binding's overhead).
+
     python benchmarks/sim_speed.py            # about a minute
     python benchmarks/sim_speed.py --noise-std 0.01 --batch-sizes 1 256   # the noisy cost's price
 
@@ -56,7 +64,7 @@ from common import (
 import iac_gym  # noqa: F401
 from iac_gym.paper_model import PAPER, closed_loop, lyapunov_P, radau_cost, uncertainty_matrix
 
-SECTIONS = ("single", "overhead", "cvode", "batched", "suite", "adapting")
+SECTIONS = ("single", "overhead", "cvode", "batched", "suite", "adapting", "robots")
 
 
 @dataclasses.dataclass
@@ -83,6 +91,9 @@ class Args(CommonArgs):
     cvode_jacobian: str = arg("numba-fd", "CVODE's Jacobian: numba-fd (cvode_jac) or sundials-dq (CVODE's own "
                               "difference quotients, one rhs call per column)", choices=("numba-fd", "sundials-dq"))
     overhead_rounds: int = arg(30, "alternated rounds (100 calls each) of env.step and the bare kernel call", low=1)
+    robot_repeats: int = arg(50, "timed env.step calls per robot id (robots)", low=1)
+    robot_chunks: int = arg(300, "timed chunks of 100 evaluations of the system's terms per robot and way of calling",
+                            low=1)
     sections: list = arg(list(SECTIONS), f"sections to run: {', '.join(SECTIONS)}", choices=SECTIONS)
     page: str = page_field()
 
@@ -115,7 +126,7 @@ def main(args: Args, argv: list[str] | None = None) -> None:
     with page.report(out / "report.txt"):
         for name in args.sections:
             {"single": single, "overhead": overhead, "cvode": cvode, "batched": batched, "suite": suite,
-             "adapting": adapting}[name](args)
+             "adapting": adapting, "robots": robots}[name](args)
     page.write(out, args.page)
 
 
@@ -447,6 +458,116 @@ def adapting(args: Args) -> None:
             tp, ta = np.median(t_plain), np.median(t_adapt)
             print(markdown_row([f"`{env_id}`", law, f"{tp * 1e3:.3f}", f"{ta * 1e3:.3f}", f"{ta / tp:.2f}x",
                                 f"{np.median(s_plain):.0f} / {np.median(s_adapt):.0f}"]))
+
+
+ROBOT_IDS = ("PandaISS-v0", "PandaISSFull-v0", "UR5ISS-v0")
+
+
+@numba.njit
+def _terms_loop(terms, xi, params, b, A, Q, calls):
+    """``calls`` evaluations of ``terms`` through the function pointer (xi[0] moves: no hoisting)."""
+    acc = 0.0
+    for k in range(calls):
+        xi[0] = 1e-9 * k
+        terms(xi, 0.0, params, b, A, Q)
+        acc += b[0]
+    return acc
+
+
+def _counting_system(system):
+    """``system`` with an affine_terms that counts its calls in one extra entry of params."""
+    from iac_gym.systems._tree_dynamics import rigid_body_affine_terms
+    from iac_gym.systems.rigid_body import RigidBodySystem
+
+    def counting_terms(xi, t, p, b, A, Q):
+        rigid_body_affine_terms(xi, t, p[:-1], b, A, Q)
+        p[p.shape[0] - 1] += 1.0
+
+    class Counting(RigidBodySystem):
+        affine_terms = counting_terms
+
+    counting = Counting(system.tree, system.regressor)
+    counting.params = np.append(system.params, 0.0)
+    return counting
+
+
+CHUNK = 100
+"""Evaluations per timed chunk: each way of calling is timed in the same chunks (the median over
+chunks, per call), so that a loaded machine's interruptions hit them alike."""
+
+
+def per_call(chunk, chunks: int) -> float:
+    """Median over ``chunks`` calls of ``chunk()`` (``CHUNK`` evaluations) of the time per evaluation, s."""
+    return median_seconds(chunk, chunks) / CHUNK
+
+
+def robots(args: Args) -> None:
+    """Per robot id: ms per trial, evaluations per trial, and one evaluation of the system's terms
+    three ways (compiled through the function pointer, from Python, Pinocchio from Python)."""
+    from iac_gym.engine.kernel import TERMS, system_terms
+    from iac_gym.systems.rigid_body import robot_files
+
+    try:
+        import pinocchio as pin
+    except ImportError:
+        pin = None
+    print(f"\n## Robots from their URDFs\n\nms per trial: median env.step over {args.robot_repeats} uniform random "
+          "estimates; evaluations: the system's affine_terms calls per trial (median), and the trial's time divided "
+          f"by them; one evaluation alone at one random state, per call, the median over {args.robot_chunks} "
+          f"chunks of {CHUNK} calls: compiled "
+          "(a numba loop through the kernel's function pointer) and from Python (the compiled function called with "
+          "arrays), and Pinocchio " + (f"{pin.__version__}" if pin else "(not installed)") + " from Python on the "
+          "same URDF.\n")
+    print(markdown_table(["id", "n", "d", "ms per trial", "steps", "evaluations", "us per evaluation in a trial",
+                          "affine_terms compiled [us]", "affine_terms from Python [us]",
+                          "Pinocchio crba + nle from Python [us]", "Pinocchio aba from Python [us]"]))
+    rng = np.random.default_rng(0)
+    loop = _terms_loop.compile(numba.float64(TERMS, numba.float64[::1], numba.float64[::1], numba.float64[::1],
+                                             numba.float64[:, ::1], numba.float64[::1], numba.int64))
+    for env_id in ROBOT_IDS:
+        env = gym.make(env_id)
+        env.reset(seed=0)
+        spec = env.unwrapped.iss_spec
+        system, d, n = spec.system, spec.n_parameters, spec.system.n_outputs
+        actions = rng.uniform(-1, 1, (args.robot_repeats, d)).astype(np.float32)
+        env.step(actions[0])
+        times, steps = [], []
+        for a in actions:
+            t0 = time.perf_counter()
+            steps.append(env.step(a)[4]["n_steps"])
+            times.append(time.perf_counter() - t0)
+        counting = spec.replace(system=_counting_system(system)).simulator()
+        calls = []
+        for a in actions[:10]:
+            before = counting.system.params[-1]
+            counting.run(spec.E(spec.true_theta), spec.E(a))
+            calls.append(counting.system.params[-1] - before)
+        q = rng.uniform(np.maximum(system.lower, -np.pi), np.minimum(system.upper, np.pi))
+        qd = rng.uniform(-1, 1, n)
+        xi = np.empty(2 * n)
+        xi[0::2], xi[1::2] = q, qd
+        b, A, Q, params = np.empty(n), np.empty((n, n)), np.empty(system.n_regressors), np.array(system.params)
+        terms = system_terms(type(system).affine_terms)
+        loop(terms, xi, params, b, A, Q, 10)
+        chunks = args.robot_chunks
+        t_loop = per_call(lambda: loop(terms, xi, params, b, A, Q, CHUNK), chunks)
+        t_py = per_call(lambda: [terms(xi, 0.0, params, b, A, Q) for _ in range(CHUNK)], chunks)
+        t_crba = t_aba = float("nan")
+        if pin is not None:
+            model = pin.buildModelFromUrdf(str(robot_files(system.tree.name)["urdf"]))
+            if system.tree.locked:
+                model = pin.buildReducedModel(model, [model.getJointId(j) for j in system.tree.locked],
+                                              pin.neutral(model))
+            data = model.createData()
+            tau = rng.uniform(-1, 1, n)
+            t_crba = per_call(lambda: [(pin.crba(model, data, q), pin.nonLinearEffects(model, data, q, qd))
+                                       for _ in range(CHUNK)], chunks)
+            t_aba = per_call(lambda: [pin.aba(model, data, q, qd, tau) for _ in range(CHUNK)], chunks)
+        ms = np.median(times) * 1e3
+        per_eval = np.median(times) / np.median(calls)
+        print(markdown_row([f"`{env_id}`", n, d, f"{ms:.2f}", f"{np.median(steps):.0f}", f"{np.median(calls):.0f}",
+                            f"{per_eval * 1e6:.2f}", f"{t_loop * 1e6:.2f}", f"{t_py * 1e6:.2f}",
+                            f"{t_crba * 1e6:.2f}", f"{t_aba * 1e6:.2f}"]))
 
 
 if __name__ == "__main__":

@@ -671,8 +671,8 @@ def robot_defaults(robot: str = "panda", uncertainty: str | None = None) -> dict
     Choices (the paper is silent; figures from ``python benchmarks/system_configs.py``): the
     paper's gains ``Kp = 10 1/s^2``, ``Kd = 5 1/s`` on every joint, ``W = 100 I``, a 3 s trial,
     one rest-to-rest quintic per joint from the arm's usual start posture (the Panda's "ready",
-    the UR5's "home") to a posture within the joint limits (at most 92 % of any joint's half-range
-    from its centre, 76 % of any velocity limit, 26 % of any effort limit for the nominal torques).
+    the UR5's "home") to a posture within the joint limits (at most 91 % of any joint's half-range
+    from its centre, 67 % of any velocity limit, 35 % of any effort limit for the nominal torques).
 
     - **Visibility.** With the paper's ``Q = -G`` a joint whose axis stays vertical (both arms'
       joint 1) or whose bodies' centres of mass lie on its axis (the UR5's wrists 2 and 3) carries

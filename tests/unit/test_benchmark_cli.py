@@ -126,7 +126,7 @@ QUEUE = {"--n-jobs": count(1), "--backend": name_not_in(BACKENDS),
 INVALID = {
     "build_speed": {"--other": NOT_A_CHECKOUT, "--rounds": count(1)},
     "compile_time": {"--repeats": count(1), "--source": NOT_A_CHECKOUT},
-    "system_configs": {"--repeats": count(1), "--samples": count(0), "--step": POSITIVE},
+    "system_configs": {"--repeats": count(1), "--samples": count(0), "--corners": count(0), "--step": POSITIVE},
     "compare_agents": {**COMMON, **QUEUE, "--env": ENV, "--agents": name_not_in(AGENTS), "--seeds": count(0),
                        "--budget": count(1), "--env-kwargs": BAD_ENV_KWARGS},
     "demo": {**COMMON, "--estimates": BAD_ESTIMATE, "--seed": count(0)},
@@ -136,7 +136,8 @@ INVALID = {
                           "truth-corner", "truth-corner-2", "truth-interior", "stiff-gains", "soft-gains-weights",
                           "weights-velocity", "noise-0.05", "noise-0.01-corner", "full-E-d4", "truth-edge-2",
                           "actuator", "actuator-noise-0.01", "three-link-d3", "three-link-d3-noise-0.01",
-                          "three-link-d3-noise-0.05", "full-E-d4-noise-0.01", "full-E-d4-noise-0.05"])},
+                          "three-link-d3-noise-0.05", "full-E-d4-noise-0.01", "full-E-d4-noise-0.05", "panda-d7",
+                          "ur5-d6", "panda-d49"])},
     "learner_overhead": {**COMMON, "--seeds": count(0), "--runs": one(st.sampled_from(
         ["2", "2:", ":5", "a:5", "0:10", "2:1", "2:-5", "2:5:7", "2.5:10", "x"]))
         | st.just(["--runs", "2:10", "2:20"])},
@@ -162,11 +163,11 @@ INVALID = {
     "sim_speed": {
         **COMMON, **{o: count(1) for o in ("--env-repeats", "--lsoda-repeats", "--batch-sizes", "--batch-repeats",
                                            "--suite-repeats", "--suite-batch", "--adapt-repeats", "--cvode-repeats",
-                                           "--overhead-rounds")},
+                                           "--overhead-rounds", "--robot-repeats", "--robot-chunks")},
         "--lsoda-rtol": POSITIVE, "--lsoda-tight-rtol": POSITIVE, "--estimates": BAD_ESTIMATE,
         "--cvode-rtols": POSITIVE, "--cvode-err-floor": NONNEGATIVE,
         "--cvode-jacobian": name_not_in(["numba-fd", "sundials-dq"]),
-        "--sections": name_not_in(["single", "overhead", "cvode", "batched", "suite", "adapting"])},
+        "--sections": name_not_in(["single", "overhead", "cvode", "batched", "suite", "adapting", "robots"])},
 }
 FREE = {"--out", "--page"}  # any text (a folder)
 CASES = [(s, o) for s in sorted(INVALID) for o in sorted(INVALID[s])]
