@@ -689,6 +689,12 @@ def robot_defaults(robot: str = "panda", uncertainty: str | None = None) -> dict
       dependent: among 40 end postures (the most independent raw signals of 800 drawn within the
       limits), this one gives the best-conditioned Hessian for the row. The UR5's diagonal is
       separable (each parameter acts on its own joint).
+    - **Figures.** ``J(theta = 0)``: 1.69 (row), 3.22 (full), 0.53 (UR5). J's Hessian at the truth
+      in the normalised parameters: eigenvalues 7.8e-4 to 3.6 for the row (condition 4.7e3; no flat
+      direction, two nearly so), the same seven eigenvalues seven times for the full E (each row of E
+      acts on its own joint through the same error dynamics), 0.999 to 1.005 for the UR5. Every
+      trial on the box's corners (all of them; 200 random ones for d = 49) and at 200 random points
+      ends ok, with ``|z|`` at most 0.34, 0.66 and 0.09.
     """
     if robot not in _ROBOT_PROBLEMS:
         raise ValueError(f"robot must be one of {tuple(_ROBOT_PROBLEMS)}, got {robot!r}")

@@ -102,7 +102,7 @@ def test_history_check_can_fail():
     assert HISTORY.search("the row was rerun") and not HISTORY.search("a rerun replays the finished runs")
 
 
-TABLES_ONLY = {"speed", "compile-time"}
+TABLES_ONLY = {"speed", "speed-robots", "compile-time"}
 """The generated pages of scripts that draw no figure (sim_speed.py, compile_time.py)."""
 
 
@@ -144,7 +144,9 @@ def test_the_site_builds_without_warnings(tmp_path):
                          env={**os.environ, "MPLBACKEND": "Agg"})
     assert out.returncode == 0, (out.stdout + out.stderr)[-5000:]
     api = (tmp_path / "html" / "api.html").read_text()
-    for name in ("ISSBanditSpec", "TwoLinkISSEnv", "QuadGP", "TrialSimulator", "XSwapping"):
+    for name in ("ISSBanditSpec", "TwoLinkISSEnv", "QuadGP", "TrialSimulator", "XSwapping", "RigidBodySystem",
+                 "KinematicTree", "PandaISSEnv", "robot_defaults"):
         assert f'id="{name}' in api or f".{name}\"" in api, f"{name} is missing from the API reference"
-    for page in ("guide/learners.html", "measured/compare/index.html", "measured/paper/index.html"):
+    for page in ("guide/learners.html", "guide/robots.html", "measured/compare/index.html", "measured/paper/index.html",
+                 "measured/speed-robots/index.html"):
         assert (tmp_path / "html" / page).exists(), page
