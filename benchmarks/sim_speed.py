@@ -122,7 +122,9 @@ def against_radau(env, text: str):
 
 def main(args: Args, argv: list[str] | None = None) -> None:
     out = Path(args.out)
-    page = ResultsPage("Speed and accuracy of a trial", __file__, argv)
+    robots_only = set(args.sections) <= {"robots", "suite"} and "robots" in args.sections
+    page = ResultsPage("Speed of the robots' trials" if robots_only else "Speed and accuracy of a trial", __file__,
+                       argv)
     with page.report(out / "report.txt"):
         for name in args.sections:
             {"single": single, "overhead": overhead, "cvode": cvode, "batched": batched, "suite": suite,

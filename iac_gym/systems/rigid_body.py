@@ -485,6 +485,7 @@ class RigidBodySystem(ControlAffineSystem):
     # --- names, units, limits ------------------------------------------------------------------
     @property
     def joint_names(self) -> tuple[str, ...]:
+        """The URDF's names of the n moving joints, in the tree's order."""
         return self.tree.joint_names
 
     @property
@@ -499,14 +500,17 @@ class RigidBodySystem(ControlAffineSystem):
 
     @property
     def velocity_limit(self) -> np.ndarray:
+        """The velocity limits (n,), rad/s or m/s; inf where the URDF gives none."""
         return self.tree.velocity_limit.copy()
 
     @property
     def lower(self) -> np.ndarray:
+        """The lower position limits (n,), rad or m; -inf where the URDF gives none."""
         return self.tree.lower.copy()
 
     @property
     def upper(self) -> np.ndarray:
+        """The upper position limits (n,), rad or m; inf where the URDF gives none."""
         return self.tree.upper.copy()
 
     @property
@@ -517,6 +521,7 @@ class RigidBodySystem(ControlAffineSystem):
 
     @property
     def regressor_units(self) -> tuple[str, ...]:
+        """The unit of each entry of Q: N m (N) for a gravity entry, rad/s (m/s) for a velocity one."""
         units = self.joint_units
         return tuple(("N m" if units[j] == "rad" else "N") if k == _td.GRAVITY_TERM else f"{units[j]}/s"
                      for k, j in self.regressor_entries)
