@@ -283,3 +283,17 @@ def test_learner_suite_reports_targets_and_reuses_finished_runs(tmp_path):
     page = (tmp_path / "index.md").read_text()
     assert (tmp_path / "report.txt").read_text().strip() in page and "![" in page
     assert read_run_id(tmp_path / "suite.png") in page  # the page and its figure: one run
+
+
+def test_sim_speed_times_the_robots_and_counts_their_evaluations(tmp_path):
+    """sim_speed.py's robots section: a row per robot id, the evaluations a trial makes counted
+    (every step's Jacobian differences the 2n states and t, and evaluates at least one stage), the
+    page titled for the robots."""
+    stdout = script("sim_speed.py", "--sections", "robots", "--robot-repeats", "2", "--robot-chunks", "2",
+                    "--out", str(tmp_path))
+    rows = [line.split("|")[1:-1] for line in stdout.splitlines() if line.startswith("| `")]
+    assert [r[0].strip() for r in rows] == ["`PandaISS-v0`", "`PandaISSFull-v0`", "`UR5ISS-v0`"]
+    for r in rows:
+        n, steps, evaluations = int(r[1]), float(r[4]), float(r[5])
+        assert evaluations >= steps * (2 * n + 2) and float(r[7]) > 0
+    assert "Speed of the robots' trials" in (tmp_path / "index.md").read_text()
