@@ -402,7 +402,7 @@ def verdict(diverged: dict[float, tuple[int, int]], after: dict[str, tuple[float
             f"- A step change of the truth: back to 1% of the new J(0) (median seed): "
             f"{', '.join(back) or 'no learner'}.\n"
             f"- Episodic adaptation, J at the episode's last trial (median over the truths; {J_zero:.3g} at "
-            f"D_hat = 0): {episodic}.")
+            f"theta_hat = 0): {episodic}.")
 
 
 def main(argv=None) -> None:

@@ -132,9 +132,9 @@ def test_a_generated_page_and_its_figures_come_from_one_run(page):
 
 API = DOCS / "api"
 API_MODULES = ["iac_gym.envs", "iac_gym.envs.drift", "iac_gym.envs.sb3_vec", "iac_gym.systems", "iac_gym.control",
-               "iac_gym.reference", "iac_gym.simulate", "iac_gym.adaptation", "iac_gym.paper_model", "agents",
-               "agents.rewards", "agents.surrogate", "agents.forgetting", "agents.safety", "agents.safeopt",
-               "agents.optuna", "agents.study"]
+               "iac_gym.reference", "iac_gym.simulate", "iac_gym.adaptation", "iac_gym.deprecations",
+               "iac_gym.paper_model", "agents", "agents.rewards", "agents.surrogate", "agents.forgetting",
+               "agents.safety", "agents.safeopt", "agents.optuna", "agents.study"]
 DIRECTIVE = re.compile(r"^\.\. auto(module|class|function|data):: ([\w.]+)", re.M)
 
 
