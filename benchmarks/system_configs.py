@@ -20,7 +20,7 @@ import numpy as np
 from common import arg, machine_line, median_seconds, parse_args
 
 from iac_gym.control import ISSDesign
-from iac_gym.reference import PolynomialReference
+from iac_gym.reference import preset_reference
 from iac_gym.simulate import TrialSimulator
 from iac_gym.systems.actuator import actuator_defaults
 from iac_gym.systems.rigid_body import robot_defaults
@@ -49,12 +49,12 @@ CONFIGS = {
 def simulator(cfg: dict) -> TrialSimulator:
     system = cfg["system"](**cfg["system_kwargs"])
     return TrialSimulator(system, ISSDesign(system.relative_degrees, cfg["gains"]),
-                          PolynomialReference(cfg["reference_coeffs"]), cfg["cost_weight"], cfg["t_final"])
+                          preset_reference(cfg), cfg["cost_weight"], cfg["t_final"])
 
 
 def normalised(cfg: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The basis, truth and box of ``cfg`` with a symmetric box scaled to [-1, 1]^d (``spec_from_config``'s rule)."""
-    basis, truth, lo, hi = cfg["basis"], cfg["theta_true"], cfg["theta_low"], cfg["theta_high"]
+    basis, truth, lo, hi = cfg["basis"], cfg["true_theta"], cfg["low"], cfg["high"]
     if np.all(lo == -hi):
         half = hi
         return basis * half[:, None, None], truth / half, -np.ones_like(lo), np.ones_like(hi)
@@ -92,23 +92,23 @@ def main(args: Args) -> None:
         sim = simulator(cfg)
         basis, truth, lo, hi = normalised(cfg)
         d = len(truth)
-        E_true, E_zero = np.tensordot(truth, basis, 1), np.zeros(basis.shape[1:])
-        J0 = sim.run(E_true, E_zero).J
-        ms = 1e3 * median_seconds(lambda: sim.run(E_true, E_zero), args.repeats)
+        true_E, E_zero = np.tensordot(truth, basis, 1), np.zeros(basis.shape[1:])
+        J0 = sim.run(true_E, E_zero).J
+        ms = 1e3 * median_seconds(lambda: sim.run(true_E, E_zero), args.repeats)
         if 2**d <= 1024:
             corners = lo + (hi - lo) * np.array(np.meshgrid(*[[0.0, 1.0]] * d)).reshape(d, -1).T
         else:
             corners = lo + (hi - lo) * rng.integers(0, 2, (args.corners, d))
         thetas = np.vstack([corners, rng.uniform(lo, hi, (args.samples, d))])
-        res = sim.run_batch(E_true, np.tensordot(thetas, basis, 1))
+        res = sim.run_batch(true_E, np.tensordot(thetas, basis, 1))
         eig = np.linalg.eigvalsh(hessian(sim, basis, truth, args.step))
         cond = float(eig.max() / eig.min()) if eig.min() > 0 else float("inf")
         print(f"| {name} | {d} | {J0:.3f} | {ms:.2f} | {cond:.3g} | {eig.min():.3g}, {eig.max():.3g} | "
-              f"{sorted(set(res.status.tolist()))} | {res.max_abs_error.max():.3f} | {res.J.min():.3g} |")
+              f"{sorted(set(res.status.tolist()))} | {res.max_abs_z.max():.3f} | {res.J.min():.3g} |")
         if cfg["system"] is robot_defaults.__globals__["shipped_robot"]:
             robots.append((name, cfg, sim, eig))
     for name, cfg, sim, eig in robots:
-        limits = sim.system.limit_check(PolynomialReference(cfg["reference_coeffs"]), cfg["t_final"])
+        limits = sim.system.limit_check(preset_reference(cfg), cfg["t_final"])
         print(f"\n{name}: Hessian eigenvalues {np.array2string(eig, precision=3, max_line_width=110)}; the "
               f"reference reaches {limits['position'].max():.0%} of a joint's half-range, "
               f"{limits['velocity'].max():.0%} of a velocity limit, {limits['effort'].max():.0%} of an effort limit "

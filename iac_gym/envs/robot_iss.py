@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..systems.rigid_body import robot_defaults, shipped_robot
+from ..systems.rigid_body import robot_defaults
 from .presets import ConfiguredISSEnv
 from .vector import ISSBanditVectorEnv
 
@@ -14,11 +14,11 @@ def robot_labels(robot: str, uncertainty: str) -> dict:
     of E, ``E[i,j]`` (1-based), in units of its box's half-width (so ``theta = 1`` is that many
     of E's units: 1/(kg m^2) on a gravity column, 1/s on a velocity column)."""
     cfg = robot_defaults(robot, uncertainty)
-    system = shipped_robot(robot, cfg["system_kwargs"]["regressor"])
+    system = cfg["system"]()
     n = system.n_outputs
     units = system.parameter_units
     names, param_units = [], []
-    for B, half in zip(cfg["basis"], cfg["theta_high"]):
+    for B, half in zip(cfg["basis"], cfg["high"]):
         i, j = divmod(int(B.argmax()), n)
         names.append(f"E[{i + 1},{j + 1}]")
         param_units.append(f"{half:.3g} {units[i * n + j]}")
@@ -65,9 +65,10 @@ class PandaISSEnv(ConfiguredISSEnv):
 
     ## Arguments
 
-    ``system_kwargs`` (``gravity`` m/s^2), and any ``ISSBanditSpec`` field: ``true_theta``,
-    ``noise_std`` (rad, rad/s), ``measurement_rate`` (Hz), ``input_limit`` (N m; the URDF's effort
-    limits are ``env.unwrapped.iss_spec.system.tau_max``), ``rtol``, ``atol``, ``max_steps``,
+    ``gravity`` (m/s^2), ``y_final`` (rad: the reference's end posture, reached in ``t_final``),
+    and any ``ISSBanditSpec`` field: ``true_theta``, ``noise_std`` (rad, rad/s),
+    ``measurement_rate`` (Hz), ``input_limit`` (N m; the URDF's effort limits are
+    ``env.unwrapped.iss_spec.system.effort_limit``), ``rtol``, ``atol``, ``max_steps``,
     ``time_limit`` (s), ``divergence_threshold``, ``divergence_penalty``, ``t_final`` (s),
     ``gains``, ``cost_weight``; ``render_mode`` (every joint's angle and rate against its
     reference, named and in rad, rad/s), ``record_trajectory`` (the torques ``u`` in N m). Info

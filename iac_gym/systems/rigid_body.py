@@ -36,12 +36,17 @@ from pathlib import Path
 
 import numpy as np
 
-from ..reference import PolynomialReference, quintic_coefficients
+from ..reference import PolynomialReference
 from ..validate import check_array, check_finite, check_nonnegative_finite, real_array
 from . import _tree_dynamics as _td
-from .base import ControlAffineSystem
+from .base import ControlAffineSystem, entry_basis
+
+# What this module's API page documents; its classes are documented under iac_gym.systems.
+__all__ = ["MAX_JOINTS", "ROBOTS", "panda_robot", "parse_regressor", "robot_defaults", "robot_files",
+           "robot_regressor", "shipped_robot", "shipped_tree", "ur5_robot", "write_shipped_trees"]
 
 MAX_JOINTS = _td.MAX_JOINTS
+"""Most moving joints of a tree (each evaluation's scratch memory is sized for it, on the stack)."""
 JOINT_TYPES = ("revolute", "prismatic")
 REGRESSORS = ("gravity", "velocity", "gravity+velocity")
 ROBOTS = ("panda", "ur5")
@@ -456,9 +461,9 @@ class RigidBodySystem(ControlAffineSystem):
             ``"gravity+velocity"`` or a sequence of ``(kind, joint)`` pairs.
 
     Attributes:
-        tree, regressor_entries ((kind, joint index) pairs), joint_names, tau_max (the URDF's
-        effort limits, N m or N: pass ``input_limit=system.tau_max`` to an environment to clip the
-        torques to them), velocity_limit (rad/s or m/s), lower, upper (rad or m),
+        tree, regressor_entries ((kind, joint index) pairs), joint_names, effort_limit (the URDF's
+        effort limits, N m or N: pass ``input_limit=system.effort_limit`` to an environment to clip
+        the torques to them), velocity_limit (rad/s or m/s), lower, upper (rad or m),
         regressor_names and regressor_units (labels of Q's entries).
     """
 
@@ -494,7 +499,7 @@ class RigidBodySystem(ControlAffineSystem):
         return tuple("rad" if t == "revolute" else "m" for t in self.tree.joint_types)
 
     @property
-    def tau_max(self) -> np.ndarray:
+    def effort_limit(self) -> np.ndarray:
         """The effort limits (n,), N m (revolute) or N (prismatic); inf where the URDF gives none."""
         return self.tree.effort_limit.copy()
 
@@ -583,7 +588,7 @@ class RigidBodySystem(ControlAffineSystem):
         """How close the nominal motion along ``reference`` comes to the URDF's limits: the largest
         ratios over [0, t_final] (``samples`` times) of |q_d| to the position range (``position``,
         1 is on a limit: ``max((q_d - mid) / half-range)``), |q_d'| to ``velocity_limit``
-        (``velocity``) and |tau_d| to ``tau_max`` (``effort``, tau_d the nominal model's torque
+        (``velocity``) and |tau_d| to ``effort_limit`` (``effort``, tau_d the nominal model's torque
         H q_d'' + C q_d' + G along the reference), each (n,); <= 1 means within the limits."""
         t = np.linspace(0.0, float(t_final), int(samples))
         q, qd, qdd = (reference.evaluate(t, order) for order in (0, 1, 2))
@@ -592,7 +597,7 @@ class RigidBodySystem(ControlAffineSystem):
             position = np.where(np.isfinite(half), np.abs(q - mid) / half, 0.0).max(axis=0)
             tau = np.array([self.inverse_dynamics(a, b, c) for a, b, c in zip(q, qd, qdd)])
             velocity = (np.abs(qd) / self.velocity_limit).max(axis=0)
-            effort = (np.abs(tau) / self.tau_max).max(axis=0)
+            effort = (np.abs(tau) / self.effort_limit).max(axis=0)
         return dict(position=position, velocity=velocity, effort=effort)
 
 
@@ -708,10 +713,7 @@ def robot_defaults(robot: str = "panda", uncertainty: str | None = None) -> dict
         uncertainty = problem["structures"][0]
     if not isinstance(uncertainty, str) or uncertainty not in problem["structures"]:
         raise ValueError(f"uncertainty must be one of {problem['structures']} for {robot}, got {uncertainty!r}")
-    regressor = robot_regressor(robot)
-    n = len(regressor)
-    q0, qf, T = problem["q0"], problem["qf"], problem["t_final"]
-    coeffs = np.stack([quintic_coefficients(a, b, T) for a, b in zip(q0, qf)])
+    n = len(problem["q0"])
     if uncertainty == "row":
         entries, truth = [(0, j) for j in range(n)], np.array(_TRUTH[:n])
     elif uncertainty == "diagonal":
@@ -720,9 +722,28 @@ def robot_defaults(robot: str = "panda", uncertainty: str | None = None) -> dict
         entries = [(i, j) for i in range(n) for j in range(n)]
         truth = np.round(np.random.default_rng(7).uniform(-0.6, 0.6, n * n), 1)
     half = np.array([problem["scale"][j] for _, j in entries])
-    basis = np.zeros((len(entries), n, n))
-    for k, (i, j) in enumerate(entries):
-        basis[k, i, j] = 1.0
-    return dict(system=shipped_robot, system_kwargs=dict(robot=robot, regressor=regressor),
-                gains=[(10.0, 5.0)] * n, reference_coeffs=coeffs, cost_weight=100.0 * np.eye(2 * n), t_final=T,
-                basis=basis, theta_low=-half, theta_high=half, theta_true=truth * half)
+    return dict(system=_FACTORIES[robot], system_kwargs={}, gains=[(10.0, 5.0)] * n, cost_weight=100.0 * np.eye(2 * n),
+                t_final=problem["t_final"], y_start=np.array(problem["q0"]), y_final=np.array(problem["qf"]),
+                basis=entry_basis((n, n), entries), low=-half, high=half, true_theta=truth * half)
+
+
+def panda_robot(gravity: float = 9.81) -> RigidBodySystem:
+    """The Franka Emika Panda (fingers locked) with the regressor of ``PandaISS-v0``
+    (``robot_regressor("panda")``).
+
+    Args:
+        gravity: the gravitational acceleration, m/s^2, along the base frame's -z (>= 0).
+    """
+    return shipped_robot("panda", robot_regressor("panda"), gravity)
+
+
+def ur5_robot(gravity: float = 9.81) -> RigidBodySystem:
+    """The Universal Robots UR5 with the regressor of ``UR5ISS-v0`` (``robot_regressor("ur5")``).
+
+    Args:
+        gravity: the gravitational acceleration, m/s^2, along the base frame's -z (>= 0).
+    """
+    return shipped_robot("ur5", robot_regressor("ur5"), gravity)
+
+
+_FACTORIES = {"panda": panda_robot, "ur5": ur5_robot}

@@ -66,14 +66,14 @@ def box_points(d: int, rng, corners: int = 200, inside: int = 200) -> np.ndarray
 def test_the_preset_is_of_order_one_minimal_at_the_truth_and_bounded_on_its_box(env_id):
     env = gym.make(env_id).unwrapped
     sim, spec = env.core.simulator, env.iss_spec
-    E_true = spec.E(spec.true_theta)
-    J0 = sim.run(E_true, np.zeros_like(E_true)).J
+    true_E = spec.E(spec.true_theta)
+    J0 = sim.run(true_E, np.zeros_like(true_E)).J
     assert 0.3 < J0 < 5.0
-    assert sim.run(E_true, E_true).J < 1e-20
+    assert sim.run(true_E, true_E).J < 1e-20
     thetas = box_points(spec.n_parameters, np.random.default_rng(0))
-    res = sim.run_batch(E_true, spec.E(thetas))
+    res = sim.run_batch(true_E, spec.E(thetas))
     assert set(res.status.tolist()) == {"ok"}
-    assert res.J.min() > 1e-4 and res.max_abs_error.max() < 1.0  # rad, rad/s
+    assert res.J.min() > 1e-4 and res.max_abs_z.max() < 1.0  # rad, rad/s
 
 
 def hessian(sim, spec, step=0.02):
@@ -128,7 +128,7 @@ def test_the_render_names_every_joint_with_its_unit():
     Figure, _ = _figure_module()
     fig = Figure()
     axes = fig.subplots(2, 7, squeeze=False)
-    plot_trial(axes, env.core.simulator.run(env.iss_spec.E(env.true_parameters), np.zeros((7, 7)),
+    plot_trial(axes, env.core.simulator.run(env.iss_spec.E(env.true_theta), np.zeros((7, 7)),
                                             record=True).trajectory, env.iss_spec)
     labels = [ax.get_ylabel() for ax in axes.ravel()]
     for k in range(1, 8):

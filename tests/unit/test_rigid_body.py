@@ -238,7 +238,7 @@ def test_a_urdf_with_continuous_prismatic_fixed_and_locked_joints(tmp_path):
     q, qd = np.random.default_rng(4).uniform(-1, 1, (100, 3)), np.random.default_rng(5).uniform(-1, 1, (100, 3))
     assert np.all(worst_relative_errors(tree, model, q, qd) <= TOL)
     system = RigidBodySystem(tree)
-    assert system.joint_units == ("rad", "m", "rad") and system.tau_max.tolist() == [50, 100, 10]
+    assert system.joint_units == ("rad", "m", "rad") and system.effort_limit.tolist() == [50, 100, 10]
     locked = KinematicTree.from_urdf(path, locked_joints={"slide": 0.1}, gravity=[0.0, -9.0, 0.0])
     assert locked.joint_names == ("spin", "wrist") and locked.locked == {"slide": 0.1}
     reduced = pin.buildReducedModel(model, [model.getJointId("slide")], pin_q(model, [0.0, 0.1, 0.0]))
@@ -287,22 +287,22 @@ def test_a_payload_is_a_point_mass_on_the_last_body():
 
 def test_limits_and_labels():
     system = shipped_robot("panda", robot_regressor("panda"))
-    assert system.tau_max.tolist() == [87.0] * 4 + [12.0] * 3
+    assert system.effort_limit.tolist() == [87.0] * 4 + [12.0] * 3
     assert system.velocity_limit.tolist() == [2.175] * 4 + [2.61] * 3
     assert system.regressor_names[:2] == ("-q'(panda_joint1)", "-G(panda_joint2)")
     assert system.regressor_units[:2] == ("rad/s", "N m")
     assert system.parameter_units[:2] == ("1/s", "1/(kg m^2)")
-    system.tau_max[0] = 0.0
-    assert system.tau_max[0] == 87.0  # a copy
+    system.effort_limit[0] = 0.0
+    assert system.effort_limit[0] == 87.0  # a copy
 
 
 def test_the_registered_references_stay_within_the_urdf_limits():
-    from iac_gym.reference import PolynomialReference
+    from iac_gym.reference import preset_reference
 
     for robot in ROBOTS:
         cfg = robot_defaults(robot)
         system = cfg["system"](**cfg["system_kwargs"])
-        check = system.limit_check(PolynomialReference(cfg["reference_coeffs"]), cfg["t_final"])
+        check = system.limit_check(preset_reference(cfg), cfg["t_final"])
         for name, ratio in check.items():
             assert np.all(ratio <= 1.0), (robot, name, ratio)
         assert check["position"].max() > 0.5 and check["velocity"].max() > 0.3  # the motions are large
