@@ -105,7 +105,7 @@ def _short(value) -> str:
     arr = np.asarray(value, dtype=np.float64)
     if arr.ndim == 2 and arr.shape[0] == arr.shape[1] and np.array_equal(arr, arr[0, 0] * np.eye(len(arr))):
         return f"{arr[0, 0]:g} I ({len(arr)}x{len(arr)})"
-    if arr.ndim == 2 and np.count_nonzero(arr - np.diag(np.diag(arr))) == 0 and arr.shape[0] == arr.shape[1]:
+    if arr.ndim == 2 and arr.shape[0] == arr.shape[1] and np.count_nonzero(arr - np.diag(np.diag(arr))) == 0:
         return "diag(" + ", ".join(f"{v:g}" for v in np.diag(arr)) + ")"
     if arr.ndim == 1 and arr.size and np.all(arr == arr[0]):
         return f"{arr[0]:g} (each of {arr.size})"

@@ -145,3 +145,14 @@ def test_make_vec_batches_the_robot():
     rewards = vec.step(actions)[1]
     for a, r in zip(actions, rewards):
         assert single.step(a)[1] == r
+
+
+def test_the_presets_arguments_are_listed():
+    """The environments guide's table of a robot preset's arguments: the spec's fields, the robot's one
+    constant (gravity), y_final (its gains, 7 x 2, are shown as an array)."""
+    from iac_gym.envs import PandaISSEnv
+    from iac_gym.envs.presets import preset_arguments
+
+    rows = {row.name: row for row in preset_arguments(PandaISSEnv)}
+    assert rows["gravity"].default == "9.81" and "m/s^2" in rows["gravity"].meaning
+    assert rows["y_final"].default.startswith("[1.47, 0.13") and rows["gains"].default.startswith("[[10, 5]")
