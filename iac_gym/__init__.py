@@ -27,7 +27,9 @@ _EPISODIC = {"TwoLinkISSAdapt-v0": ("two_link_iss", "TwoLinkISSAdaptEnv", "TwoLi
 EPISODIC_IDS = tuple(_EPISODIC)
 """The registered episodic adaptation ids (an episode is K trials on a truth drawn at reset)."""
 
+# Each entry point wraps the environment in the package's passive checker (iac_gym.envs.checker: Gymnasium's
+# checks, but a refused reset or step does not break the environment), so Gymnasium's own is off here.
 for _id, (_module, _env, _vec) in {**_PRESETS, **_EPISODIC}.items():
     if _id not in registry:
-        register(id=_id, entry_point=f"iac_gym.envs.{_module}:{_env}",
+        register(id=_id, entry_point=f"iac_gym.envs.checker:{_env}", disable_env_checker=True,
                  vector_entry_point=f"iac_gym.envs.{_module}:{_vec}")

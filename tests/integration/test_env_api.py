@@ -113,7 +113,7 @@ def test_registered_once_and_importable():
     ours = [name for name in gym.registry if str(gym.registry[name].entry_point).startswith("iac_gym.")]
     assert sorted(ours) == sorted(iac_gym.ENV_IDS + iac_gym.EPISODIC_IDS) and len(set(ours)) == len(ours)
     spec = gym.spec("TwoLinkISS-v0")
-    assert spec.entry_point == "iac_gym.envs.two_link_iss:TwoLinkISSEnv"
+    assert spec.entry_point == "iac_gym.envs.checker:TwoLinkISSEnv"  # the env in the package's checker
     assert spec.vector_entry_point == "iac_gym.envs.two_link_iss:TwoLinkISSVectorEnv"
     assert all(gym.spec(i).vector_entry_point for i in iac_gym.ENV_IDS)
     assert iac_gym.__version__
@@ -122,6 +122,33 @@ def test_registered_once_and_importable():
         warnings.simplefilter("error")  # gymnasium warns when an id is registered again
         importlib.reload(iac_gym)
     assert all(gym.spec(i) is specs[i] for i in iac_gym.ENV_IDS)
+
+
+ALL_IDS = [*iac_gym.ENV_IDS, *iac_gym.EPISODIC_IDS]
+
+
+@pytest.mark.parametrize("env_id", ALL_IDS)
+def test_a_refused_reset_or_step_leaves_the_made_env_working_and_checked(env_id):
+    # Gymnasium's checker marks its first reset checked before calling it: after a refused first
+    # reset its first step raised TypeError (cannot unpack non-iterable NoneType) from the checker.
+    env = gym.make(env_id)
+    checker = env.env
+    assert isinstance(checker, gym.wrappers.PassiveEnvChecker) and checker.env is env.unwrapped
+    d = env.action_space.shape[0]
+    for options in ("not a dict", {"true_theta": [float("nan")] + [0.0] * (d - 1)}):
+        with pytest.raises(ValueError):
+            env.reset(options=options)
+        assert not checker.checked_reset  # the check waits for a reset that returns
+    env.reset(seed=0)
+    assert checker.checked_reset
+    with pytest.raises(ValueError, match="action"):
+        env.step(np.full(d, np.nan, dtype=np.float32))
+    assert not checker.checked_step
+    _, reward, *_ = env.step(np.zeros(d, dtype=np.float32))
+    assert np.isfinite(reward) and checker.checked_step
+    env.reset(seed=0)
+    _, again, *_ = env.step(np.zeros(d, dtype=np.float32))
+    assert again == reward
 
 
 def test_measurement_noise_is_seeded():

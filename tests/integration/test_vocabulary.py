@@ -50,7 +50,10 @@ def env_id(request):
 def test_the_id_lists_cover_every_registration():
     assert set(TWO_LINK) <= set(IDS) and sorted(TWO_LINK + OTHERS) == sorted(IDS)
     for env_id in TWO_LINK:
-        assert gym.spec(env_id).entry_point.startswith(("iac_gym.envs.two_link_iss:", "iac_gym.envs.adapt:"))
+        entry_point = gym.spec(env_id).entry_point
+        assert entry_point.startswith("iac_gym.envs.checker:")  # the class of that name, in the checker
+        module = getattr(iac_gym.envs, entry_point.split(":")[1]).__module__
+        assert module in ("iac_gym.envs.two_link_iss", "iac_gym.envs.adapt")
 
 
 @PROPERTY
