@@ -40,6 +40,11 @@ def check_frequencies(omega: np.ndarray, sample_period: float, tol: float = 1e-9
 
 PAPER_OMEGA = (7.0, 5.0)
 """The paper's dither frequencies for d = 2, rad/s."""
+MAX_PHASE_STEP = 1e6
+"""The largest phase a dither advances per iteration, ``omega_i * sample_period`` (rad). The
+phase after k iterations, ``k omega_i t_f``, is a float: at 1e6 rad per iteration its spacing
+stays below 1e-3 rad for 10^7 iterations, while far beyond it the dither is no sinusoid (and
+past 1.8e308 the phase overflows and the dither is NaN: ``sample_period=1.3e307``)."""
 
 
 def choose_frequencies(d: int, sample_period: float, margin: float = 0.05,
@@ -95,8 +100,10 @@ class MES(Agent):
         omega: dither frequencies, rad/s, shape (d,), checked against the paper's conditions
             (``check_frequencies``). Default None: (7, 5) (the paper's) for d = 2, else
             ``choose_frequencies(d, sample_period)``.
-        sample_period: t_f, s: the time between iterations (one trial). Default 2.0.
-        x0: initial estimate x(0) = D_hat(0), inside the box. Default zeros (the paper's).
+        sample_period: t_f, s: the time between iterations (one trial). Default 2.0. With
+            ``omega``, ``omega_i * sample_period`` may not exceed ``MAX_PHASE_STEP``.
+        x0: initial estimate x(0) = D_hat(0), inside the box. Default the box's centre (zeros,
+            the paper's, on a box symmetric about 0).
         phase: ``"aligned"`` (default) demodulates each cost with the dither phase its trial
             was run with, as the continuous law (eq. mes) does. ``"literal"`` reads eq. (esa)
             literally: D_hat(k+1) carries the phase-k dither while x(k+1) demodulates
@@ -135,6 +142,10 @@ class MES(Agent):
         if np.any(a <= 0) or not np.all(np.isfinite(a)):
             raise ValueError(f"dither amplitudes a must be positive and finite, got {a.tolist()}")
         check_frequencies(omega, self.sample_period)
+        if not np.all(omega * self.sample_period <= MAX_PHASE_STEP):
+            raise ValueError(f"sample_period times the dither frequencies omega must be at most {MAX_PHASE_STEP:g} "
+                             f"rad per iteration (the dither's phase), got sample_period={self.sample_period!r} s "
+                             f"with omega={omega.tolist()} rad/s")
         if self.phase not in PHASES:
             raise ValueError(f"phase must be one of {PHASES}, got {self.phase!r}")
         check_real("gain", self.gain, 0.0, low_open=True)
@@ -142,8 +153,8 @@ class MES(Agent):
             check_real("washout", self.washout, 0.0, 1.0, low_open=True)
         check_real("dither_decay", self.dither_decay, 0.0, 1.0, low_open=True)
         self.a_, self.omega_ = a, omega
-        self.x_ = check_point("x0 (default zeros)", np.zeros(d) if self.x0 is None else self.x0, self._low,
-                              self._high).copy()
+        x0 = 0.5 * (self._low + self._high) if self.x0 is None else self.x0
+        self.x_ = check_point("x0", x0, self._low, self._high).copy()
         self.k_ = 0
         self.eta_ = None
         self.next_ = self.x_.copy()  # D_hat(0) = x(0)
@@ -159,10 +170,11 @@ class MES(Agent):
             if self.eta_ is None:
                 self.eta_ = J
             signal = J - self.eta_
-            self.eta_ += self.washout * (J - self.eta_)
+            self.eta_ = (1.0 - self.washout) * self.eta_ + self.washout * J  # a mean: finite for any costs
         amp = self.a_ * self.dither_decay ** k
-        with np.errstate(over="ignore"):  # a huge cost: the step overflows to inf, projected to a bound
-            step = self.gain * amp * tf * np.sin(self.omega_ * tf * k + np.pi / 2) * signal
+        with np.errstate(over="ignore", invalid="ignore"):  # a huge cost: the step overflows to inf, projected
+            step = self.gain * amp * tf * np.sin(self.omega_ * tf * k + np.pi / 2) * signal  # to a bound
+        step[np.isnan(step)] = 0.0  # a zero signal times a gain that overflowed (inf * 0): no step
         self.x_ = np.clip(self.x_ + step, self._low, self._high)
         dither_phase = k + 1 if self.phase == "aligned" else k
         amp_next = self.a_ * self.dither_decay ** (k + 1)

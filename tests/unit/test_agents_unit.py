@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 from bandits import FunctionBandit, quadratic, two_basins
+from gymnasium import spaces
 
 import agents
 
@@ -48,8 +49,34 @@ def test_mes_integrator_is_projected_onto_the_box_and_recovers_from_a_divergence
     h = agents.run(mes, env, 200)
     assert np.all(np.abs(h.estimates) <= 1)
     assert np.all(np.abs(h.estimates[-50:].mean(axis=0) - [0.2, -0.1]) < 0.01)
-    with pytest.raises(ValueError, match="x0 \\(default zeros\\) must be 2 finite numbers inside the action space"):
-        agents.MES(FunctionBandit(quadratic([1.5, 1.5]), 2, low=1.0, high=2.0).action_space).ask()
+
+
+def test_mes_stays_finite_for_costs_and_gains_near_the_float_range():
+    # The washout's running mean of costs of +-1e308 overflowed to inf - inf = NaN; a gain whose
+    # step overflows times the first washed-out signal (exactly 0) gave inf * 0 = NaN.
+    box = spaces.Box(-1.0, 1.0, (2,), np.float64)
+    for kwargs, costs in (({"washout": 0.5}, [1e308, -1e308] * 3), ({"washout": 0.5, "gain": 1e308,
+                                                                     "sample_period": 1e5}, [1.0, 2.0, 0.5])):
+        mes = agents.MES(box, **kwargs)
+        for J in costs:
+            mes.tell(mes.ask(), -J)
+        assert np.all(np.isfinite(mes.ask())) and np.all(np.isfinite(mes.estimate)), kwargs
+
+
+def test_mes_refuses_a_dither_phase_step_beyond_its_bound_naming_sample_period():
+    with pytest.raises(ValueError, match="sample_period"):
+        agents.MES(spaces.Box(-1.0, 1.0, (2,), np.float64), sample_period=1e6).ask()  # 7e6 rad per trial
+
+
+@pytest.mark.parametrize("name", ["mes", "gpucb", "quadgp"])
+def test_on_a_box_without_zero_the_first_query_is_the_box_centre(name):
+    # MES started at zeros (the paper's start on its symmetric box) and refused any box without 0.
+    box = spaces.Box(np.array([0.0, 5.0, -3.0]), np.array([1.0, 6.0, -2.0]), dtype=np.float64)
+    learner = agents.make(name, box, seed=0)
+    first = learner.ask()
+    np.testing.assert_array_equal(first, [0.5, 5.5, -2.5])
+    learner.tell(first, -1.0)
+    assert box.contains(learner.ask())
 
 
 def test_random_search_estimate_is_best_seen():

@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium import spaces
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 import agents
@@ -104,17 +104,16 @@ def test_a_gpucb_batch_larger_than_its_candidate_set_is_refused_and_a_full_one_i
     assert len(np.unique(batch, axis=0)) == 5
 
 
-INTEGER_ARGS = {"n_init", "n_starts", "gp_restarts", "n_candidates", "max_grid", "washout"}
-
-
 @settings(max_examples=60, deadline=None)
-@given(case=st.sampled_from(SCALARS), data=st.data())
-def test_any_number_is_either_refused_naming_it_or_runs_finite(case, data):
-    # Every scalar argument at any finite value, the extremes included: refused with a ValueError
-    # naming it, or three trials on a bowl whose queries and estimate are finite points of the box.
+@given(case=st.sampled_from(SCALARS), value=st.one_of(st.integers(-10**12, 10**12),
+                                                      st.floats(allow_nan=False, allow_infinity=False),
+                                                      st.sampled_from([1e-300, 1e300, -1e300])))
+@example(case=("mes", "sample_period"), value=1.2841e307)  # drawn once: the dither's phase overflowed to a NaN
+def test_any_number_is_either_refused_naming_it_or_runs_finite(case, value):
+    # Every scalar argument at any finite value, the extremes included (an integer argument given a
+    # float is refused naming it): refused with a ValueError naming it, or three trials on a bowl
+    # whose queries and estimate are finite points of the box.
     name, arg = case
-    numbers = st.integers(-10**12, 10**12) if arg in INTEGER_ARGS else st.floats(allow_nan=False, allow_infinity=False)
-    value = data.draw(st.one_of(numbers, st.sampled_from([1e-300, 1e300, -1e300])), label="value")
     learner = agents.make(name, BOX, seed=0, **{arg: value})
     try:
         for _ in range(3):

@@ -188,9 +188,14 @@ def test_a_search_space_the_learners_cannot_take_is_refused_naming_it(name, spac
         AgentSampler("best", search_space=space)
 
 
+def registered(value) -> bool:
+    return isinstance(value, str) and value.lower() in agents.names()
+
+
 @settings(max_examples=30, deadline=None)
-@given(learner=st.one_of(st.text(max_size=6).filter(lambda s: s.lower() not in agents.names()), NOT_A_NUMBER))
+@given(learner=st.one_of(st.text(max_size=6), NOT_A_NUMBER).filter(lambda v: not registered(v)))
 def test_a_learner_that_is_neither_registered_nor_a_factory_is_refused(learner):
+    # NOT_A_NUMBER draws strings too ("SAC" once, which is registered): the filter covers both.
     with pytest.raises(ValueError, match="learner"):
         AgentSampler(learner)
 
