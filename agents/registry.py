@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import difflib
+import inspect
 from typing import Callable
 
 from .base import Agent
@@ -21,6 +23,8 @@ def _sb3(algo: str) -> Callable[..., Agent]:
         return SB3Agent(action_space, seed=seed, algo=algo, **kwargs)
 
     factory.__doc__ = f"SB3Agent(algo={algo!r})"
+    signature = inspect.signature(SB3Agent)  # what make checks the keyword arguments against
+    factory.__signature__ = signature.replace(parameters=[p for n, p in signature.parameters.items() if n != "algo"])
     return factory
 
 
@@ -49,8 +53,36 @@ def register(name: str, factory: Callable[..., Agent]) -> None:
     _REGISTRY[name] = factory
 
 
+class UnknownArgumentError(TypeError, ValueError):
+    """A keyword argument the learner does not take: a ``TypeError``, as Python raises for one, and
+    a ``ValueError``, as the other refusals of ``make``. The message names the closest valid ones."""
+
+
+def check_arguments(name: str, factory: Callable[..., Agent], kwargs: dict) -> None:
+    """Refuse the keyword arguments ``factory`` (registered as ``name``) does not take, naming the
+    closest it does (``difflib``); a factory with a ``**`` catch-all is not checked."""
+    try:
+        parameters = inspect.signature(factory).parameters.values()
+    except (TypeError, ValueError):  # no signature to check against
+        return
+    if any(p.kind is p.VAR_KEYWORD for p in parameters):
+        return
+    valid = [p.name for p in parameters
+             if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY) and p.name not in ("action_space", "seed")]
+    unknown = [key for key in kwargs if key not in valid]
+    if unknown:
+        hints = [f"{key!r}" + (f" (did you mean {' or '.join(map(repr, close))}?)" if close else "")
+                 for key in unknown for close in [difflib.get_close_matches(key, valid, n=3, cutoff=0.6)]]
+        raise UnknownArgumentError(f"learner {name!r} got an unexpected keyword argument{'s' * (len(hints) > 1)} "
+                                   f"{', '.join(hints)}; it takes {', '.join(valid)}")
+
+
 def make(name: str, action_space, seed: int | None = None, **kwargs) -> Agent:
-    """Create a registered learner by name (case-insensitive); ``"best"`` is the recommended one."""
+    """Create a registered learner by name (case-insensitive); ``"best"`` is the recommended one.
+
+    A keyword argument the learner does not take raises ``UnknownArgumentError`` (a ``TypeError``
+    and a ``ValueError``) naming the closest ones it does: ``kapa=2`` -> "did you mean 'kappa'?".
+    """
     if not isinstance(name, str):
         raise ValueError(f"name must be a learner's name, one of {', '.join(names())}; got {name!r}")
     key = name.lower()
@@ -58,4 +90,5 @@ def make(name: str, action_space, seed: int | None = None, **kwargs) -> Agent:
         key = BEST
     if key not in _REGISTRY:
         raise ValueError(f"unknown learner {name!r}; registered: {', '.join(names())}")
+    check_arguments(name, _REGISTRY[key], kwargs)
     return _REGISTRY[key](action_space, seed=seed, **kwargs)

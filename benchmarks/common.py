@@ -168,8 +168,9 @@ def env_accepts(kwargs_of: Callable[[Any, Any], dict], env_id: str | None = None
         try:
             gym.make(target, **kwargs_of(value, args)).close()
         except TypeError as exc:
-            unknown = re.search(r"unexpected keyword argument '(\w+)'", str(exc))
-            raise ValueError(f"{target} takes no argument {unknown.group(1)!r}" if unknown else str(exc)) from None
+            unknown = re.search(r"unexpected keyword argument '(\w+)'( \(did you mean [^)]*\))?", str(exc))
+            raise ValueError(f"{target} takes no argument {unknown.group(1)!r}{unknown.group(2) or ''}" if unknown
+                             else str(exc)) from None
         except Exception as exc:  # the environment's refusal, whatever its type
             raise ValueError(f"{target} refuses it: {exc}") from None
 

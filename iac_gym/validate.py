@@ -10,11 +10,13 @@ Numbers too large for a float (``10**400``) are refused the same way, never with
 Scalars: ``real_number``, ``check_finite``, ``check_positive_finite``,
 ``check_nonnegative_finite``, ``check_integer``. Arrays: ``real_array`` (any shape),
 ``check_array`` (a finite array of one shape), ``check_psd_matrix``, ``check_box`` (two bounds).
-Labels: ``check_names``.
+Labels: ``check_names``. Keyword arguments: ``check_keywords`` (an unknown name is refused with an
+``UnknownArgumentError`` that names the closest valid ones).
 """
 
 from __future__ import annotations
 
+import difflib
 import numbers
 import reprlib
 
@@ -182,3 +184,29 @@ def check_names(name: str, value, size: int, default: str) -> tuple[str, ...]:
     if len(value) != size or not all(isinstance(v, str) for v in value):
         raise ValueError(f"{name} must be {size} strings, got {_repr(value)}")
     return value
+
+
+class UnknownArgumentError(TypeError, ValueError):
+    """A keyword argument that a function does not take: a ``TypeError``, as Python raises for one,
+    and a ``ValueError``, as every other refusal of this package's input. The message names the
+    closest valid names. ``names``: the unknown names; ``valid``: the names taken."""
+
+    def __init__(self, message: str, names: tuple = (), valid: tuple = ()):
+        super().__init__(message)
+        self.names, self.valid = tuple(names), tuple(valid)
+
+
+def check_keywords(where: str, given, valid) -> None:
+    """Refuse every name of ``given`` (the keyword arguments passed to ``where``) that is not in
+    ``valid`` with an ``UnknownArgumentError``: "``where`` got an unexpected keyword argument
+    'noise' (did you mean 'noise_std'?)", the closest valid names by ``difflib``, then all of them."""
+    valid = tuple(valid)
+    unknown = [name for name in given if name not in valid]
+    if not unknown:
+        return
+    parts = []
+    for name in unknown:
+        close = difflib.get_close_matches(str(name), valid, n=3, cutoff=0.6)
+        parts.append(f"{where} got an unexpected keyword argument {name!r}"
+                     + (f" (did you mean {' or '.join(map(repr, close))}?)" if close else ""))
+    raise UnknownArgumentError(f"{'; '.join(parts)}; it takes {', '.join(valid)}", unknown, valid)

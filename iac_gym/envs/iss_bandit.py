@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 from typing import Any
 
 import gymnasium as gym
@@ -9,7 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..simulate import TrialResult
-from ..validate import check_array
+from ..validate import check_array, check_keywords
 from .core import TrialCore
 from .drift import truth_rng
 from .spec import ISSBanditSpec
@@ -130,6 +131,26 @@ class ISSBanditEnv(gym.Env):
         """The spec of this environment's arguments (a preset builds it from its own; the vector
         env calls this with the same keyword arguments)."""
         return spec
+
+    @classmethod
+    def argument_names(cls) -> tuple[str, ...] | None:
+        """The keyword arguments ``build_spec`` takes (None if it takes any: a ``**`` catch-all)."""
+        parameters = inspect.signature(cls.build_spec).parameters.values()
+        if any(p.kind is p.VAR_KEYWORD for p in parameters):
+            return None
+        return tuple(p.name for p in parameters if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY))
+
+    @classmethod
+    def spec_of(cls, arguments: dict, others: tuple = (), where: str | None = None) -> ISSBanditSpec:
+        """``build_spec(**arguments)``, with a name it does not take refused first, as an
+        ``iac_gym.validate.UnknownArgumentError`` (a ``TypeError`` and a ``ValueError``) that names
+        the closest of ``argument_names()`` and ``others`` (the caller's own arguments), "``where``
+        (default the class's name) got an unexpected keyword argument 'noise' (did you mean
+        'noise_std'?)"."""
+        names = cls.argument_names()
+        if names is not None:
+            check_keywords(where or cls.__name__, arguments, (*others, *names))
+        return cls.build_spec(**arguments)
 
     @property
     def true_parameters(self) -> np.ndarray:

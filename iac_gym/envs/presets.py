@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Callable
 
 from .iss_bandit import ISSBanditEnv
@@ -16,7 +17,8 @@ class ConfiguredISSEnv(ISSBanditEnv):
     ``system_name``), or, for arguments of their own, override ``build_spec``; ``info_views``
     and ``trajectory_views`` add their own names to the infos. Keyword arguments: ``render_mode``,
     ``record_trajectory``, ``system_kwargs`` (the system's physical constants) and any ``ISSBanditSpec`` field
-    (``true_theta``, ``noise_std``, ``rtol``, ``cost_weight``, ...). The reference is the
+    (``true_theta``, ``noise_std``, ``rtol``, ``cost_weight``, ...); any other name is refused with
+    an ``iac_gym.validate.UnknownArgumentError`` naming the closest ones (``spec_of``). The reference is the
     configuration's: a different ``t_final`` shortens or extends the trial, it does not
     rescale the reference (pass ``reference=`` too). ``true_delta``, the two-link arm's alias
     of ``true_theta``, is refused here with a ``ValueError`` that says to use ``true_theta``.
@@ -26,7 +28,17 @@ class ConfiguredISSEnv(ISSBanditEnv):
     labels: dict = {}
 
     def __init__(self, render_mode: str | None = None, record_trajectory: bool = False, **arguments):
-        super().__init__(self.build_spec(**arguments), render_mode=render_mode, record_trajectory=record_trajectory)
+        super().__init__(self.spec_of(arguments, ("render_mode", "record_trajectory")), render_mode=render_mode,
+                         record_trajectory=record_trajectory)
+
+    @classmethod
+    def argument_names(cls) -> tuple[str, ...]:
+        """The keyword arguments ``build_spec`` takes: its own, or for this class's ``build_spec``
+        ``system_kwargs`` and every field of ``ISSBanditSpec``."""
+        names = super().argument_names()
+        if names is None:
+            names = ("system_kwargs", *(f.name for f in dataclasses.fields(ISSBanditSpec)))
+        return names
 
     @classmethod
     def build_spec(cls, system_kwargs: dict | None = None, **spec_fields) -> ISSBanditSpec:

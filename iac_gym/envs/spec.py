@@ -35,6 +35,7 @@ from ..systems.base import ControlAffineSystem
 from ..validate import (
     check_array,
     check_box,
+    check_keywords,
     check_names,
     check_positive_finite,
     check_psd_matrix,
@@ -268,10 +269,7 @@ def spec_from_config(config: dict, system_kwargs: dict | None = None, **changes)
     half = (high - low) / 2
     if np.all(low == -high) and np.any(half != 1.0):
         basis, low, high, truth = basis * half[:, None, None], -np.ones_like(low), np.ones_like(high), truth / half
-    unknown = sorted(set(changes) - {f.name for f in dataclasses.fields(ISSBanditSpec)})
-    if unknown:
-        raise ValueError(f"unknown arguments {unknown}; the spec's fields are "
-                         f"{[f.name for f in dataclasses.fields(ISSBanditSpec)]}")
+    check_keywords("spec_from_config", changes, [f.name for f in dataclasses.fields(ISSBanditSpec)])
     fields = dict(system=config["system"](**kwargs), basis=basis, low=low, high=high, true_theta=truth,
                   reference=PolynomialReference(config["reference_coeffs"]), gains=list(config["gains"]),
                   cost_weight=config["cost_weight"], t_final=config["t_final"])

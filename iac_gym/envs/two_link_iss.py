@@ -349,7 +349,8 @@ class TwoLinkISSAdaptEnv(ISSAdaptEnv):
             if kwargs.get(name):
                 raise ValueError(f"{name} is not supported by the episodic env")
             kwargs.pop(name, None)
-        spec = TwoLinkISSEnv.build_spec(true_theta, **kwargs)
+        spec = TwoLinkISSEnv.spec_of({"true_theta": true_theta, **kwargs}, ("n_trials", "truth_low", "truth_high",
+                                                                            "error_scale"), type(self).__name__)
         super().__init__(spec, n_trials=n_trials, truth_low=truth_low, truth_high=truth_high,
                          error_scale=error_scale)
 

@@ -63,7 +63,7 @@ class ISSBanditVectorEnv(VectorEnv):
         if kwargs.pop("record_trajectory", False):
             raise ValueError("the vector environment records no time series; use the single environment's "
                              "simulate(theta, record=True)")
-        spec = self.env_class.build_spec(**kwargs)
+        spec = self.env_class.spec_of(kwargs, ("num_envs", "render_mode", "record_trajectory"))
         if spec.truth_schedule is not None:
             raise ValueError("the vector environment runs its trials at one truth; a truth_schedule orders "
                              "trials in time: use the single environment")

@@ -12,12 +12,15 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 from test_accuracy import reference_kwargs
 
-import iac_gym  # noqa: F401
+import iac_gym
 from iac_gym.adaptation import ModelError, XSwapping
 from iac_gym.envs.drift import StepChange
 from iac_gym.paper_model import radau_cost, state_to_z
+from iac_gym.validate import UnknownArgumentError
 
 ARGUMENTS_PAGE = Path(__file__).resolve().parents[2] / "docs" / "guide" / "environments.md"
 ACTION = np.zeros(2, dtype=np.float32)
@@ -202,3 +205,29 @@ def test_argument_reaches_the_simulation(name):
     base_kwargs, value, check = CASES[name]
     kwargs = dict(base_kwargs, **{name: value})
     check(kwargs, trial(**base_kwargs), trial(**kwargs))
+
+
+# -- an argument no id takes -------------------------------------------------------------------
+@pytest.mark.parametrize("env_id", [*iac_gym.ENV_IDS, *iac_gym.EPISODIC_IDS])
+@pytest.mark.parametrize("vector", [False, True], ids=["make", "make_vec"])
+def test_a_misspelt_argument_is_refused_naming_the_closest_valid_ones(env_id, vector):
+    # Was a plain TypeError ("build_spec() got an unexpected keyword argument 'noise'") for the arms
+    # and a list of the spec's fields for the others.
+    with pytest.raises(UnknownArgumentError) as refused:
+        if vector:
+            gym.make_vec(env_id, num_envs=2, noise=0.01)
+        else:
+            gym.make(env_id, noise=0.01)
+    assert isinstance(refused.value, TypeError) and isinstance(refused.value, ValueError)
+    assert "unexpected keyword argument 'noise' (did you mean 'noise_std'?)" in str(refused.value)
+
+
+@settings(max_examples=30, deadline=None)
+@given(env_id=st.sampled_from(["TwoLinkISS-v0", "ThreeLinkISS-v0"]),
+       name=st.from_regex(r"[A-Za-z_][A-Za-z0-9_]{0,14}", fullmatch=True))
+def test_any_name_an_id_does_not_take_is_refused_naming_it(env_id, name):
+    env_class = gym.spec(env_id).entry_point.split(":")[1]
+    valid = {"render_mode", "record_trajectory", *getattr(iac_gym.envs, env_class).argument_names()}
+    assume(name not in valid)
+    with pytest.raises(UnknownArgumentError, match=f"unexpected keyword argument {name!r}"):
+        gym.make(env_id, **{name: 1.0})

@@ -209,7 +209,7 @@ def test_configured_presets_refuse_bad_physical_constants(value, case):
 
 
 def test_configured_presets_refuse_unknown_arguments():
-    with pytest.raises(ValueError, match=r"unknown arguments \['Kp'\]"):
+    with pytest.raises(ValueError, match=r"ThreeLinkISSEnv got an unexpected keyword argument 'Kp'"):
         gym.make("ThreeLinkISS-v0", Kp=(1.0, 2.0))
     with pytest.raises(ValueError, match="system_kwargs must be a dict"):
         gym.make("SoftLandingISS-v0", system_kwargs=[1.0])

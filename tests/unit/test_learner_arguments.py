@@ -2,14 +2,17 @@
 the first ``ask`` (constructors only store their arguments), and ``agents.make`` / ``agents.run``
 refuse what they cannot use before any trial."""
 
+import inspect
+
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium import spaces
-from hypothesis import example, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 import agents
+from agents.registry import UnknownArgumentError
 
 BOX = spaces.Box(-1.0, 1.0, (2,), np.float32)
 NOT_A_NUMBER = st.one_of(st.none(), st.text(max_size=3), st.booleans(), st.just([1.0]), st.just({}),
@@ -124,3 +127,24 @@ def test_any_number_is_either_refused_naming_it_or_runs_finite(case, value):
         return
     for point in (x, learner.estimate):
         assert np.all(np.isfinite(point)) and BOX.contains(np.asarray(point, dtype=np.float32)), point
+
+
+@pytest.mark.parametrize("name, misspelt, meant", [("best", "kapa", "kappa"), ("gpucb", "noise", "noise_std"),
+                                                    ("mes", "omga", "omega"), ("ppo", "hyperparameter",
+                                                                                "hyperparameters")])
+def test_a_misspelt_argument_is_refused_naming_the_closest_valid_ones(name, misspelt, meant):
+    # Was the learner's plain TypeError, "__init__() got an unexpected keyword argument 'kapa'".
+    with pytest.raises(UnknownArgumentError) as refused:
+        agents.make(name, BOX, seed=0, **{misspelt: 1.0})
+    assert isinstance(refused.value, TypeError) and isinstance(refused.value, ValueError)
+    assert f"unexpected keyword argument {misspelt!r} (did you mean {meant!r}?)" in str(refused.value)
+
+
+@settings(max_examples=40, deadline=None)
+@given(name=st.sampled_from(agents.names()), argument=st.from_regex(r"[A-Za-z_][A-Za-z0-9_]{0,14}", fullmatch=True))
+def test_any_argument_a_learner_does_not_take_is_refused_naming_it(name, argument):
+    key = agents.BEST if name == "best" else name
+    taken = set(inspect.signature(agents.registry._REGISTRY[key]).parameters)
+    assume(argument not in taken)
+    with pytest.raises(UnknownArgumentError, match=f"unexpected keyword argument {argument!r}"):
+        agents.make(name, BOX, seed=0, **{argument: 1.0})
