@@ -1,13 +1,16 @@
 # The two commands of the README: `make demo` (a first comparison of the learners) and `make test`
 # (the whole test suite, on every core); `make test-fast` runs the unit and the fast integration
 # tests (no end-to-end runs), `make lint` runs ruff (also part of `make test`), `make docs` builds the documentation
-# site into docs/_build/html.
+# site into docs/_build/html. The property tests (hypothesis) draw the same examples on every run
+# (tests/conftest.py's "ci" profile: a random draw never blocks a landing); `make fuzz` runs only
+# them, with fresh random examples, FUZZ times as many per test (default 10; minutes).
 # Each creates the virtual environment .venv if it is missing and installs what it needs, once per
 # version of pyproject.toml (a stamp file in .venv keyed on its hash); a second run goes straight
 # to the job.
 #   make demo                            computes the comparison, or replays the runs saved by an earlier demo
 #   make demo ARGS="--fresh"             computes every run again
 #   make test ARGS="-x tests/integration/test_env_api.py"   extra arguments for pytest
+#   make fuzz FUZZ=50 ARGS="tests/unit"  the property tests of tests/unit, 50 times their examples
 
 PYTHON ?= python3
 VENV ?= .venv
@@ -22,8 +25,10 @@ DEMO := benchmarks/compare_agents.py --quick --agents best mes gpucb random --ou
 
 # pytest's workers: one per core (pytest-xdist); `make test JOBS=0` runs in one process.
 JOBS ?= auto
+# make fuzz: examples per property test, times the count the test sets.
+FUZZ ?= 10
 
-.PHONY: demo test test-fast lint docs install install-demo
+.PHONY: demo test test-fast fuzz lint docs install install-demo
 demo: $(DEMO_STAMP)
 	$(PY) $(DEMO) $(ARGS)
 
@@ -35,6 +40,9 @@ lint: $(STAMP)
 
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -n $(JOBS) --dist loadgroup -m "not e2e and not slow" $(ARGS)
+
+fuzz: $(STAMP)
+	$(PY) -m pytest -q -n $(JOBS) --dist loadgroup -m hypothesis --hypothesis-profile=fuzz --fuzz-factor=$(FUZZ) $(ARGS)
 
 docs: $(STAMP)
 	$(PY) -m sphinx -W --keep-going -q -b html docs docs/_build/html
