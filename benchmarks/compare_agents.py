@@ -134,6 +134,29 @@ def run_one(name: str, seed: int, budget: int, env_id: str, env_kwargs: dict, tr
              history.times[k], worker] for k in range(budget)]
 
 
+def grid_note(names: list[str], action_space, truth: list, budget: int) -> str:
+    """A sentence for the page when GP-UCB runs on a candidate grid that holds the truth: its final
+    error is then the rounding of the grid's coordinates (about 1e-16), not how close it gets
+    between grid points (empty otherwise)."""
+    name = next((n for n in names if n.lower() == "gpucb"), None)
+    if name is None:
+        return ""
+    learner = agents.make(name, action_space, seed=0, **agent_settings(name, budget))
+    learner.ask()  # sets up its candidates
+    if learner.candidate_set_ != "grid":
+        return ""
+    distance = float(np.min(np.linalg.norm(learner.candidates_ - np.asarray(truth), axis=1)))
+    if distance > 1e-9:
+        return ""
+    steps = [np.ptp(np.unique(axis)) / max(np.unique(axis).size - 1, 1) for axis in learner.candidates_.T]
+    return (f"GP-UCB proposes points of a grid over the box (spacing {learner.grid_spacing:g} in normalised "
+            f"coordinates, {len(learner.candidates_)} points), and the truth {np.round(truth, 12).tolist()} is one "
+            f"of them ({distance:.2e} away, in floating point): its final error of about 1e-16 is that rounding, "
+            f"once it settles on that point, not an accuracy it has between grid points (its estimate is a grid "
+            f"point: for a truth off the grid, up to {0.5 * float(np.linalg.norm(steps)):.3g} away, half a cell's "
+            f"diagonal).")
+
+
 def run_path(out: Path, name: str, seed: int) -> Path:
     return out / "runs" / f"{name}__seed{seed}.csv"
 
@@ -331,6 +354,9 @@ def main(args: Args, argv: list[str] | None = None) -> None:
              "the cost at theta_hat = 0; the regret is the sum of the trials' J (the minimum of J is 0, at the "
              "truth); the wall time is the run's, environment included.")
     page.add(text)
+    note = grid_note(args.agents, base.action_space, truth, budget)
+    if note:
+        page.add(note)
     learning_curves(runs, out / "learning_curves.png", f"{args.env}: {len(seeds)} seeds x {budget} trials, "
                     "median and inter-quartile band", J0, plots.parameter_unit(base), page)
     page.write(out, args.page)

@@ -15,6 +15,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
+import compare_agents  # noqa: E402
 import learner_overhead  # noqa: E402
 import learner_suite  # noqa: E402
 import model_based_vs_model_free  # noqa: E402
@@ -143,3 +144,15 @@ def test_the_growth_exponent_of_a_power_law_is_its_power(power):
     n = np.arange(1, 501, dtype=float)
     times = 1e-3 * n**power * (1 + 0.05 * np.sin(n))  # a little ripple, as refits make
     assert learner_overhead.growth_exponent(times) == pytest.approx(power, abs=0.05)
+
+
+# ---- compare_agents: GP-UCB's final error on a grid through the truth is rounding, and says so ---
+
+def test_the_page_says_when_the_truth_is_a_point_of_gp_ucbs_grid():
+    from gymnasium import spaces
+
+    box = spaces.Box(-1.0, 1.0, (2,), np.float32)  # the paper's arm: spacing 0.02, (0.3, 0.6) on the grid
+    note = compare_agents.grid_note(["best", "gpucb"], box, [0.3, 0.6], 100)
+    assert "the truth [0.3, 0.6] is one of them (1.24e-16 away" in note and "0.0141" in note, note
+    assert compare_agents.grid_note(["best", "gpucb"], box, [0.301, 0.6], 100) == ""  # between grid points
+    assert compare_agents.grid_note(["best", "mes"], box, [0.3, 0.6], 100) == ""  # no GP-UCB
