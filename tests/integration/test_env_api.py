@@ -151,6 +151,25 @@ def test_a_refused_reset_or_step_leaves_the_made_env_working_and_checked(env_id)
     assert again == reward
 
 
+def test_a_diverged_noisy_trial_reports_no_noiseless_cost():
+    # J_noiseless is the exact J of a completed noisy trial; a diverged one has none (its J is the
+    # penalty), in the single env (no key) and in the vector env (its mask is False there).
+    kwargs = dict(noise_std=0.01, divergence_threshold=1e-3)
+    actions = np.array([[0.3, 0.6], [-1.0, -1.0]], dtype=np.float32)  # at the truth: ok; far off: diverged
+    env = gym.make("TwoLinkISS-v0", **kwargs)
+    infos = []
+    for a in actions:
+        env.reset(seed=0)
+        infos.append(env.step(a)[4])
+    assert not infos[0]["diverged"] and "J_noiseless" in infos[0]
+    assert infos[1]["diverged"] and "J_noiseless" not in infos[1] and infos[1]["J"] == 1e6
+    vec = gym.make_vec("TwoLinkISS-v0", num_envs=2, **kwargs)
+    vec.reset(seed=0)
+    final = vec.step(actions)[4]["final_info"]
+    assert final["_J_noiseless"].tolist() == [True, False] and final["diverged"].tolist() == [False, True]
+    assert final["J_noiseless"][0] == infos[0]["J_noiseless"]  # the exact J: whatever the noise seed
+
+
 def test_measurement_noise_is_seeded():
     env = gym.make("TwoLinkISS-v0", noise_std=0.01)
     a = np.zeros(2, dtype=np.float32)

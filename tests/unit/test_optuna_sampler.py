@@ -135,6 +135,47 @@ def test_running_trials_are_hallucinated_so_concurrent_trials_get_distinct_point
     assert len(study.get_trials(states=(TrialState.COMPLETE,))) == 11
 
 
+def test_a_trial_sampled_beside_a_running_one_gets_the_point_after_the_worst_value_so_far():
+    # The constant liar: past the initial design (5 points at d = 2) the second of two running
+    # trials gets the point the learner asks once the first's point is told the worst reward told.
+    study = optuna.create_study(sampler=sampler())
+    study.optimize(objective, n_trials=7)
+    first, second = study.ask(fixed_distributions=SPACE), study.ask(fixed_distributions=SPACE)
+    learner = agents.make("best", search_box(SPACE, "float32"), seed=0)
+    for trial in study.get_trials(states=(TrialState.COMPLETE,)):
+        x = learner.ask()
+        np.testing.assert_array_equal(x, list(trial.params.values()))
+        learner.tell(x, -trial.value)
+    rewards = [-t.value for t in study.get_trials(states=(TrialState.COMPLETE,))]
+    x1 = learner.ask()
+    np.testing.assert_array_equal(x1, list(first.params.values()))
+    told = {}
+    for liar in (min(rewards), max(rewards)):
+        copy = agents.make("best", search_box(SPACE, "float32"), seed=0)
+        for trial in study.get_trials(states=(TrialState.COMPLETE,)):
+            copy.tell(copy.ask(), -trial.value)
+        copy.ask()
+        copy.tell(x1, liar)
+        told[liar] = copy.ask()
+    assert not np.array_equal(told[min(rewards)], told[max(rewards)])  # the liar's value matters here
+    np.testing.assert_array_equal(list(second.params.values()), told[min(rewards)])
+
+
+def test_running_trials_completing_in_reverse_order_are_both_told_in_number_order():
+    # Trials 3 and 4 run together (both design points, whatever the values) and 4 completes first:
+    # fed in completion order, trial 4 would not be the point the learner waits for (3's), never
+    # be told, and the next trial would repeat its point.
+    s = sampler()
+    study = optuna.create_study(sampler=s)
+    study.optimize(objective, n_trials=3)
+    third, fourth = study.ask(fixed_distributions=SPACE), study.ask(fixed_distributions=SPACE)
+    for trial in (fourth, third):
+        study.tell(trial, BOWL(np.array(list(trial.params.values()))))
+    assert s.told(study) == sampler().told(study) == [0, 1, 2, 3, 4]
+    study.optimize(objective, n_trials=1)
+    np.testing.assert_array_equal(points(study), native("best", 0, 6).actions)
+
+
 def test_a_safety_signal_is_a_user_attribute_beside_the_value():
     def measured(trial):
         value = objective(trial)

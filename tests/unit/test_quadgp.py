@@ -381,3 +381,71 @@ def test_a_fit_that_calls_the_costs_noise_leaves_the_estimate_where_it_was():
                 failed += 1
                 np.testing.assert_array_equal(learner.estimate, before)
     assert failed > 0  # the case arises, so the rule was exercised
+
+
+def test_the_local_design_radius_reaches_where_the_bowl_rises_by_its_signal_level():
+    """Under noise, on a cost that is no quadratic (the posterior mean leaves its own quadratic
+    model within a short radius), each design radius is at least where that quadratic rises by
+    ``DESIGN_SIGNAL`` noise levels, lam r^2 / 2 >= DESIGN_SIGNAL sigma_n (or the largest radius)."""
+    from agents import quadgp
+
+    def log_bowl(x, rng):
+        r = x - X_STAR
+        return float(np.log1p(r @ HESSIAN @ r) + 0.3 * np.sum(r**4) + 0.01 * rng.standard_normal())
+
+    below_valid, checked = 0, 0
+    for seed in (2,):
+        learner = agents.QuadGP(spaces.Box(-1.0, 1.0, (2,), np.float64), seed=seed)
+        rng = np.random.default_rng(seed)
+        for _ in range(18):
+            x = learner.ask()
+            learner.tell(x, -log_bowl(x, rng))
+            c = learner._to_unit(learner.estimate_)
+            if learner.model_ is None or not learner._noise_is_material() or learner._on_face(c):
+                continue
+            values, vectors = np.linalg.eigh(learner.model_.mean_hessian(c))
+            if values[0] <= 0:
+                continue
+            noise, slope = learner.model_.noise_std, learner.model_.bound_and_gradient(c, 0.0)[1]
+            for lam, v in zip(values, vectors.T):
+                r = learner._valid_radius(c, lam, v, slope, noise)
+                checked += 1
+                if r < quadgp.DESIGN_RADIUS_MAX:
+                    assert 0.5 * lam * r**2 >= quadgp.DESIGN_SIGNAL * noise * (1 - 1e-9), (seed, r, lam, noise)
+                    # where the quadratic holds to the noise level: the signal level is what set r
+                    below_valid += bool(np.isclose(0.5 * lam * r**2, quadgp.DESIGN_SIGNAL * noise, rtol=1e-9))
+    assert checked and below_valid  # the signal level set some radius: the rule was exercised
+
+
+def test_an_unsupported_face_estimate_falls_back_to_the_observation_of_lowest_posterior_mean():
+    """Under noise the lowest observed cost is often a lucky draw: the fallback for an estimate on
+    a face that no observation supports is the observation the posterior mean puts lowest."""
+    corners = np.array([[0.0, 0.0], [0.0, 1.0], [1.0, 0.0], [1.0, 1.0]])
+    differ = 0
+    for seed in (1, 2, 3):
+        learner, _ = run(noisy_bowl(0.5), 2, 14, seed=seed)
+        U = np.asarray(learner.U_)
+        mean = learner.model_.mean(U)
+        far = [u for u in corners if np.min(np.linalg.norm(U - u, axis=1)) > 0.1]
+        assert far, seed
+        for u in far:
+            fallback = learner._to_unit(learner._credible(learner._to_box(u)))
+            k = int(np.argmin(np.linalg.norm(U - fallback, axis=1)))
+            np.testing.assert_allclose(fallback, U[k], atol=1e-12)  # an observed point
+            assert mean[k] == mean.min(), (seed, mean[k], mean.min())
+        differ += int(np.argmin(mean)) != int(np.argmin(learner.y_))
+    assert differ  # the lowest observed cost is elsewhere in some run: the rule was exercised
+
+
+def test_the_persistent_noise_rule_needs_every_one_of_the_last_fits_above_its_level():
+    """From 1.5 (d + 1)(d + 2) observations on, fits below ``NOISE_MATERIAL`` call for the local
+    design only if each of the last ``NOISE_PERSISTENCE`` is above ``NOISE_PERSISTENT``."""
+    from agents import quadgp
+
+    d = 2
+    learner, _ = run(noisy_bowl(0.0), d, 3 * (d + 1) * (d + 2) // 2, seed=0)
+    level = quadgp.NOISE_PERSISTENT
+    for fits, material in (([2 * level] * 3, True), ([2 * level, level / 2, 2 * level], False),
+                           ([level / 2, 2 * level, 2 * level], False), ([2 * level, 2 * level, level], False)):
+        learner.noise_fits_[-quadgp.NOISE_PERSISTENCE:] = fits
+        assert bool(learner._noise_is_material()) == material, fits

@@ -141,6 +141,14 @@ def test_the_expanders_match_a_refit_with_the_optimistic_observation():
     np.testing.assert_array_equal(got[clear], expected[clear])
     first = model.expanders(inside[::-1], outside, first_only=True)
     assert first.sum() == 1 and first[int(np.argmax(expected[::-1]))]
+    # Behind more than one chunk (32) of candidates that expand nothing, the first expander is
+    # still the one found: its index counts the chunks before it.
+    none = np.resize(inside[clear & ~expected], (40, 1))
+    candidates = np.vstack([none, inside])
+    every = model.expanders(candidates, outside)
+    assert not every[:40].any() and every.any()
+    first = model.expanders(candidates, outside, first_only=True)
+    assert first.sum() == 1 and int(np.argmax(first)) == int(np.argmax(every)) >= 40
 
 
 # -- the info contract ------------------------------------------------------------------------------
