@@ -18,6 +18,7 @@ keeps ``z = 0`` exactly invariant when ``E_hat = E``.
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -25,7 +26,8 @@ import numpy as np
 
 from .control import ISSDesign
 from .engine import layout
-from .engine.kernel import entry, system_terms
+from .engine.cache import is_package_function
+from .engine.kernel import compile_failure, entry, system_terms
 from .reference import PolynomialReference
 from .systems.base import ControlAffineSystem
 from .validate import (
@@ -298,6 +300,108 @@ def check_realism(control_rate, noise_in_loop, input_limit, m: int, t_final: flo
     return control_dt, bool(noise_in_loop), limit
 
 
+DRY_RUN_TIMES = (0.0, 0.5, 1.0)
+"""The times, as fractions of the trial's length, of the states on the reference at which a system's
+own ``affine_terms`` is tried before any trial (``checked_terms``)."""
+_UNWRITTEN = (-1.2345678901234567e300, 9.876543210987654e299)  # two fills: an entry equal to both was not written
+
+
+def checked_terms(system: ControlAffineSystem, reference: PolynomialReference, t_final: float):
+    """The compiled ``affine_terms`` of ``system`` (``iac_gym.engine.kernel.system_terms``), tried
+    first unless it is one of the package's own systems (trusted, and compiled from the cache).
+
+    The dry run, on the reference's states ``xi_ref(t)`` at ``DRY_RUN_TIMES`` of ``t_final``:
+    the function is called in plain Python with ``xi`` and ``params`` read-only and ``b``, ``A``,
+    ``Q`` numpy arrays of their shapes (so an undefined name, a wrong signature, a write outside the
+    shapes or into ``xi`` raise there, where numba's compiled code would not check), twice with
+    different fills (an entry it leaves unwritten is garbage in a trial); every entry must be
+    finite and ``A`` non-singular there (the controller inverts A on the reference: with a
+    singular A every trial would fail, and be reported as "diverged"). Then it is compiled for
+    ``SYSTEM_SIGNATURE`` and called compiled on the same states. Any failure raises one
+    ``ValueError`` naming ``affine_terms``, the state, the expected signature and shapes, and
+    numba's own message for a function it cannot compile.
+    """
+    func = type(system).affine_terms
+    py_func = getattr(func, "py_func", func)
+    if not callable(py_func) or is_package_function(func):
+        return system_terms(func)  # refuses what is no function; the package's own, as they are
+    m, n, p = system.n_outputs, system.n_states, system.n_regressors
+    params = np.array(system.params, dtype=np.float64).reshape(-1)
+    where = f"affine_terms of {type(system).__name__} ({getattr(py_func, '__qualname__', py_func)!s})"
+    contract = (f"expected a function affine_terms(xi, t, params, b, A, Q) in the subset of Python numba "
+                f"compiles, reading xi ({n},), t (s) and params ({params.size},), writing every entry of b ({m},), "
+                f"A ({m}, {m}) and Q ({p},) in place, returning nothing")
+
+    def refuse(what: str, cause: BaseException | None = None):
+        raise ValueError(f"{where}: {what}; {contract}") from cause
+
+    try:
+        inspect.signature(py_func).bind(*range(6))
+    except TypeError:
+        refuse(f"it takes {inspect.signature(py_func)}, not the 6 arguments (xi, t, params, b, A, Q)")
+    except ValueError:  # no signature to inspect (a builtin): the calls below tell
+        pass
+    states = _reference_states(system, reference, t_final)
+    for t, xi in states:
+        at = f"called at t = {t:g} s on the reference, xi = {xi.tolist()},"
+        outputs = []
+        for fill in _UNWRITTEN:
+            xi_ro, params_ro = xi.copy(), params.copy()
+            xi_ro.flags.writeable = params_ro.flags.writeable = False
+            b, A, Q = np.full(m, fill), np.full((m, m), fill), np.full(p, fill)
+            try:
+                with np.errstate(all="ignore"):
+                    result = py_func(xi_ro, t, params_ro, b, A, Q)
+            except Exception as exc:  # noqa: BLE001  (whatever the user's function raises, named)
+                hint = (" (an index outside the shapes)" if isinstance(exc, IndexError) else
+                        " (a write into xi or params)" if "read-only" in str(exc) else "")
+                refuse(f"{at} it raised {type(exc).__name__}: {exc}{hint}", exc)
+            if result is not None:
+                refuse(f"{at} it returned {result!r}")
+            outputs.append((b, A, Q))
+        for name, first, second in zip("bAQ", *outputs):
+            unwritten = np.argwhere((first == _UNWRITTEN[0]) & (second == _UNWRITTEN[1]))
+            if unwritten.size:
+                entries = ", ".join(f"{name}[{', '.join(map(str, index))}]" for index in unwritten.tolist())
+                refuse(f"{at} it left {entries} unwritten")
+            if not np.all(np.isfinite(first)):
+                refuse(f"{at} it wrote a non-finite {name} = {first.tolist()}")
+        A = outputs[0][1]
+        singular = np.linalg.svd(A, compute_uv=False)
+        if singular[-1] <= singular[0] * m * np.finfo(np.float64).eps:
+            refuse(f"{at} it gave a singular A = {A.tolist()}: the controller inverts A(xi) (u = A^-1 (v_s - b) "
+                   f"- ...), so A must be non-singular along the reference (every trial would fail)")
+    try:
+        terms = system_terms(func)  # compiled for the kernel's signature: what numba refuses, named
+    except ValueError as exc:
+        refuse(compile_failure(exc.__cause__), exc.__cause__)
+    for t, xi in states:
+        b, A, Q = np.empty(m), np.empty((m, m)), np.empty(p)
+        try:
+            terms(xi.copy(), t, params.copy(), b, A, Q)
+        except Exception as exc:  # noqa: BLE001
+            refuse(f"compiled and called at t = {t:g} s, xi = {xi.tolist()}, it raised {type(exc).__name__}: {exc}",
+                   exc)
+    return terms
+
+
+def _reference_states(system: ControlAffineSystem, reference: PolynomialReference,
+                      t_final: float) -> list[tuple[float, np.ndarray]]:
+    """(t, xi_ref(t)) at ``DRY_RUN_TIMES`` of ``t_final``: each output's reference and its first
+    r_i - 1 derivatives, in xi's layout."""
+    rdeg = system.relative_degrees
+    offsets = np.cumsum([0, *rdeg[:-1]])
+    states = []
+    for fraction in DRY_RUN_TIMES:
+        t = float(fraction * t_final)
+        xi = np.empty(system.n_states)
+        for i, (off, r) in enumerate(zip(offsets, rdeg)):
+            for d in range(r):
+                xi[off + d] = reference.evaluate(np.array([t]), d)[0, i]
+        states.append((t, xi))
+    return states
+
+
 def _writable(a) -> np.ndarray:
     """``a`` as a writable C-contiguous float64 array (a copy only when needed): the one layout the
     kernel is compiled for (a read-only array would be another type, and another compilation)."""
@@ -375,7 +479,7 @@ class TrialSimulator:
         self.time_limit = check_time_limit(time_limit)
         self._rdeg = np.asarray(system.relative_degrees, dtype=np.int64)
         self._dref = reference.derivative_table(int(self._rdeg.max()))
-        self._terms = system_terms(type(system).affine_terms)
+        self._terms = checked_terms(system, reference, self.t_final)
         self._constants = None
         self._tableau = layout.Tableau(a=_A, C=_C, c=_CT, d=_D, gamma=_GAMMA)
         self.control_rate, self.noise_in_loop, self.input_limit = control_rate, noise_in_loop, input_limit

@@ -38,6 +38,8 @@ parallel), ``field`` and ``field_jacobian`` (the vector field and the integrator
 one point, for inspection and tests).
 """
 
+import re
+import sys
 import time
 from collections import namedtuple
 from types import SimpleNamespace
@@ -50,7 +52,7 @@ from numba.extending import intrinsic
 
 from iac_gym._linalg import lu_factor, lu_solve, quadratic_form
 from iac_gym.control import iss_control
-from iac_gym.engine.cache import discard_damaged, is_package_function, jit
+from iac_gym.engine.cache import discard_damaged, is_package_function, jit, kernel_folder
 from iac_gym.engine.layout import (  # the option indices, statuses and record types
     ATOL,
     ATTEMPTS_PER_STEP,
@@ -1212,18 +1214,51 @@ class EntryPoint:
     def _compile(self, signature) -> None:
         self.dispatcher.disable_compile(False)
         try:
-            try:
-                self.dispatcher.compile(signature)
-            except Exception as exc:  # noqa: BLE001 (a cache entry that does not load: damage)
-                if isinstance(exc, numba.core.errors.TypingError):
-                    raise
-                discard_damaged(exc)
-                self.dispatcher.compile(signature)
+            with numba.core.event.install_listener("numba:compile", _Announcement(self.dispatcher.__name__)):
+                try:
+                    self.dispatcher.compile(signature)
+                except Exception as exc:  # noqa: BLE001 (a cache entry that does not load: damage)
+                    if isinstance(exc, numba.core.errors.TypingError):
+                        raise
+                    discard_damaged(exc)
+                    self.dispatcher.compile(signature)
         finally:
             self.dispatcher.disable_compile()  # never specialised on a system's own dispatcher type
 
 
+COMPILE_TIME = "1 to 3 minutes on a 2-core machine"
+"""What the announcement of a kernel compilation says it takes: an entry point's first compilation
+(``trial`` for one trial, ``trial_batch`` for a vector env's batch) measured 1 to 2 minutes on an
+idle 2-core machine, more under load; every later process loads it from the cache in about a second."""
+_ANNOUNCED: set = set()
+
+
+class _Announcement(numba.core.event.Listener):
+    """One line on stderr when numba starts compiling an entry point (a cache miss: a load from the
+    cache compiles nothing and says nothing), once per entry point and process."""
+
+    def __init__(self, name: str):
+        self.name = name
+
+    def on_start(self, event) -> None:
+        if self.name not in _ANNOUNCED:
+            _ANNOUNCED.add(self.name)
+            print(f"iac_gym: compiling the simulation kernel ({self.name}), once for this installation: "
+                  f"{COMPILE_TIME}; it is cached in {kernel_folder()}", file=sys.stderr, flush=True)
+
+    def on_end(self, event) -> None:
+        pass
+
+
 _SYSTEM_FUNCTIONS: dict = {}
+
+
+def compile_failure(exc: BaseException) -> str:
+    """Why numba could not compile a system's function for ``SYSTEM_SIGNATURE``: its message's first
+    two lines, without numba's terminal colours."""
+    lines = [line.strip() for line in re.sub(r"\x1b\[[0-9;]*m", "", str(exc)).splitlines() if line.strip()]
+    return (f"numba cannot compile it for float64 arrays xi, params, b, Q (1-d, C order), A (2-d) and a float t: "
+            f"{' '.join(lines[:2]) if lines else type(exc).__name__}")
 
 
 def system_terms(func):
@@ -1233,15 +1268,26 @@ def system_terms(func):
     checked rule) as they are; any other, a plain Python function or a numba dispatcher, is
     compiled here from its Python source, in memory, once per process, with numpy's error model:
     it is never read from a cache (so never stale after an edit to a helper it calls, and never
-    loaded from a folder others can write), and compiling it is all a new system costs.
+    loaded from a folder others can write), and compiling it is all a new system costs. It is
+    compiled here, for ``SYSTEM_SIGNATURE``: what numba cannot compile (an undefined name, a call
+    of a plain Python function, a wrong number of arguments) raises a ``ValueError`` naming
+    ``affine_terms`` with numba's own reason, not a typing error from inside the kernel.
     """
-    if is_package_function(func):
-        return func
     py_func = getattr(func, "py_func", func)
     if not callable(py_func):
-        raise ValueError(f"affine_terms must be a function, got {func!r}")
+        raise ValueError(f"affine_terms must be a function, got {func!r:.100}")
+    if is_package_function(func):
+        return func
     if py_func not in _SYSTEM_FUNCTIONS:
-        _SYSTEM_FUNCTIONS[py_func] = numba.njit(error_model="numpy")(py_func)
+        dispatcher = numba.njit(error_model="numpy")(py_func)
+        try:
+            dispatcher.compile(SYSTEM_SIGNATURE)
+        except (numba.core.errors.NumbaError, TypeError) as exc:  # numba's typing errors, a wrong signature
+            raise ValueError(f"affine_terms ({getattr(py_func, '__qualname__', py_func)!s}): {compile_failure(exc)}; "
+                             f"expected a function affine_terms(xi, t, params, b, A, Q) in the subset of Python "
+                             f"numba compiles that writes b (m,), A (m, m) and Q (p,) in place and returns "
+                             f"nothing") from exc
+        _SYSTEM_FUNCTIONS[py_func] = dispatcher
     return _SYSTEM_FUNCTIONS[py_func]
 
 

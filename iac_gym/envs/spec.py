@@ -29,6 +29,7 @@ from ..simulate import (
     check_measurement,
     check_realism,
     check_time_limit,
+    checked_terms,
     step_budget,
 )
 from ..systems.base import ControlAffineSystem
@@ -196,6 +197,7 @@ class ISSBanditSpec:
         for name in ("basis", "low", "high", "true_theta", "cost_weight"):
             getattr(self, name).setflags(write=False)
         self.design()  # the gains must make At Hurwitz
+        checked_terms(self.system, self.reference, self.t_final)  # a system of the user's own: a dry run
         self._check_adaptation()
         if not np.all((self.low <= self.true_theta) & (self.true_theta <= self.high)):
             warnings.warn(f"true_theta {self.true_theta.tolist()} lies outside the box [low, high] = "

@@ -33,7 +33,8 @@ USER_TEXT = [ROOT / "README.md", *PAGES]
 PRINTS = {'sorted(trial["trajectory"])': "'cost'", "J at D_hat = 0": "J at D_hat = 0: 1.252",
           "its next step": "[nan nan]", "pendulum J": "pendulum J at E_hat = 0: 0.1049",
           "J(0) = {-reward:.4f}": "J(0) = 0.7762", "batch LS after one trial": "[0.3 0.6]",
-          "dataclasses.replace(spec, t_final=-1.0)": "refused: t_final must be a positive finite number"}
+          "dataclasses.replace(spec, t_final=-1.0)": "refused: t_final must be a positive finite number",
+          "TrialSimulator(Typo()": "affine_terms of Typo (typo_terms): called at t = 0 s on the reference"}
 HISTORY = re.compile(r"\b(previous (session|version|design|kernel)|this session|issues? #?\d+|was rerun|were rerun|"
                      r"rerun after|formerly|no longer|now|the earlier (kernel|design|version))\b", re.I)
 

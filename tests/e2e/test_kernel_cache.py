@@ -123,6 +123,22 @@ def test_an_entry_point_is_compiled_once_then_loaded_from_the_cache(tmp_path):
     assert first["warnings"] == second["warnings"] == []
 
 
+def test_an_entry_points_compilation_is_announced_once_on_stderr_and_a_load_is_not(tmp_path):
+    # The first trial used to wait minutes in silence while the kernel compiled.
+    folder = tmp_path / "kernels"
+    code = "import kernel_standin; kernel_standin.call(); kernel_standin.entry._native.clear(); kernel_standin.call()"
+    environ = dict(os.environ, IAC_GYM_KERNEL_DIR=str(folder),
+                   PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests"), str(ROOT / "tests" / "e2e")]))
+    said = []
+    for _ in range(2):  # compiled into the empty folder, then loaded from it
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=environ)
+        assert out.returncode == 0, out.stderr[-3000:]
+        said.append([line for line in out.stderr.splitlines() if line.startswith("iac_gym:")])
+    assert len(said[0]) == 1 and said[1] == [], said
+    assert "compiling the simulation kernel (doubled_sum), once for this installation: 1 to 3 minutes" in said[0][0]
+    assert str(folder) in said[0][0]
+
+
 def test_the_kernel_is_loaded_from_the_cache(warm):
     folder, first, second = warm
     assert numba_files(folder, "kernel.trial", ".nbi") and numba_files(folder, "kernel.integrate", ".nbi")

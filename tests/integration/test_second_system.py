@@ -75,7 +75,15 @@ class Cliff(ControlAffineSystem):
 
 
 def test_a_model_without_solution_ends_as_diverged_instead_of_hanging():
-    """The reference leaves the model's domain at t = 0.5 s: steps are rejected down to nothing."""
-    sim = TrialSimulator(Cliff(), ISSDesign((1,), [(2.0,)]), PolynomialReference([[0.0, 2.0]]), np.eye(1), 1.0)
+    """The reference, 20 t (1 - t)(1 - 2 t), leaves the model's domain at t = 0.06 s (inside it at
+    t = 0, 0.5 and 1 s, where the dry run tries the system): steps are rejected down to nothing."""
+    sim = TrialSimulator(Cliff(), ISSDesign((1,), [(2.0,)]), PolynomialReference([[0.0, 20.0, -60.0, 40.0]]),
+                         np.eye(1), 1.0)
     res = sim.run(np.array([[0.5]]), np.zeros((1, 1)))
     assert res.status == "diverged" and res.n_steps < 1000
+
+
+def test_a_reference_outside_the_models_domain_is_refused_before_any_trial():
+    """y_ref = 2 t reaches |y| = 2 at t_final = 1 s, where Q = sqrt(1 - y^2) has no value."""
+    with pytest.raises(ValueError, match=r"affine_terms of Cliff .*t = 1 s on the reference.*math domain error"):
+        TrialSimulator(Cliff(), ISSDesign((1,), [(2.0,)]), PolynomialReference([[0.0, 2.0]]), np.eye(1), 1.0)
