@@ -73,15 +73,16 @@ def check_arguments(name: str, factory: Callable[..., Agent], kwargs: dict) -> N
     if unknown:
         hints = [f"{key!r}" + (f" (did you mean {' or '.join(map(repr, close))}?)" if close else "")
                  for key in unknown for close in [difflib.get_close_matches(key, valid, n=3, cutoff=0.6)]]
-        raise UnknownArgumentError(f"learner {name!r} got an unexpected keyword argument{'s' * (len(hints) > 1)} "
-                                   f"{', '.join(hints)}; it takes {', '.join(valid)}")
+        raise UnknownArgumentError(f"unknown argument{'s' * (len(hints) > 1)} of learner {name!r}: "
+                                   f"{', '.join(hints)}; the arguments are {', '.join(valid)}")
 
 
 def make(name: str, action_space, seed: int | None = None, **kwargs) -> Agent:
     """Create a registered learner by name (case-insensitive); ``"best"`` is the recommended one.
 
-    A keyword argument the learner does not take raises ``UnknownArgumentError`` (a ``TypeError``
-    and a ``ValueError``) naming the closest ones it does: ``kapa=2`` -> "did you mean 'kappa'?".
+    A keyword argument the learner does not take raises ``UnknownArgumentError`` (a ``TypeError``,
+    as Python's own was, and a ``ValueError``, as every other refusal) naming the closest ones it
+    does: ``kapa=2`` -> "unknown argument of learner 'best': 'kapa' (did you mean 'kappa'?)".
     """
     if not isinstance(name, str):
         raise ValueError(f"name must be a learner's name, one of {', '.join(names())}; got {name!r}")

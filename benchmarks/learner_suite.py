@@ -83,22 +83,26 @@ class SuiteConfig:
 
 
 D2 = (10, 15, 20)
+
+
+def diagonal(*weights: float) -> tuple:
+    """A diagonal cost weight as nested tuples (a run's key is plain data): z = [e1, e1', e2, e2']."""
+    return tuple(tuple(w if i == j else 0.0 for j in range(len(weights))) for i, w in enumerate(weights))
+
 CONFIGS = {
     "default": SuiteConfig("TwoLinkISS-v0", {}, D2),
-    "truth-edge": SuiteConfig("TwoLinkISS-v0", {"true_delta": (0.95, 0.1)}, D2),
-    "truth-corner": SuiteConfig("TwoLinkISS-v0", {"true_delta": (-0.9, 0.9)}, D2),
-    "truth-corner-2": SuiteConfig("TwoLinkISS-v0", {"true_delta": (0.85, -0.9)}, D2),
-    "truth-interior": SuiteConfig("TwoLinkISS-v0", {"true_delta": (-0.4, -0.55)}, D2),
-    "stiff-gains": SuiteConfig("TwoLinkISS-v0", {"Kp": (25.0, 25.0), "Kd": (10.0, 10.0)}, D2),
-    "soft-gains-weights": SuiteConfig("TwoLinkISS-v0", {"Kp": (4.0, 4.0), "Kd": (3.0, 3.0),
-                                                        "Q1": ((10.0, 0.0), (0.0, 10.0)),
-                                                        "Q2": ((1.0, 0.0), (0.0, 1.0))}, D2),
-    "weights-velocity": SuiteConfig("TwoLinkISS-v0", {"Q1": ((400.0, 0.0), (0.0, 100.0)),
-                                                      "Q2": ((10.0, 0.0), (0.0, 10.0))}, D2),
+    "truth-edge": SuiteConfig("TwoLinkISS-v0", {"true_theta": (0.95, 0.1)}, D2),
+    "truth-corner": SuiteConfig("TwoLinkISS-v0", {"true_theta": (-0.9, 0.9)}, D2),
+    "truth-corner-2": SuiteConfig("TwoLinkISS-v0", {"true_theta": (0.85, -0.9)}, D2),
+    "truth-interior": SuiteConfig("TwoLinkISS-v0", {"true_theta": (-0.4, -0.55)}, D2),
+    "stiff-gains": SuiteConfig("TwoLinkISS-v0", {"gains": ((25.0, 10.0), (25.0, 10.0))}, D2),
+    "soft-gains-weights": SuiteConfig("TwoLinkISS-v0", {"gains": ((4.0, 3.0), (4.0, 3.0)),
+                                                        "cost_weight": diagonal(10.0, 1.0, 10.0, 1.0)}, D2),
+    "weights-velocity": SuiteConfig("TwoLinkISS-v0", {"cost_weight": diagonal(400.0, 10.0, 100.0, 10.0)}, D2),
     "noise-0.01": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.01}, D2, (50, 100)),
     "noise-0.05": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.05}, D2, (50, 100)),
-    "noise-0.01-corner": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.01, "true_delta": (-0.9, 0.9)}, D2, (50, 100)),
-    "truth-edge-2": SuiteConfig("TwoLinkISS-v0", {"true_delta": (-0.15, -0.95)}, D2),
+    "noise-0.01-corner": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.01, "true_theta": (-0.9, 0.9)}, D2, (50, 100)),
+    "truth-edge-2": SuiteConfig("TwoLinkISS-v0", {"true_theta": (-0.15, -0.95)}, D2),
     "actuator": SuiteConfig("SoftLandingISS-v0", {}, D2),
     "actuator-noise-0.01": SuiteConfig("SoftLandingISS-v0", {"noise_std": 0.01}, D2, (50, 100)),
     "three-link-d3": SuiteConfig("ThreeLinkISS-v0", {}, (15, 30, 60)),
@@ -134,9 +138,9 @@ def make_env(config: SuiteConfig):
 
 
 @functools.lru_cache(maxsize=None)
-def true_parameters(name: str) -> np.ndarray:
+def true_theta(name: str) -> np.ndarray:
     """The truth of configuration ``name`` (for the reports and the job order; not for the learners)."""
-    return make_env(CONFIGS[name]).unwrapped.true_parameters
+    return make_env(CONFIGS[name]).unwrapped.true_theta
 
 
 @functools.lru_cache(maxsize=None)
@@ -160,7 +164,7 @@ def reference_bound(name: str) -> dict:
     clean = make_env(dataclasses.replace(config, kwargs={k: v for k, v in config.kwargs.items()
                                                          if k != "noise_std"})).unwrapped
     clean.reset(seed=0)
-    truth = noisy.true_parameters
+    truth = noisy.true_theta
     costs = []
     for seed in range(NOISE_TRIALS):
         noisy.reset(seed=seed)
@@ -191,7 +195,7 @@ def code_version(learner: str) -> str:
 def run_once(config: SuiteConfig, learner: str, seed: int) -> dict:
     """One learning run: errors after every trial, model errors and overheads at the budgets."""
     env = TimedEnv(make_env(config))
-    truth = env.unwrapped.true_parameters  # reporting only: the learners never see it
+    truth = env.unwrapped.true_theta  # reporting only: the learners never see it
     budgets = sorted({*config.budgets, *(config.long_budgets if learner == "best" else ())})
     n = budgets[-1]
     t0 = time.perf_counter()
@@ -260,17 +264,41 @@ def main(args: Args, argv: list[str] | None = None) -> None:
     page = ResultsPage("The learner suite", __file__, argv)
     with page.report(out / "report.txt"):
         results = run_all(args, out, page.run_id)
-        report(args, results)
+        outcomes = report(args, results)
         plot(args, results, out / "suite.png", page)
         print(f"\nFinished runs reused: {args.resume} ({page.run_id}).")
+    page.verdict(verdict(outcomes))
     page.write(out, args.page)
+
+
+TARGET_KINDS = {"median": "`best`'s median error <= the lowest external median",
+                "worst": "its worst seed <= the lowest external worst seed",
+                "default": "on the default configuration, its worst seed at 20 trials <= 5e-3",
+                "converges": "under noise, its median error lower at 50 and 100 trials than at 20",
+                "bound": f"under noise, its median error within {BOUND_WITHIN:g}x of the reference bound from 50 "
+                         "trials on"}
+
+
+def verdict(outcomes: list[tuple[str, str, int, bool]]) -> str:
+    """How many targets of each kind ``best`` met, naming the median-error rows it missed.
+
+    ``outcomes``: (kind, configuration, trials, met) per target row, kinds as in ``TARGET_KINDS``."""
+    lines = []
+    for kind, what in TARGET_KINDS.items():
+        rows = [(name, k, met) for kind_, name, k, met in outcomes if kind_ == kind]
+        if not rows:
+            continue
+        line = f"- {what}: met in {sum(met for *_, met in rows)} of {len(rows)}"
+        missed = [f"{name} at {k}" for name, k, met in rows if not met]
+        lines.append(line + (f" (not: {', '.join(missed)})" if missed and kind == "median" else ""))
+    return "The targets (each row is in the tables below):\n\n" + "\n".join(lines)
 
 
 def work(run: tuple) -> int:
     """A run's size, trials x parameters: the queue starts the longest first, so that the last
     runs do not leave one worker working alone."""
     config = CONFIGS[run[0]]
-    return max(config.budgets + config.long_budgets) * true_parameters(run[0]).size
+    return max(config.budgets + config.long_budgets) * true_theta(run[0]).size
 
 
 def run_all(args: Args, out: Path, run_id: str = "") -> dict:
@@ -334,12 +362,13 @@ def cell(errors: np.ndarray | None) -> str:
     return "(no model yet)" if errors is None else f"{np.median(errors):.1e} / {errors.max():.1e}"
 
 
-def report(args: Args, results: dict) -> None:
+def report(args: Args, results: dict) -> list[tuple[str, str, int, bool]]:
+    """Print the page's text; return the targets' outcomes (see ``verdict``)."""
     print(f"Seeds {[int(s) for s in args.seeds]} (fewer where a configuration says); error = "
           f"|theta_hat - theta| (Euclidean), median / worst over the seeds.\n")
     for name in args.configs:
         config = CONFIGS[name]
-        truth = true_parameters(name)
+        truth = true_theta(name)
         budgets = sorted({*config.budgets, *config.long_budgets})
         print(f"## {name}: {config.env_id} {config.kwargs or '(defaults)'}, d = {truth.size}, "
               f"truth {np.round(truth, 3).tolist()}, {len(config.seeds(args.seeds))} seeds")
@@ -347,11 +376,11 @@ def report(args: Args, results: dict) -> None:
         for learner, kind, cells in rows(args, config, results, name):
             print(markdown_row([learner, kind, *(cell(cells[k]) if k in cells else "" for k in budgets)]))
         print()
-    targets(args, results)
-    bounds(args, results)
+    outcomes = targets(args, results) + bounds(args, results)
     overheads(args, results)
     print()
     coverage(args, results)
+    return outcomes
 
 
 def peer_best(args: Args, config: SuiteConfig, results: dict, name: str, k: int) -> tuple[float, str]:
@@ -374,51 +403,60 @@ def peer_best_worst(args: Args, config: SuiteConfig, results: dict, name: str, k
     return best
 
 
-def targets(args: Args, results: dict) -> None:
-    """The targets as one table: best's median error against the lowest external median."""
+def targets(args: Args, results: dict) -> list[tuple[str, str, int, bool]]:
+    """The targets as one table: best's median error against the lowest external median; returns
+    (kind, configuration, trials, met) per row with external rows to compare with."""
     print("targets: `best`'s median error <= the lowest median among the external rows (at 20 trials for "
           "d = 2, at every budget for d > 2); its worst seed <= the lowest worst seed among them (\"worst\" rows: "
           "at 10 and 15 trials for d = 2, at 5d for d > 2); noisy: lower at 50 and 100 trials than at 20; "
           "default: worst seed at 20 trials <= 5e-3\n")
     print(markdown_table(["configuration", "trials", "`best` median / worst", "lowest external median (whose)",
                           "target"]))
+    outcomes = []
     for name in args.configs:
         config = CONFIGS[name]
         runs = results.get((name, "best"))
         if runs is None:
             continue
-        d = true_parameters(name).size
+        d = true_theta(name).size
         for k in (config.budgets if d > 2 else (20,)):
             errors = errors_at(runs, k)
             peer, who = peer_best(args, config, results, name, k)
             verdict = "no external rows" if who == "none" else ("met" if np.median(errors) <= peer else "NOT MET")
             print(markdown_row([name, k, cell(errors), f"{peer:.1e} ({who})", verdict]))
+            outcomes += [("median", name, k, verdict == "met")] if who != "none" else []
         for k in ((10, 15) if d == 2 else (5 * d,)):
             worst = float(errors_at(runs, k).max())
             peer, who = peer_best_worst(args, config, results, name, k)
             verdict = "no external rows" if who == "none" else ("met" if worst <= peer else "NOT MET")
             print(markdown_row([f"{name}, worst seed", k, f"{worst:.1e}", f"{peer:.1e} ({who}, its worst)", verdict]))
+            outcomes += [("worst", name, k, verdict == "met")] if who != "none" else []
         if name == "default":
             worst = float(errors_at(runs, 20).max())
             print(markdown_row(["default, worst seed", 20, f"{worst:.1e}", "",
                                 f"{'met' if worst <= 5e-3 else 'NOT MET'} (<= 5e-3)"]))
+            outcomes.append(("default", name, 20, worst <= 5e-3))
         for k in config.long_budgets:
             at20, later = np.median(errors_at(runs, 20)), np.median(errors_at(runs, k))
             print(markdown_row([f"{name}, converges", k, cell(errors_at(runs, k)), "",
                                 f"{'met' if later < at20 else 'NOT MET'} ({later:.1e} vs {at20:.1e} at 20)"]))
+            outcomes.append(("converges", name, k, bool(later < at20)))
+    return outcomes
 
 
-def bounds(args: Args, results: dict) -> None:
-    """On the noisy configurations: `best`'s median error against the reference bound."""
+def bounds(args: Args, results: dict) -> list[tuple[str, str, int, bool]]:
+    """On the noisy configurations: `best`'s median error against the reference bound; returns
+    ("bound", configuration, trials, met) per row with a target."""
     noisy = [name for name in args.configs if CONFIGS[name].noisy and (name, "best") in results]
     if not noisy:
-        return
+        return []
     print(f"\nthe reference bound on the noisy configurations (`minimiser_bound.py`): sigma = the standard "
           f"deviation of J at the truth over {NOISE_TRIALS} noise seeds, H = the Hessian of the noiseless J at the "
           f"truth, r = where J's quadratic model departs from J by sigma; target: `best`'s median error within "
           f"{BOUND_WITHIN:g}x of the bound at 50 and 100 trials\n")
     print(markdown_table(["configuration", "sigma", "eig(H)", "r", "trials", "bound (median)", "`best` median",
                           "ratio", "target"]))
+    outcomes = []
     for name in noisy:
         b = reference_bound(name)
         runs = results[(name, "best")]
@@ -428,6 +466,8 @@ def bounds(args: Args, results: dict) -> None:
             print(markdown_row([name, f"{b['sigma']:.2e}", ", ".join(f"{v:.2f}" for v in b["eigenvalues"]),
                                 f"{b['radius']:.3f}", k, f"{bound:.1e}", f"{median:.1e}", f"{median / bound:.1f}",
                                 verdict]))
+            outcomes += [("bound", name, k, verdict == "met")] if verdict else []
+    return outcomes
 
 
 def overheads(args: Args, results: dict) -> None:

@@ -137,7 +137,7 @@ def test_a_misspelt_argument_is_refused_naming_the_closest_valid_ones(name, miss
     with pytest.raises(UnknownArgumentError) as refused:
         agents.make(name, BOX, seed=0, **{misspelt: 1.0})
     assert isinstance(refused.value, TypeError) and isinstance(refused.value, ValueError)
-    assert f"unexpected keyword argument {misspelt!r} (did you mean {meant!r}?)" in str(refused.value)
+    assert f"unknown argument of learner {name!r}: {misspelt!r} (did you mean {meant!r}?)" in str(refused.value)
 
 
 @settings(max_examples=40, deadline=None)
@@ -146,5 +146,5 @@ def test_any_argument_a_learner_does_not_take_is_refused_naming_it(name, argumen
     key = agents.BEST if name == "best" else name
     taken = set(inspect.signature(agents.registry._REGISTRY[key]).parameters)
     assume(argument not in taken)
-    with pytest.raises(UnknownArgumentError, match=f"unexpected keyword argument {argument!r}"):
+    with pytest.raises(UnknownArgumentError, match=f"unknown argument of learner {name!r}: {argument!r}"):
         agents.make(name, BOX, seed=0, **{argument: 1.0})
