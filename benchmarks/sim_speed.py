@@ -505,7 +505,10 @@ def _counting_system(system):
 
     def counting_terms(xi, t, p, b, A, Q):
         rigid_body_affine_terms(xi, t, p[:-1], b, A, Q)
-        p[p.shape[0] - 1] += 1.0
+        try:  # the dry run of a new system passes read-only params: nothing to count there
+            p[p.shape[0] - 1] += 1.0
+        except Exception:  # noqa: BLE001
+            pass
 
     class Counting(RigidBodySystem):
         affine_terms = counting_terms

@@ -2,14 +2,17 @@
 the first ``ask`` (constructors only store their arguments), and ``agents.make`` / ``agents.run``
 refuse what they cannot use before any trial."""
 
+import inspect
+
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium import spaces
-from hypothesis import given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 import agents
+from agents.registry import UnknownArgumentError
 
 BOX = spaces.Box(-1.0, 1.0, (2,), np.float32)
 NOT_A_NUMBER = st.one_of(st.none(), st.text(max_size=3), st.booleans(), st.just([1.0]), st.just({}),
@@ -104,17 +107,16 @@ def test_a_gpucb_batch_larger_than_its_candidate_set_is_refused_and_a_full_one_i
     assert len(np.unique(batch, axis=0)) == 5
 
 
-INTEGER_ARGS = {"n_init", "n_starts", "gp_restarts", "n_candidates", "max_grid", "washout"}
-
-
 @settings(max_examples=60, deadline=None)
-@given(case=st.sampled_from(SCALARS), data=st.data())
-def test_any_number_is_either_refused_naming_it_or_runs_finite(case, data):
-    # Every scalar argument at any finite value, the extremes included: refused with a ValueError
-    # naming it, or three trials on a bowl whose queries and estimate are finite points of the box.
+@given(case=st.sampled_from(SCALARS), value=st.one_of(st.integers(-10**12, 10**12),
+                                                      st.floats(allow_nan=False, allow_infinity=False),
+                                                      st.sampled_from([1e-300, 1e300, -1e300])))
+@example(case=("mes", "sample_period"), value=1.2841e307)  # drawn once: the dither's phase overflowed to a NaN
+def test_any_number_is_either_refused_naming_it_or_runs_finite(case, value):
+    # Every scalar argument at any finite value, the extremes included (an integer argument given a
+    # float is refused naming it): refused with a ValueError naming it, or three trials on a bowl
+    # whose queries and estimate are finite points of the box.
     name, arg = case
-    numbers = st.integers(-10**12, 10**12) if arg in INTEGER_ARGS else st.floats(allow_nan=False, allow_infinity=False)
-    value = data.draw(st.one_of(numbers, st.sampled_from([1e-300, 1e300, -1e300])), label="value")
     learner = agents.make(name, BOX, seed=0, **{arg: value})
     try:
         for _ in range(3):
@@ -125,3 +127,24 @@ def test_any_number_is_either_refused_naming_it_or_runs_finite(case, data):
         return
     for point in (x, learner.estimate):
         assert np.all(np.isfinite(point)) and BOX.contains(np.asarray(point, dtype=np.float32)), point
+
+
+@pytest.mark.parametrize("name, misspelt, meant", [("best", "kapa", "kappa"), ("gpucb", "noise", "noise_std"),
+                                                    ("mes", "omga", "omega"), ("ppo", "hyperparameter",
+                                                                                "hyperparameters")])
+def test_a_misspelt_argument_is_refused_naming_the_closest_valid_ones(name, misspelt, meant):
+    # Was the learner's plain TypeError, "__init__() got an unexpected keyword argument 'kapa'".
+    with pytest.raises(UnknownArgumentError) as refused:
+        agents.make(name, BOX, seed=0, **{misspelt: 1.0})
+    assert isinstance(refused.value, TypeError) and isinstance(refused.value, ValueError)
+    assert f"unknown argument of learner {name!r}: {misspelt!r} (did you mean {meant!r}?)" in str(refused.value)
+
+
+@settings(max_examples=40, deadline=None)
+@given(name=st.sampled_from(agents.names()), argument=st.from_regex(r"[A-Za-z_][A-Za-z0-9_]{0,14}", fullmatch=True))
+def test_any_argument_a_learner_does_not_take_is_refused_naming_it(name, argument):
+    key = agents.BEST if name == "best" else name
+    taken = set(inspect.signature(agents.registry._REGISTRY[key]).parameters)
+    assume(argument not in taken)
+    with pytest.raises(UnknownArgumentError, match=f"unknown argument of learner {name!r}: {argument!r}"):
+        agents.make(name, BOX, seed=0, **{argument: 1.0})
