@@ -5,17 +5,20 @@ Runs ``"best"`` (QuadGP) and the external Bayesian optimisers (``external.py``: 
 defaults) on every configuration of ``CONFIGS`` (``TwoLinkISS-v0`` with six truths across the
 box, other gains and cost weights, noise of std 0.01 and 0.05; ``SoftLandingISS-v0``, the
 actuator, with and without noise; ``ThreeLinkISS-v0``, d = 3, and ``TwoLinkISSFull-v0``, d = 4,
-each without noise and at both noise levels; ``ThreeLinkISSFull-v0``, d = 9), 10 seeds each (5
-at d = 9), and prints per configuration the median and the worst estimate error
+each without noise and at both noise levels; ``ThreeLinkISSFull-v0``, d = 9; the robots from their
+URDFs, ``PandaISS-v0``, d = 7, ``UR5ISS-v0``, d = 6, and ``PandaISSFull-v0``, d = 49), 10 seeds each
+(5 at d = 9, 3 at d = 49), and prints per configuration the median and the worst estimate error
 ``|theta_hat - theta|`` over the seeds at its budgets (d = 2: 10, 15, 20 trials; d > 2: 5d, 10d,
-20d; d = 9: 5d and 10d). Each library's estimate is given twice: its best observed point,
-and the minimiser of its own model's posterior mean fitted on the same trials. QuadGP's
-estimate is always its posterior-mean minimiser; on the noisy d = 2 configurations it also runs to 50
-and 100 trials (does it converge?). Then the targets, each met or not with the figures,
+20d; d = 9: 5d and 10d; d = 49: 5d for every learner, 10d and 20d for QuadGP only). Each
+library's estimate is given twice: its best observed point, and the minimiser of its own model's
+posterior mean fitted on the same trials. QuadGP's estimate is always its posterior-mean
+minimiser; on the noisy d = 2 configurations it also runs to 50 and 100 trials (does it
+converge?). Then the targets, each met or not with the figures,
 the learners' overhead (wall time minus time in the environment) and the coverage of QuadGP's
 90 % credible regions (``QuadGP.credible_region``) of the truth.
 
-    python benchmarks/learner_suite.py                       # everything: about 2 hours on 2 cores
+    python benchmarks/learner_suite.py                       # the configurations before the robots: about 2 hours
+    python benchmarks/learner_suite.py --configs panda-d7 ur5-d6 panda-d49 --learners best optuna --seeds 0 1 2
     python benchmarks/learner_suite.py --configs default noise-0.01 --seeds 0 1 2
     python benchmarks/learner_suite.py --backend dask --scheduler tcp://HOST:8786   # on a Dask cluster
     python benchmarks/learner_suite.py --backend ray --scheduler auto              # on a Ray cluster
@@ -61,7 +64,10 @@ BOUND_WITHIN = 2.0
 ABLATED = {f"best-no-{rule.replace('_', '-')}": rule for rule in ABLATIONS}
 """``best`` with one of its rules switched off (``agents.quadgp.Rules.without``): the ablations."""
 OURS = ("best", *ABLATED)
-"""The learners run from this repository's code (the others are the external rows)."""
+"""QuadGP and its ablations: run to the long budgets too, with credible regions."""
+COMPARED = ("gpucb", "mes")
+"""This repository's other learners (``agents.make`` defaults), on the configurations that ask for
+them (``SuiteConfig.compared``): reported beside the others, no targets."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,6 +80,14 @@ class SuiteConfig:
     long_budgets: tuple = ()  # QuadGP only: does its estimate keep improving?
     max_seeds: int | None = None  # the first this many of --seeds only (compute)
     ablations: bool = True  # the ablation learners run here too (compute)
+    compared: bool = False  # COMPARED run here too
+    learners: tuple | None = None  # only these of --learners run here (compute); None: all
+
+    def runs(self, learner: str) -> bool:
+        """Whether ``learner`` (one of --learners) runs on this configuration."""
+        if self.learners is not None and learner not in self.learners:
+            return False
+        return (learner not in ABLATED or self.ablations) and (learner not in COMPARED or self.compared)
 
     def key(self) -> dict:
         """What a run's result depends on (``max_seeds`` only picks runs)."""
@@ -138,6 +152,10 @@ CONFIGS = {
     # seeds beyond 5, and the ablations, left out: one 90-trial run of BoTorch takes about 200 s on this machine,
     # of gp_minimize 110 s
     "three-link-d9": SuiteConfig("ThreeLinkISSFull-v0", {}, (45, 90, 180), max_seeds=5, ablations=False),
+    "panda-d7": SuiteConfig("PandaISS-v0", {}, (35, 70, 140), compared=True),
+    "ur5-d6": SuiteConfig("UR5ISS-v0", {}, (30, 60, 120), compared=True),
+    "panda-d49": SuiteConfig("PandaISSFull-v0", {}, (245, 490), max_seeds=3, ablations=False,
+                             learners=("best", "optuna", "botorch")),
 }
 
 
@@ -145,8 +163,9 @@ CONFIGS = {
 class Args(QueueArgs):
     out: str = arg("results/learner_suite", "output folder (results/ is git-ignored)")
     seeds: list = seeds_arg(range(10))
-    learners: list = arg(["best", *EXTERNAL], f"'best', its ablations ({', '.join(ABLATED)}) and any of "
-                         f"{', '.join(EXTERNAL)}", choices=[*OURS, *EXTERNAL], distinct=True)
+    learners: list = arg(["best", *COMPARED, *EXTERNAL], f"'best', its ablations ({', '.join(ABLATED)}), "
+                         f"{', '.join(COMPARED)} (where a configuration asks for them) and any of "
+                         f"{', '.join(EXTERNAL)}", choices=[*OURS, *COMPARED, *EXTERNAL], distinct=True)
     configs: list = arg(list(CONFIGS), "configurations to run, by name", choices=CONFIGS,
                         distinct=True)
     resume: bool = arg(True, "reuse finished runs in --out/runs whose settings and code are unchanged")
@@ -233,6 +252,8 @@ def run_once(config: SuiteConfig, learner: str, seed: int) -> dict:
         def at_budget(k: int, agent) -> None:
             if k in budgets:
                 out["overhead"][k] = time.perf_counter() - t0 - env.step_time - regions_time[0]
+                if learner not in OURS:
+                    return
                 t1 = time.perf_counter()
                 region = agent.credible_region(LEVEL)
                 out["covered"][k] = bool(region.contains(truth))
@@ -240,11 +261,12 @@ def run_once(config: SuiteConfig, learner: str, seed: int) -> dict:
                 regions_time[0] += time.perf_counter() - t1
 
         regions_time = [0.0]
-        agent = (agents.make(learner, env.action_space, seed=seed) if learner == "best"
+        agent = (agents.make(learner, env.action_space, seed=seed) if learner in ("best", *COMPARED)
                  else agents.QuadGP(env.action_space, seed=seed, rules=Rules().without(ABLATED[learner])))
         history = agents.run(agent, env, n, seed=seed, on_trial=at_budget)
         agent.close()
     out["error"] = np.linalg.norm(history.estimates - truth, axis=1).tolist()
+    out["wall"] = time.perf_counter() - t0  # s, this run on its worker (reporting only)
     return out
 
 
@@ -282,7 +304,8 @@ def computed_run(config_name: str, learner: str, seed: int) -> dict:
 
 
 def main(args: Args, argv: list[str] | None = None) -> None:
-    unknown = [c for c in args.configs if c not in CONFIGS] + [l for l in args.learners if l not in (*OURS, *EXTERNAL)]
+    unknown = [c for c in args.configs if c not in CONFIGS] + [l for l in args.learners
+                                                                  if l not in (*OURS, *COMPARED, *EXTERNAL)]
     if unknown:
         raise SystemExit(f"unknown configurations or learners {unknown}; configurations: {', '.join(CONFIGS)}")
     out = Path(args.out)
@@ -331,7 +354,7 @@ def run_all(args: Args, out: Path, run_id: str = "") -> dict:
     computed through the run queue and stored as each finishes (with ``run_id``). Prints how many
     runs were computed and which earlier runs computed the reused ones."""
     runs = [(c, l, int(s)) for c in args.configs for l in args.learners for s in CONFIGS[c].seeds(args.seeds)
-            if l not in ABLATED or CONFIGS[c].ablations]
+            if CONFIGS[c].runs(l)]
     keys = {run: run_key(*run) for run in runs}
     results = {run: stored_run(run_path(out, *run), keys[run]) if args.resume else None for run in runs}
     todo = sorted((run for run in runs if results[run] is None), key=work, reverse=True)
@@ -377,6 +400,9 @@ def rows(args: Args, config: SuiteConfig, results: dict, name: str) -> list[tupl
         if learner in OURS:
             budgets = sorted({*config.budgets, *config.long_budgets})
             out.append((learner, "posterior mean", {k: errors_at(runs, k) for k in budgets}))
+            continue
+        if learner in COMPARED:
+            out.append((learner, "its estimate", {k: errors_at(runs, k) for k in config.budgets}))
             continue
         out.append((learner, "best observed", {k: errors_at(runs, k) for k in config.budgets}))
         if learner not in NO_MODEL:
@@ -494,11 +520,13 @@ def targets(args: Args, results: dict) -> list[tuple[str, str, int, bool]]:
             print(markdown_row(["default, worst seed", 20, f"{worst:.1e}", "", "", "",
                                 f"{'met' if worst <= 5e-3 else 'NOT MET'} (<= 5e-3)"]))
             outcomes.append(("default", name, 20, worst <= 5e-3))
+        base = max(config.budgets)  # every learner's longest run
         for k in config.long_budgets:
-            at20, later = np.median(errors_at(runs, 20)), np.median(errors_at(runs, k))
+            before, later = np.median(errors_at(runs, base)), np.median(errors_at(runs, k))
             print(markdown_row([f"{name}, converges", k, cell(errors_at(runs, k)), "",
-                                f"{'met' if later < at20 else 'NOT MET'} ({later:.1e} vs {at20:.1e} at 20)", "", ""]))
-            outcomes.append(("converges", name, k, bool(later < at20)))
+                                f"{'met' if later < before else 'NOT MET'} ({later:.1e} vs {before:.1e} at {base})",
+                                "", ""]))
+            outcomes.append(("converges", name, k, bool(later < before)))
     return outcomes
 
 

@@ -18,6 +18,9 @@ _PRESETS = {
     "ThreeLinkISS-v0": ("three_link_iss", "ThreeLinkISSEnv", "ThreeLinkISSVectorEnv"),
     "ThreeLinkISSFull-v0": ("three_link_iss", "ThreeLinkISSFullEnv", "ThreeLinkISSFullVectorEnv"),
     "SoftLandingISS-v0": ("actuator_iss", "SoftLandingISSEnv", "SoftLandingISSVectorEnv"),
+    "PandaISS-v0": ("robot_iss", "PandaISSEnv", "PandaISSVectorEnv"),
+    "PandaISSFull-v0": ("robot_iss", "PandaISSFullEnv", "PandaISSFullVectorEnv"),
+    "UR5ISS-v0": ("robot_iss", "UR5ISSEnv", "UR5ISSVectorEnv"),
 }
 ENV_IDS = tuple(_PRESETS)
 """The registered environment ids."""
@@ -27,7 +30,9 @@ _EPISODIC = {"TwoLinkISSAdapt-v0": ("two_link_iss", "TwoLinkISSAdaptEnv", "TwoLi
 EPISODIC_IDS = tuple(_EPISODIC)
 """The registered episodic adaptation ids (an episode is K trials on a truth drawn at reset)."""
 
+# Each entry point wraps the environment in the package's passive checker (iac_gym.envs.checker: Gymnasium's
+# checks, but a refused reset or step does not break the environment), so Gymnasium's own is off here.
 for _id, (_module, _env, _vec) in {**_PRESETS, **_EPISODIC}.items():
     if _id not in registry:
-        register(id=_id, entry_point=f"iac_gym.envs.{_module}:{_env}",
+        register(id=_id, entry_point=f"iac_gym.envs.checker:{_env}", disable_env_checker=True,
                  vector_entry_point=f"iac_gym.envs.{_module}:{_vec}")

@@ -19,8 +19,10 @@ class ConfiguredISSEnv(ISSBanditEnv):
 
     A preset sets ``config`` (a function returning the configuration dict: system, gains, weights,
     reference, box, truth), ``labels`` (``parameter_names``, ``parameter_units``,
-    ``output_names``, ``output_units``, ``system_name``) and, for names of its own in the infos,
-    ``info_views`` and ``trajectory_views``; nothing else.
+    ``output_names``, ``output_units``, ``system_name``: a dict, or a function returning one where
+    the labels come from data read when the env is made, as the robots' joint names) and, for
+    names of its own in the infos, ``info_views`` and ``trajectory_views``; ``spec_defaults``, the
+    spec fields it sets unless the caller does (a smaller ``max_steps``); nothing else.
 
     Keyword arguments: ``render_mode``, ``record_trajectory``; any ``ISSBanditSpec`` field
     (``true_theta``, ``noise_std``, ``gains``, ``cost_weight``, ``t_final``, ``input_limit``, ...);
@@ -31,7 +33,8 @@ class ConfiguredISSEnv(ISSBanditEnv):
     """
 
     config: Callable[[], dict]
-    labels: dict = {}
+    labels: dict | Callable[[], dict] = {}
+    spec_defaults: dict = {}
 
     def __init__(self, render_mode: str | None = None, record_trajectory: bool = False, **arguments):
         super().__init__(self.build_spec(**arguments), render_mode=render_mode, record_trajectory=record_trajectory)
@@ -41,7 +44,8 @@ class ConfiguredISSEnv(ISSBanditEnv):
         """The spec of ``config()`` with ``arguments`` (see the class docstring)."""
         config = cls.config()
         arguments = deprecations.preset_arguments(arguments, config, f"{cls.__name__} argument")
-        return spec_from_config(config, **{**cls.labels, **arguments})
+        labels = cls.labels() if callable(cls.labels) else cls.labels
+        return spec_from_config(config, **{**labels, **cls.spec_defaults, **arguments})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,7 +105,7 @@ def _short(value) -> str:
     arr = np.asarray(value, dtype=np.float64)
     if arr.ndim == 2 and arr.shape[0] == arr.shape[1] and np.array_equal(arr, arr[0, 0] * np.eye(len(arr))):
         return f"{arr[0, 0]:g} I ({len(arr)}x{len(arr)})"
-    if arr.ndim == 2 and np.count_nonzero(arr - np.diag(np.diag(arr))) == 0 and arr.shape[0] == arr.shape[1]:
+    if arr.ndim == 2 and arr.shape[0] == arr.shape[1] and np.count_nonzero(arr - np.diag(np.diag(arr))) == 0:
         return "diag(" + ", ".join(f"{v:g}" for v in np.diag(arr)) + ")"
     if arr.ndim == 1 and arr.size and np.all(arr == arr[0]):
         return f"{arr[0]:g} (each of {arr.size})"

@@ -34,7 +34,9 @@ USER_TEXT = [ROOT / "README.md", *PAGES]
 PRINTS = {'sorted(trial["trajectory"])': "'cost'", "J at theta_hat = 0": "J at theta_hat = 0: 1.252",
           "its next step": "[nan nan]", "pendulum J": "pendulum J at E_hat = 0: 0.1049",
           "J(0) = {-reward:.4f}": "J(0) = 0.7762", "batch LS after one trial": "[0.3 0.6]",
-          "dataclasses.replace(spec, t_final=-1.0)": "refused: t_final must be a positive finite number"}
+          "dataclasses.replace(spec, t_final=-1.0)": "refused: t_final must be a positive finite number",
+          "TrialSimulator(Typo()": "affine_terms of Typo (typo_terms): called at t = 0 s on the reference",
+          '["E11", "E22", "E44", "E66"]': "J at theta = 0: 0.838"}
 HISTORY = re.compile(r"\b(previous (session|version|design|kernel)|this session|issues? #?\d+|was rerun|were rerun|"
                      r"rerun after|formerly|no longer|now|the earlier (kernel|design|version))\b", re.I)
 
@@ -97,7 +99,7 @@ def test_history_check_can_fail():
     assert HISTORY.search("the row was rerun") and not HISTORY.search("a rerun replays the finished runs")
 
 
-TABLES_ONLY = {"speed", "compile-time"}
+TABLES_ONLY = {"speed", "speed-robots", "compile-time"}
 """The generated pages of scripts that draw no figure (sim_speed.py, compile_time.py)."""
 
 
@@ -131,10 +133,11 @@ def test_a_generated_page_and_its_figures_come_from_one_run(page):
 
 
 API = DOCS / "api"
-API_MODULES = ["iac_gym.envs", "iac_gym.envs.drift", "iac_gym.envs.sb3_vec", "iac_gym.systems", "iac_gym.control",
-               "iac_gym.reference", "iac_gym.simulate", "iac_gym.adaptation", "iac_gym.paper_model", "agents",
-               "agents.rewards", "agents.surrogate", "agents.forgetting", "agents.safety", "agents.safeopt",
-               "agents.optuna", "agents.study"]
+API_MODULES = ["iac_gym.envs", "iac_gym.envs.drift", "iac_gym.envs.sb3_vec", "iac_gym.systems",
+               "iac_gym.systems.rigid_body", "iac_gym.control",
+               "iac_gym.reference", "iac_gym.simulate", "iac_gym.adaptation", "iac_gym.deprecations",
+               "iac_gym.paper_model", "agents", "agents.rewards", "agents.surrogate", "agents.forgetting",
+               "agents.safety", "agents.safeopt", "agents.optuna", "agents.study"]
 DIRECTIVE = re.compile(r"^\.\. auto(module|class|function|data):: ([\w.]+)", re.M)
 
 
@@ -250,14 +253,17 @@ def test_the_site_builds_without_warnings_from_the_docs_extra_alone(tmp_path):
     api = {page.stem: page.read_text() for page in (html / "api").glob("*.html")}
     assert set(api) == {"index", *API_MODULES}
     for module, name in (("iac_gym.envs", "ISSBanditSpec"), ("iac_gym.envs", "TwoLinkISSEnv"), ("agents", "QuadGP"),
-                         ("iac_gym.simulate", "TrialSimulator"), ("iac_gym.adaptation", "XSwapping")):
+                         ("iac_gym.simulate", "TrialSimulator"), ("iac_gym.adaptation", "XSwapping"),
+                         ("iac_gym.systems", "RigidBodySystem"), ("iac_gym.systems", "KinematicTree"),
+                         ("iac_gym.envs", "PandaISSEnv"), ("iac_gym.systems.rigid_body", "robot_defaults")):
         assert f'id="{module}.{name}"' in api[module], f"{name} is missing from the API reference"
     for module, text in api.items():  # napoleon reads no sentence as "TYPE: description"
         assert 'field-odd">Type<' not in text and 'field-even">Type<' not in text, module
     assert "Number of outputs m (and of inputs: A is m x m)." in api["iac_gym.systems"]
     sampler = re.sub(r"<[^>]+>", "", api["agents.optuna"].split('id="agents.optuna.AgentSampler"', 1)[1][:2000])
     assert "AgentSampler(learner='best', seed=0," in sampler, sampler  # a class on a mocked base: its own arguments
-    for page in ("guide/learners.html", "measured/compare/index.html", "measured/paper/index.html"):
+    for page in ("guide/learners.html", "guide/robots.html", "measured/compare/index.html", "measured/paper/index.html",
+                 "measured/speed-robots/index.html"):
         assert (html / page).exists(), page
     compare = (html / "measured/compare/index.html").read_text()  # a figure: captioned, linked to its full size
     figure = re.search(r'<figure[^>]*>\s*<a [^>]*href="([^"]+\.png)"><img [^>]*src="([^"]+)"[^>]*/>\s*</a>\s*'
