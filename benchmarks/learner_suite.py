@@ -9,7 +9,8 @@ each without noise and at both noise levels; ``ThreeLinkISSFull-v0``, d = 9; the
 URDFs, ``PandaISS-v0``, d = 7, ``UR5ISS-v0``, d = 6, and ``PandaISSFull-v0``, d = 49), 10 seeds each
 (5 at d = 9, 3 at d = 49), and prints per configuration the median and the worst estimate error
 ``|theta_hat - theta|`` over the seeds at its budgets (d = 2: 10, 15, 20 trials; d > 2: 5d, 10d,
-20d; d = 9: 5d and 10d; d = 49: 5d for every learner, 10d and 20d for QuadGP only). Each
+20d; d = 9: 5d and 10d, 20d for QuadGP only; d = 49: 5d, 10d for QuadGP only; on the robots
+this repository's ``gpucb`` and ``mes`` beside them, with their defaults). Each
 library's estimate is given twice: its best observed point, and the minimiser of its own model's
 posterior mean fitted on the same trials. QuadGP's estimate is always its posterior-mean
 minimiser; on the noisy d = 2 configurations it also runs to 50 and 100 trials (does it
@@ -149,12 +150,14 @@ CONFIGS = {
     "full-E-d4-edge": SuiteConfig("TwoLinkISSFull-v0", {"true_theta": (0.9, -0.7, -0.9, 0.5)}, (20, 40, 80)),
     "full-E-d4-noise-0.01": SuiteConfig("TwoLinkISSFull-v0", {"noise_std": 0.01}, (20, 40, 80)),
     "full-E-d4-noise-0.05": SuiteConfig("TwoLinkISSFull-v0", {"noise_std": 0.05}, (20, 40, 80)),
-    # seeds beyond 5, and the ablations, left out: one 90-trial run of BoTorch takes about 200 s on this machine,
-    # of gp_minimize 110 s
-    "three-link-d9": SuiteConfig("ThreeLinkISSFull-v0", {}, (45, 90, 180), max_seeds=5, ablations=False),
+    # seeds beyond 5, the ablations and the libraries' 20d = 180 trials left out: one 90-trial run of BoTorch
+    # takes about 200 s on this machine, of gp_minimize 110 s
+    "three-link-d9": SuiteConfig("ThreeLinkISSFull-v0", {}, (45, 90), (180,), max_seeds=5, ablations=False),
     "panda-d7": SuiteConfig("PandaISS-v0", {}, (35, 70, 140), compared=True),
     "ur5-d6": SuiteConfig("UR5ISS-v0", {}, (30, 60, 120), compared=True),
-    "panda-d49": SuiteConfig("PandaISSFull-v0", {}, (245, 490), max_seeds=3, ablations=False,
+    # The libraries' Gaussian processes in 49 dimensions: Optuna's GPSampler took 6 s per trial at
+    # 40 trials on this machine (load 11), so their 10d = 490 trials would take hours per run.
+    "panda-d49": SuiteConfig("PandaISSFull-v0", {}, (245,), (490,), max_seeds=3, ablations=False,
                              learners=("best", "optuna", "botorch")),
 }
 
@@ -169,6 +172,8 @@ class Args(QueueArgs):
     configs: list = arg(list(CONFIGS), "configurations to run, by name", choices=CONFIGS,
                         distinct=True)
     resume: bool = arg(True, "reuse finished runs in --out/runs whose settings and code are unchanged")
+    compute: bool = arg(True, "compute the runs not stored (--no-compute: report the stored ones only, each "
+                              "row with its count of seeds, and list the runs left out)")
     page: str = page_field()
 
 
@@ -359,6 +364,10 @@ def run_all(args: Args, out: Path, run_id: str = "") -> dict:
     results = {run: stored_run(run_path(out, *run), keys[run]) if args.resume else None for run in runs}
     todo = sorted((run for run in runs if results[run] is None), key=work, reverse=True)
     print(provenance(out, [run for run in runs if results[run] is not None], len(runs)))
+    if not args.compute:
+        print(not_computed(todo))
+        runs, todo = [run for run in runs if results[run] is not None], []
+        results = {run: results[run] for run in runs}
     jobs = [Job(run, computed_run, run) for run in todo]  # (config, learner, seed): seeded per run
     results.update(run_jobs(jobs, args, on_done=lambda run, result: save_run(run_path(out, *run), keys[run], result,
                                                                                run_id)))
@@ -366,6 +375,18 @@ def run_all(args: Args, out: Path, run_id: str = "") -> dict:
     for (c, l, _), result in results.items():
         by_pair.setdefault((c, l), []).append(result)
     return by_pair
+
+
+def not_computed(todo: list[tuple]) -> str:
+    """The runs left out (``--no-compute``): seeds per configuration and learner."""
+    if not todo:
+        return "Every run was stored: none left out.\n"
+    missing: dict = {}
+    for c, l, s in todo:
+        missing.setdefault((c, l), []).append(s)
+    listed = "; ".join(f"{c} {l} (seeds {', '.join(map(str, sorted(seeds)))})" for (c, l), seeds in missing.items())
+    return (f"Not computed (left out of every table, `--no-compute`, for the machine's time): {len(todo)} runs: "
+            f"{listed}.\n")
 
 
 def provenance(out: Path, reused: list[tuple], total: int) -> str:
@@ -424,10 +445,11 @@ def report(args: Args, results: dict) -> list[tuple[str, str, int, bool]]:
         budgets = sorted({*config.budgets, *config.long_budgets})
         print(f"## {name}: {config.env_id} {config.kwargs or '(defaults)'}, d = {truth.size}, "
               f"truth {np.round(truth, 3).tolist()}, {len(config.seeds(args.seeds))} seeds")
-        print(markdown_table(["learner", "estimate", *(f"{k} trials" for k in budgets)]))
+        print(markdown_table(["learner", "estimate", "seeds", *(f"{k} trials" for k in budgets)]))
         for learner, kind, cells in rows(args, config, results, name):
             if learner not in ABLATED:  # the ablations have their own table
-                print(markdown_row([learner, kind, *(cell(cells[k]) if k in cells else "" for k in budgets)]))
+                print(markdown_row([learner, kind, len(results[(name, learner)]),
+                                    *(cell(cells[k]) if k in cells else "" for k in budgets)]))
         print()
     outcomes = targets(args, results) + bounds(args, results)
     ablations(args, results)

@@ -279,6 +279,12 @@ def test_learner_suite_reports_targets_and_reuses_finished_runs(tmp_path):
     strip = lambda text: [l for l in text.splitlines()  # noqa: E731
                           if not l.startswith(("Finished runs", "- default", "All ", "0 of "))]
     assert strip(second) == strip(first)
+    # --no-compute: the stored runs only, the others listed as left out (and not computed)
+    third = script("learner_suite.py", *args[:7], "gp_minimize", *args[8:], "--no-compute")
+    assert "Not computed (left out of every table, `--no-compute`, for the machine's time): 1 runs: default " \
+           "gp_minimize (seeds 0)." in third
+    assert "| optuna | best observed | 1 |" in third and "| gp_minimize |" not in third
+    assert not (tmp_path / "runs" / "default" / "gp_minimize-seed0.json").exists()
     assert_png(tmp_path / "suite.png")
     page = (tmp_path / "index.md").read_text()
     assert (tmp_path / "report.txt").read_text().strip() in page and "![" in page

@@ -131,7 +131,8 @@ INVALID = {
                        "--budget": count(1), "--env-kwargs": BAD_ENV_KWARGS},
     "demo": {**COMMON, "--estimates": BAD_ESTIMATE, "--seed": count(0)},
     "learner_suite": {**QUEUE, "--seeds": count(0),
-                      "--learners": name_not_in(["best", "gp_minimize", "bayes_opt", "optuna", "botorch"] + [
+                      "--learners": name_not_in(["best", "gpucb", "mes", "gp_minimize", "bayes_opt", "optuna",
+                                                 "botorch"] + [
                           f"best-no-{rule}" for rule in ("hyperprior", "locate", "region-max", "mirror", "centre",
                                                          "trust-radius")]),
                       "--configs": name_not_in(["default", "truth-edge", "noise-0.01", "three-link-d9"] + [
@@ -228,7 +229,7 @@ EXAMPLES = [  # script, argv, the option named
     ("learner_suite", "--backend nope"), ("sample_efficiency", "--learners mes mes"),
     ("sample_efficiency", "--n-jobs 0"), ("model_based_vs_model_free", "--methods mes mes"),
     ("model_based_vs_model_free", "--scheduler auto"), ("realism", "--seeds 0 0"), ("realism", "--backend Dask"),
-    ("learner_suite", "--seeds -1"), ("learner_suite", "--n-jobs 0"), ("learner_suite", "--learners mes"),
+    ("learner_suite", "--seeds -1"), ("learner_suite", "--n-jobs 0"), ("learner_suite", "--learners sac"),
     ("learner_suite", "--configs nope"), ("learner_overhead", "--runs 2"), ("learner_overhead", "--runs 2:10 2:20"),
     ("learner_overhead", "--runs 0:10"),
     ("sample_efficiency", "--gpucb-observations -3"), ("sample_efficiency", "--seeds -1"),
@@ -345,9 +346,9 @@ VALID = {
 }
 VALID_NAMES = {("compare_agents", "--agents"): AGENTS, ("sample_efficiency", "--learners"): AGENTS,
                ("learner_suite", "--learners"): ["best", "gp_minimize", "bayes_opt", "optuna", "botorch",
-                                                 "best-no-centre"],
+                                                 "best-no-centre", "gpucb", "mes"],
                ("learner_overhead", "--learners"): ["best", "optuna"],
-               ("learner_suite", "--configs"): ["default", "noise-0.01", "full-E-d4", "three-link-d9"]}
+               ("learner_suite", "--configs"): ["default", "noise-0.01", "full-E-d4", "three-link-d9", "panda-d7"]}
 
 
 def valid_value(script: str, option: str):
