@@ -327,7 +327,7 @@ def main(args: Args, argv: list[str] | None = None) -> None:
 TARGET_KINDS = {"median": "`best`'s median error <= the lowest external median",
                 "worst": "its worst seed <= the lowest external worst seed",
                 "default": "on the default configuration, its worst seed at 20 trials <= 5e-3",
-                "converges": "under noise, its median error lower at 50 and 100 trials than at 20",
+                "converges": "its median error lower at its longer budgets than at the longest budget the others ran",
                 "bound": f"under noise, its median error within {BOUND_WITHIN:g}x of the reference bound from 50 "
                          "trials on"}
 
@@ -437,14 +437,18 @@ def cell(errors: np.ndarray | None) -> str:
 
 def report(args: Args, results: dict) -> list[tuple[str, str, int, bool]]:
     """Print the page's text; return the targets' outcomes (see ``verdict``)."""
-    print(f"Seeds {[int(s) for s in args.seeds]} (fewer where a configuration says); error = "
+    print(f"Seeds {[int(s) for s in args.seeds]} (fewer where a configuration says, or where runs were left out: "
+          f"each row's seeds column); error = "
           f"|theta_hat - theta| (Euclidean), median / worst over the seeds.\n")
     for name in args.configs:
         config = CONFIGS[name]
         truth = true_theta(name)
         budgets = sorted({*config.budgets, *config.long_budgets})
         print(f"## {name}: {config.env_id} {config.kwargs or '(defaults)'}, d = {truth.size}, "
-              f"truth {np.round(truth, 3).tolist()}, {len(config.seeds(args.seeds))} seeds")
+              f"truth {np.round(truth, 3).tolist()}, up to {len(config.seeds(args.seeds))} seeds")
+        if not rows(args, config, results, name):
+            print("Not computed.\n")
+            continue
         print(markdown_table(["learner", "estimate", "seeds", *(f"{k} trials" for k in budgets)]))
         for learner, kind, cells in rows(args, config, results, name):
             if learner not in ABLATED:  # the ablations have their own table
@@ -516,8 +520,9 @@ def targets(args: Args, results: dict) -> list[tuple[str, str, int, bool]]:
     (kind, configuration, trials, met) per target."""
     print("targets, a row per configuration and budget: `best`'s median error <= the lowest median among the "
           "external rows (at every budget: d = 2 from 10 trials on, d > 2 from 5d on); its worst seed <= the lowest "
-          "worst seed among them (d = 2: at 10, 15 and 20 trials; d > 2: at 5d and 10d); noisy: lower at 50 and "
-          "100 trials than at 20; default: worst seed at 20 trials <= 5e-3\n")
+          "worst seed among them (d = 2: at 10, 15 and 20 trials; d > 2: at 5d and 10d); converges: lower at "
+          "`best`'s longer budgets than at the longest the others ran; default: worst seed at 20 trials <= 5e-3; "
+          "each configuration's seeds as in its own table above\n")
     print(markdown_table(["configuration", "trials", "`best` median / worst", "lowest external median (whose)",
                           "median", "lowest external worst (whose)", "worst seed"]))
     found = {(kind, name, k): (met, peer, who) for kind, name, k, met, _, peer, who in outcomes_of(args, results)}
@@ -525,17 +530,18 @@ def targets(args: Args, results: dict) -> list[tuple[str, str, int, bool]]:
     for name in args.configs:
         config, runs = CONFIGS[name], results.get((name, "best"))
         if runs is None:
+            print(markdown_row([name, ", ".join(map(str, config.budgets)), "not computed", "", "", "", ""]))
             continue
         medians, worsts = target_budgets(config, true_theta(name).size)
         for k in sorted({*medians, *worsts}):
             cells = [name, k, cell(errors_at(runs, k))]
-            for kind in ("median", "worst"):
+            for kind, budgets in (("median", medians), ("worst", worsts)):
                 if (kind, name, k) in found:
                     met, peer, who = found[(kind, name, k)]
                     cells += [f"{peer:.1e} ({who})", "met" if met else "NOT MET"]
                     outcomes.append((kind, name, k, met))
                 else:
-                    cells += ["", ""]
+                    cells += ["(no external runs)", "not computed"] if k in budgets else ["", ""]
             print(markdown_row(cells))
         if name == "default":
             worst = float(errors_at(runs, 20).max())
