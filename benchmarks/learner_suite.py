@@ -363,11 +363,12 @@ def run_all(args: Args, out: Path, run_id: str = "") -> dict:
     keys = {run: run_key(*run) for run in runs}
     results = {run: stored_run(run_path(out, *run), keys[run]) if args.resume else None for run in runs}
     todo = sorted((run for run in runs if results[run] is None), key=work, reverse=True)
+    if not args.compute:
+        runs, left_out, todo = [run for run in runs if results[run] is not None], todo, []
+        results = {run: results[run] for run in runs}
     print(provenance(out, [run for run in runs if results[run] is not None], len(runs)))
     if not args.compute:
-        print(not_computed(todo))
-        runs, todo = [run for run in runs if results[run] is not None], []
-        results = {run: results[run] for run in runs}
+        print(not_computed(left_out))
     jobs = [Job(run, computed_run, run) for run in todo]  # (config, learner, seed): seeded per run
     results.update(run_jobs(jobs, args, on_done=lambda run, result: save_run(run_path(out, *run), keys[run], result,
                                                                                run_id)))
