@@ -330,7 +330,8 @@ MUTATIONS = [
     Mutation("quadgp-query-region-is-the-box", "agents/quadgp.py",
              "        if rules.region_max is not None:\n            r = self._region_radius(u)",
              "        if False:\n            r = self._region_radius(u)",
-             ("tests/unit/test_quadgp.py::test_under_noise_the_error_keeps_falling_with_trials",)),
+             ("tests/unit/test_quadgp.py::"
+              "test_under_noise_the_query_region_keeps_the_worst_seed_close_at_a_hundred_trials",)),
     Mutation("quadgp-estimate-outside-its-trust-region", "agents/quadgp.py",
              "        if radius is None:\n            return self._minimise(-float(self.kappa_estimate))",
              "        if True:\n            return self._minimise(-float(self.kappa_estimate))",

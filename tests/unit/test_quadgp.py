@@ -78,8 +78,12 @@ def test_a_nine_parameter_bowl_is_solved_within_eighty_trials():
         r = x - x_star
         return 0.5 * r @ H @ r + 0.05 * np.sum(r**4)
 
+    # Measured: 1.2e-2 after 60 trials and 7.0e-4 after 80; without the centre points
+    # (Rules.centre: the estimate queried while the model is unsure of the cost there) 3.2e-2 and
+    # 2.2e-3.
     _, estimates = run(bowl, 9, 80, seed=0)
-    assert np.linalg.norm(estimates[-1] - x_star) < 0.05
+    errors = np.linalg.norm(estimates - x_star, axis=1)
+    assert errors[59] < 2e-2 and errors[79] < 1.5e-3, (errors[59], errors[79])
 
 
 def test_same_seed_same_run_other_seed_other_run():
@@ -273,6 +277,16 @@ def test_under_noise_the_error_keeps_falling_with_trials():
                        for seed in range(4)])
     at_15, at_60 = np.median(errors, axis=0)
     assert at_60 <= 0.7 * at_15, errors
+
+
+@pytest.mark.slow
+def test_under_noise_the_query_region_keeps_the_worst_seed_close_at_a_hundred_trials():
+    # Rules.region_max: the queries within the region where the model's quadratic holds to the
+    # noise level, not over the whole box. Measured on this noisy quadratic, 4 seeds, the worst
+    # error after 100 trials: 4.6e-3 with the region, 1.6e-2 with candidates over the whole box
+    # (medians 3.5e-3 and 3.3e-3: the region buys the worst seed).
+    errors = [np.linalg.norm(run(noisy_bowl(0.01), 2, 100, seed)[1][-1] - X_STAR) for seed in range(4)]
+    assert max(errors) <= 1e-2, errors
 
 
 def test_the_estimate_stays_within_the_trust_radius_of_the_best_observation():
