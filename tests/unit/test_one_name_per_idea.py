@@ -24,7 +24,7 @@ ALLOWED = {
     "benchmarks/sim_speed.py",  # the CVODE peer's right-hand side, written in the paper's notation on purpose
     "iac_gym/paper_model.py",  # the independent reference model, in the paper's notation
 }
-STALE_PAGES = {"docs/measured/learner-suite/index.md"}
+STALE_PAGES: set[str] = set()
 """Results pages written before the rename and not yet rerun by their scripts (each reruns for hours)."""
 
 
