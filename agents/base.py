@@ -17,8 +17,9 @@ def check_box(action_space) -> spaces.Box:
     return action_space
 
 
-def real_array(value, name: str) -> np.ndarray:
-    """``value`` as a float64 array; ``ValueError`` naming ``name`` unless it holds real numbers.
+def real_array(name: str, value) -> np.ndarray:
+    """``value`` as a float64 array; ``ValueError`` naming ``name`` unless it holds real numbers
+    (the argument order of ``iac_gym.validate.real_array``, which the learners do not import).
 
     Integers and floats pass; None, dicts, strings, booleans, complex numbers, dates, ragged
     nestings and integers beyond float range (object arrays) are refused.
@@ -64,7 +65,7 @@ def check_seed(seed) -> int | None:
 
 def check_point(name: str, value, low: np.ndarray, high: np.ndarray) -> np.ndarray:
     """``value`` as a float64 point of the box [low, high] (one finite entry per parameter)."""
-    x = real_array(value, name)
+    x = real_array(name, value)
     if x.shape != low.shape or not np.all(np.isfinite(x)) or np.any(x < low) or np.any(x > high):
         raise ValueError(f"{name} must be {low.size} finite numbers inside the action space, got {value!r:.200}")
     return x
@@ -127,12 +128,12 @@ class Agent:
         """
         self._ensure_setup()
         d = self._low.size
-        actions = real_array(action, "action")
+        actions = real_array("action", action)
         if actions.ndim not in (1, 2) or actions.shape[-1] != d:
             raise ValueError(f"action must have shape ({d},) or (n, {d}), got shape {actions.shape}")
         batch = actions.ndim == 2
         actions = actions.reshape(-1, d)
-        rewards = real_array(reward, "reward")
+        rewards = real_array("reward", reward)
         if rewards.size != len(actions):
             raise ValueError(f"reward must be {'one number per action' if batch else 'a number'}, "
                              f"got shape {rewards.shape} for {len(actions)} action(s)")

@@ -91,7 +91,7 @@ class SafetyLimit:
         if arr is not None and arr.dtype.kind == "b":
             arr = arr.astype(np.float64)
         else:
-            arr = real_array(value, f"info[{self.key!r}]")
+            arr = real_array(f"info[{self.key!r}]", value)
         if arr.size == 0:
             raise ValueError(f"info[{self.key!r}] is empty: a safety signal needs a number")
         top = np.max(arr)
@@ -128,7 +128,7 @@ def check_length_scale(value, d: int) -> np.ndarray:
     lo, hi = LENGTH_SCALE_RANGE
     if np.ndim(value) == 0:
         return np.full(d, check_real("length_scale", value, lo, hi))
-    arr = real_array(value, "length_scale")
+    arr = real_array("length_scale", value)
     if arr.shape != (d,) or not np.all(np.isfinite(arr)) or np.any(arr < lo) or np.any(arr > hi):
         raise ValueError(f"length_scale must be a number in [{lo:g}, {hi:g}] or {d} of them, got {value!r:.100}")
     return arr
@@ -242,7 +242,7 @@ class SafeSet:
     def __init__(self, safety, low, high, x0=None, length_scale=0.2, signal_std=None, noise_std=None,
                  fit_hyperparameters: bool = False, beta=None):
         self.limit = as_limit(safety)
-        self.low, self.high = real_array(low, "low").reshape(-1), real_array(high, "high").reshape(-1)
+        self.low, self.high = real_array("low", low).reshape(-1), real_array("high", high).reshape(-1)
         if (self.low.shape != self.high.shape or not np.all(np.isfinite(self.low))
                 or not np.all(np.isfinite(self.high)) or np.any(self.low > self.high)):
             raise ValueError("low and high must be finite bounds of one box, low <= high")

@@ -151,12 +151,13 @@ def single(args: Args) -> None:
 
 def overhead(args: Args) -> None:
     """What ``env.step`` adds to the compiled trial: env.step against the kernel's entry point
-    called with the same trial's arguments built once, alternated in rounds, per estimate."""
+    called with the same trial's bundles built once, alternated in rounds, per estimate."""
+    from iac_gym.engine import layout
     from iac_gym.engine.kernel import entry
 
     env = make_env(args).unwrapped
     env.reset(seed=0)
-    sim, spec = env.core.simulator, env.iss_spec
+    trials, spec = env.core.trials, env.iss_spec
     print(f"\n## env.step overhead over the bare kernel call\n\n{args.overhead_rounds} alternated rounds of 100 "
           "calls each.\n")
     print(markdown_table(["estimate", "kernel [ms]", "env.step [ms]", "overhead (median of per-round ratios - 1)"]))
@@ -165,13 +166,15 @@ def overhead(args: Args) -> None:
         theta = estimate(text)
         env.step(theta)  # compiles or loads
         true_E, E_hat = spec.E(env.true_theta), spec.E(theta)
-        opts, iopts = sim._options(spec.noise_std, spec.measurement_rate)
-        n = sim.system.n_states
-        rec = sim._no_records[n + 1]
-        kernel_args = (sim._y0, opts, iopts, sim._sopts, sim._u_max, sim._model(true_E), E_hat, sim._no_identifier,
-                       sim._plant(), sim._tableau, rec)
-        calls = {"kernel": lambda: entry.trial(sim._terms, *kernel_args, np.zeros(n)),
-                 "step": lambda: env.step(theta)}
+        n = trials.system.n_states
+        options = trials.options(spec.noise_std, spec.measurement_rate)
+        problem = layout.Problem(model=trials.model(true_E), E_hat=E_hat[None], y0=np.zeros((1, n + 1)),
+                                 seed=np.zeros(1, dtype=np.int64))
+        out = layout.Output(J=np.empty(1), J_measured=np.empty(1), status=np.empty(1, dtype=np.int64),
+                            steps=np.empty(1, dtype=np.int64), saturated=np.empty(1), max_abs_z=np.zeros((1, n)),
+                            final=np.empty((1, n + 1)), nrec=np.empty(1, dtype=np.int64))
+        kernel_args = (problem, None, None, options, out, trials._records(n + 1, False), 0, 1)
+        calls = {"kernel": lambda: entry.run(trials._terms, *kernel_args), "step": lambda: env.step(theta)}
         times = {k: [] for k in calls}
         for round_ in range(args.overhead_rounds):
             for name, call in (calls.items() if round_ % 2 else reversed(calls.items())):  # order alternates

@@ -1,12 +1,14 @@
 """iac-gym: learning-based modular indirect adaptive control as Gymnasium environments.
 
 Importing the package registers the environments of ``ENV_IDS`` (each also reachable as
-``"iac_gym:<id>"``), once: importing or reloading it again changes nothing.
+``"iac_gym:<id>"``), once: importing or reloading it again changes nothing. Registration names
+each id's module by its entry point, so ``import iac_gym`` imports no environment, system or
+compiled code, and touches no file: ``gym.make(id)`` imports what that id needs.
+``ISSBanditEnv``, ``ISSBanditSpec`` and ``TwoLinkISSEnv`` are ``iac_gym.envs``'s, imported on
+first use.
 """
 
 from gymnasium.envs.registration import register, registry
-
-from .envs import ISSBanditEnv, ISSBanditSpec, TwoLinkISSEnv
 
 __version__ = "0.1.0"
 __all__ = ["ENV_IDS", "EPISODIC_IDS", "ISSBanditEnv", "ISSBanditSpec", "TwoLinkISSEnv", "__version__"]
@@ -31,3 +33,13 @@ for _id, (_module, _env, _vec) in {**_PRESETS, **_EPISODIC}.items():
     if _id not in registry:
         register(id=_id, entry_point=f"iac_gym.envs.{_module}:{_env}",
                  vector_entry_point=f"iac_gym.envs.{_module}:{_vec}")
+
+_FROM_ENVS = ("ISSBanditEnv", "ISSBanditSpec", "TwoLinkISSEnv")
+
+
+def __getattr__(name: str):
+    if name in _FROM_ENVS:
+        from . import envs
+
+        return getattr(envs, name)
+    raise AttributeError(f"module 'iac_gym' has no attribute {name!r}")

@@ -20,8 +20,9 @@ import numpy as np
 import scipy.linalg
 
 from ._linalg import lu_factor, lu_solve
+from .contract import check_relative_degrees
 from .engine.cache import jit
-from .systems.base import check_relative_degrees
+from .validate import check_array, is_real
 
 
 def block_offsets(relative_degrees: Sequence[int]) -> np.ndarray:
@@ -72,21 +73,16 @@ class ISSDesign:
             bounds the spectral radius of the linear part of the closed-loop error dynamics.
 
     Raises:
-        ValueError: gains of the wrong count, non-finite, or making At non-Hurwitz.
+        ValueError: naming the argument: relative degrees that are not integers >= 1, gains that
+            are not one sequence of r_i finite real numbers per output, or make At non-Hurwitz.
     """
 
     def __init__(self, relative_degrees: Sequence[int], gains: Sequence[Sequence[float]]):
-        rd = check_relative_degrees(tuple(relative_degrees))
-        if len(gains) != len(rd):
-            raise ValueError(f"need one gain sequence per output ({len(rd)}), got {len(gains)}")
-        flat = []
-        for i, (r, k) in enumerate(zip(rd, gains)):
-            k = np.atleast_1d(np.asarray(k, dtype=float))
-            if k.shape != (r,):
-                raise ValueError(f"output {i} has relative degree {r} and needs {r} gains, got {k.tolist()}")
-            if not np.all(np.isfinite(k)):
-                raise ValueError(f"gains of output {i} must be finite, got {k.tolist()}")
-            flat.append(k)
+        rd = check_relative_degrees(relative_degrees)
+        if not isinstance(gains, (list, tuple)) or len(gains) != len(rd):
+            raise ValueError(f"gains must be {len(rd)} sequences (one per output), got {gains!r}")
+        flat = [check_array(f"gains[{i}]", [k] if r == 1 and is_real(k) else k, (r,), f" (relative degree {r})")
+                for i, (k, r) in enumerate(zip(gains, rd))]  # a first-order output's gain may be a number
         self.relative_degrees = rd
         self.gains_flat = np.concatenate(flat)
         self.offsets = block_offsets(rd)

@@ -26,6 +26,8 @@ import warnings
 
 import numpy as np
 
+from .validate import check_array, check_psd_matrix
+
 ENV_ARGUMENTS = {"true_delta": "true_theta", "tau_max": "input_limit", "q_final": "y_final"}
 """Environment arguments renamed one to one: old -> new."""
 GAINS = ("Kp", "Kd")
@@ -66,8 +68,6 @@ def renamed(values: dict, names: dict, where: str, stacklevel: int = 3) -> dict:
 def preset_arguments(arguments: dict, config: dict, where: str) -> dict:
     """A preset's keyword ``arguments`` with the old spellings translated (see the module docstring),
     given its system module's ``config`` (for the gains and weights an old spelling leaves out)."""
-    from .validate import check_array, check_psd_matrix
-
     out = renamed(arguments, ENV_ARGUMENTS, where, stacklevel=5)
     if "system_kwargs" in out:
         constants = out.pop("system_kwargs")
@@ -99,17 +99,16 @@ def preset_arguments(arguments: dict, config: dict, where: str) -> dict:
     return out
 
 
-def truth_draw_arguments(arguments: dict, where: str) -> dict:
-    """The episodic env's ``truth_low``/``truth_high`` as ``truth_draw=RandomDraw(low, high)``."""
+def truth_draw_arguments(arguments: dict, where: str, draw) -> dict:
+    """The episodic env's ``truth_low``/``truth_high`` as ``truth_draw=draw(low, high)``, ``draw``
+    the caller's ``iac_gym.envs.drift.RandomDraw``."""
     if "truth_low" not in arguments and "truth_high" not in arguments:
         return arguments
-    from .envs.drift import RandomDraw
-
     out = dict(arguments)
     if "truth_draw" in out:
         raise ValueError("truth_low and truth_high are the old spelling of truth_draw: pass only truth_draw")
     warn("truth_low/truth_high", "truth_draw=RandomDraw(low, high)", f"{where} argument", stacklevel=4)
-    out["truth_draw"] = RandomDraw(out.pop("truth_low", None), out.pop("truth_high", None))
+    out["truth_draw"] = draw(out.pop("truth_low", None), out.pop("truth_high", None))
     return out
 
 

@@ -6,7 +6,7 @@ from math import factorial
 
 import numpy as np
 
-from .validate import real_array
+from .validate import check_positive_finite, real_array
 
 
 def quintic_coefficients(y0: float, yf: float, t_final: float) -> np.ndarray:
@@ -29,8 +29,6 @@ def rest_to_rest(y_start, y_final, t_final: float) -> "PolynomialReference":
             (or, for ``t_final``, not positive), or a ``t_final`` beyond what the quintic's
             coefficients can represent.
     """
-    from .validate import check_positive_finite
-
     start, final = real_array("y_start", y_start).reshape(-1), real_array("y_final", y_final).reshape(-1)
     for name, value in (("y_start", start), ("y_final", final)):
         if not np.all(np.isfinite(value)):

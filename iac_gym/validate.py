@@ -8,17 +8,45 @@ Numbers too large for a float (``10**400``) are refused the same way, never with
 ``OverflowError``. Messages show short reprs (an int of 400 digits, a long list are abridged).
 
 Scalars: ``real_number``, ``check_finite``, ``check_positive_finite``,
-``check_nonnegative_finite``, ``check_integer``. Arrays: ``real_array`` (any shape),
-``check_array`` (a finite array of one shape), ``check_psd_matrix``, ``check_box`` (two bounds).
-Labels: ``check_names``.
+``check_nonnegative_finite``, ``check_integer``, ``check_seed``. Arrays: ``real_array`` (any
+shape), ``check_array`` (a finite array of one shape), ``check_batch`` (B finite arrays of one
+shape), ``check_psd_matrix``, ``check_box`` (two bounds). Labels: ``check_names``.
+
+A trial's settings: ``check_trial_settings`` (the integrator, sampled-data control, input
+limits, the work bounds) gives a ``TrialSettings``, ``check_measurement`` the measured cost's
+noise and rate. The bounds below keep the work of every trial bounded up front.
+
+This is the package's one validation layer: the boundaries (``TrialSimulator``'s arguments, an
+``ISSBanditSpec``, ``reset`` options, an action) call these, and everything below them takes
+the values they return without checking them again.
 """
 
 from __future__ import annotations
 
 import numbers
 import reprlib
+from dataclasses import dataclass
 
 import numpy as np
+
+MAX_STEPS_LIMIT = 10**7
+"""Largest step budget of a trial (``max_steps``), and largest ``t_final / max_step``. A trial
+makes at most ``max_steps`` accepted steps and ``ATTEMPTS_PER_STEP`` (4) times as many attempts.
+A step of the paper's arm takes 6 to 11 microseconds (idle to loaded 2-core machine), one of an
+adapting or model-error trial 100 to 200: 10^7 steps can be minutes of work, so every trial also
+stops after its ``time_limit`` (``DEFAULT_TIME_LIMIT``, 60 s) of wall-clock time."""
+DEFAULT_MAX_STEPS = 100_000
+"""The step budget of a continuous trial when ``max_steps`` is None; a sampled-data trial adds
+one step per hold interval (every interval is integrated on its own)."""
+DEFAULT_TIME_LIMIT = 60.0
+"""The wall-clock budget of a trial, s, when ``time_limit`` is not given: whatever the system,
+the state's size or the step budget, a trial stops after this long (status "time_limit")."""
+MAX_SAMPLES = 10**7
+"""Largest number of measurement samples per trial, ``t_final * measurement_rate`` (about 1 s)."""
+MAX_RECORD_BYTES = 2**30
+"""Largest size of a recorded trial's time series (room for ``max_steps + 1`` rows of t, the
+integrated vector and its derivative, the input): a recorded trial needs
+``(max_steps + 1) * 8 * (1 + 2 N + m)`` bytes at most, N the length of its integrated vector."""
 
 _reprs = reprlib.Repr()
 _reprs.maxlong, _reprs.maxstring, _reprs.maxother = 40, 40, 60
@@ -76,19 +104,26 @@ def check_nonnegative_finite(name: str, value, unit: str = "") -> float:
     return v
 
 
-def check_integer(name: str, value, low: int, high: int) -> int:
-    """An integer in [low, high], as an int; integral floats (``1e5``) are accepted."""
+def check_integer(name: str, value, low: int, high: int | None) -> int:
+    """An integer in [low, high] (high None: no upper bound), as an int; integral floats (``1e5``)
+    are accepted."""
+    bounds = f"an integer in [{low}, {high}]" if high is not None else f"an integer >= {low}"
     v = _scalar(value)
     if not is_real(v):
-        raise ValueError(f"{name} must be an integer in [{low}, {high}], got {_repr(value)}")
+        raise ValueError(f"{name} must be {bounds}, got {_repr(value)}")
     if not isinstance(v, numbers.Integral):
         v = float(v)  # a real number that is not too large for a float (else OverflowError below)
         if not (np.isfinite(v) and v == int(v)):
-            raise ValueError(f"{name} must be an integer in [{low}, {high}], got {_repr(value)}")
+            raise ValueError(f"{name} must be {bounds}, got {_repr(value)}")
     v = int(v)
-    if not low <= v <= high:
-        raise ValueError(f"{name} must be an integer in [{low}, {high}], got {_repr(value)}")
+    if v < low or (high is not None and v > high):
+        raise ValueError(f"{name} must be {bounds}, got {_repr(value)}")
     return v
+
+
+def check_rng_seed(name: str, value) -> int | None:
+    """None (fresh entropy) or a random generator's seed, an integer >= 0 of any size."""
+    return None if value is None else check_integer(name, value, 0, None)
 
 
 def real_array(name: str, value) -> np.ndarray:
@@ -182,3 +217,177 @@ def check_names(name: str, value, size: int, default: str) -> tuple[str, ...]:
     if len(value) != size or not all(isinstance(v, str) for v in value):
         raise ValueError(f"{name} must be {size} strings, got {_repr(value)}")
     return value
+
+
+def check_seed(name: str, value) -> int:
+    """A noise seed: an integer in [0, 2^32), as an int."""
+    return check_integer(name, value, 0, 2**32 - 1)
+
+
+def check_seeds(name: str, value, size: int) -> np.ndarray:
+    """None (all 0) or ``size`` noise seeds (see ``check_seed``), as an int64 array (size,)."""
+    seeds = np.zeros(size, dtype=np.int64)
+    if value is not None:
+        try:
+            given = np.asarray(value).reshape(-1)
+        except ValueError:  # ragged
+            raise ValueError(f"{name} must be {size} integers, got {_repr(value)}") from None
+        if given.size != size:
+            raise ValueError(f"{name} must have one seed per trial ({size}), got {given.size}")
+        seeds[:] = [check_seed(name, s) for s in given]
+    return seeds
+
+
+def check_batch(name: str, value, shape: tuple[int, ...], items: str = "rows") -> np.ndarray:
+    """B finite real arrays of one ``shape``: a new C float64 array (B, *shape), B >= 1; the
+    ``items`` (e.g. "trials") that are not finite are named by their index."""
+    arr = real_array(name, value)
+    if arr.ndim != len(shape) + 1 or arr.shape[1:] != tuple(shape) or arr.shape[0] < 1:
+        raise ValueError(f"{name} must have shape (B, {', '.join(map(str, shape))}), B >= 1, got {arr.shape}")
+    bad = np.flatnonzero(~np.all(np.isfinite(arr.reshape(arr.shape[0], -1)), axis=1))
+    if bad.size:
+        raise ValueError(f"{name} must be finite; {items} {bad.tolist()} are not")
+    return arr
+
+
+def check_measurement(noise_std, measurement_rate, t_final=None) -> tuple[float, float]:
+    """Validate the measurement-noise settings; returns them as floats.
+
+    noise_std >= 0 finite (units of z), measurement_rate > 0 finite (Hz), and, when the trial
+    length ``t_final`` (s) is given, at most ``MAX_SAMPLES`` samples ``t_final * measurement_rate``.
+    """
+    noise_std = check_nonnegative_finite("noise_std", noise_std, "units of the errors")
+    rate = real_number("measurement_rate", measurement_rate)
+    if not (np.isfinite(rate) and rate > 0):
+        raise ValueError(f"measurement_rate must be a positive number of Hz, got {_repr(measurement_rate)}")
+    if t_final is not None and check_positive_finite("t_final", t_final, "s") * rate > MAX_SAMPLES:
+        raise ValueError(f"measurement_rate * t_final must be at most {MAX_SAMPLES:.0e} samples per trial, "
+                         f"got measurement_rate={_repr(measurement_rate)} Hz for t_final={_repr(t_final)} s")
+    return noise_std, rate
+
+
+def check_max_steps(max_steps) -> int | None:
+    """None (the default budget) or an integer in [1, ``MAX_STEPS_LIMIT``]."""
+    return None if max_steps is None else check_integer("max_steps", max_steps, 1, MAX_STEPS_LIMIT)
+
+
+def check_time_limit(time_limit) -> float:
+    """None (``DEFAULT_TIME_LIMIT``) or a positive number of seconds (inf: no limit), as a float."""
+    if time_limit is None:
+        return DEFAULT_TIME_LIMIT
+    v = real_number("time_limit", time_limit, "a positive number of s (inf: no limit)")
+    if not v > 0:  # also refuses NaN
+        raise ValueError(f"time_limit must be a positive number of s (inf: no limit), got {_repr(time_limit)}")
+    return v
+
+
+def step_budget(max_steps: int | None, t_final: float, control_dt: float) -> int:
+    """The step budget of a trial of ``t_final`` s held every ``control_dt`` s (0: continuous
+    control): ``max_steps``, or by default ``DEFAULT_MAX_STEPS`` plus one step per hold interval
+    (at most ``MAX_STEPS_LIMIT``). An explicit ``max_steps`` below the number of intervals, which
+    no trial could complete, is refused."""
+    hold_intervals = int(round(t_final / control_dt)) if control_dt else 0
+    if max_steps is None:
+        return min(MAX_STEPS_LIMIT, DEFAULT_MAX_STEPS + hold_intervals)
+    if max_steps < hold_intervals:
+        raise ValueError(f"max_steps={max_steps} is below the {hold_intervals} hold intervals of control_rate * "
+                         f"t_final (each is integrated on its own, in one step at least): raise max_steps or leave it "
+                         f"None (the default covers the intervals), or lower control_rate")
+    return max_steps
+
+
+def check_realism(control_rate, noise_in_loop, input_limit, m: int, t_final: float) -> tuple:
+    """Validate the sampled-data and input-limit options of a trial of ``t_final`` s, m inputs.
+
+    control_rate: None (continuous control) or a rate in Hz with ``t_final * control_rate`` a
+    whole number of hold intervals in [1, ``MAX_SAMPLES``] (rounded to the nearest, as the cost
+    samples are). noise_in_loop: a bool, True only with a control rate. input_limit: None or
+    positive limits on |u_i| (a number for every output, or (m,); inf means none). Returns
+    (control_dt in s or 0.0, noise_in_loop, input_limit (m,) or None).
+    """
+    control_dt = 0.0
+    if control_rate is not None:
+        rate = check_positive_finite("control_rate", control_rate, "Hz")
+        product = t_final * rate  # inf when beyond a float: refused below, never rounded to an int
+        intervals = int(round(product)) if product <= MAX_SAMPLES else MAX_SAMPLES + 1
+        if not 1 <= intervals <= MAX_SAMPLES:
+            raise ValueError(f"control_rate * t_final must be between 1 and {MAX_SAMPLES:.0e} hold intervals, "
+                             f"got control_rate={_repr(control_rate)} Hz for t_final={_repr(t_final)} s")
+        control_dt = t_final / intervals
+    if not isinstance(noise_in_loop, (bool, np.bool_)):
+        raise ValueError(f"noise_in_loop must be True or False, got {_repr(noise_in_loop)}")
+    if noise_in_loop and control_rate is None:
+        raise ValueError("noise_in_loop needs a control_rate (a noisy continuous feedback would need a "
+                         "stochastic integrator)")
+    if input_limit is None:
+        return control_dt, bool(noise_in_loop), None
+    try:
+        limit = np.asarray(input_limit)
+    except (TypeError, ValueError):
+        limit = np.asarray(None)
+    if limit.dtype.kind not in "iuf" or limit.shape not in ((), (m,)):
+        raise ValueError(f"input_limit must be None, a positive number or {m} positive numbers, got "
+                         f"{_repr(input_limit)}")
+    limit = np.broadcast_to(np.asarray(limit, dtype=np.float64), (m,)).copy()
+    if not np.all(limit > 0):  # also refuses NaN
+        raise ValueError(f"input_limit must be positive (inf: no limit), got {limit.tolist()}")
+    return control_dt, bool(noise_in_loop), limit
+
+
+@dataclass(frozen=True)
+class TrialSettings:
+    """A trial's validated settings (``check_trial_settings``): floats unless marked.
+
+    Attributes:
+        t_final: s. rtol, atol: the error control's tolerances (atol in the units of z and J).
+        first_step, max_step: s. max_steps (int): the step budget, resolved (``step_budget``).
+        divergence_threshold: units of z. time_limit: s (inf: none).
+        control_rate: Hz or None (continuous control), as given. control_dt: its hold interval,
+            s (0.0: continuous). noise_in_loop (bool). input_limit: (m,) read-only, or None.
+    """
+
+    t_final: float
+    rtol: float
+    atol: float
+    first_step: float
+    max_step: float
+    max_steps: int
+    divergence_threshold: float
+    time_limit: float
+    control_rate: float | None
+    control_dt: float
+    noise_in_loop: bool
+    input_limit: np.ndarray | None
+
+    @property
+    def limited(self) -> bool:
+        """Whether trials have sampled-data control or input limits."""
+        return self.control_rate is not None or self.input_limit is not None
+
+
+def check_trial_settings(m: int, t_final, rtol=1e-6, atol=1e-8, first_step=1e-4, max_step=0.1, max_steps=None,
+                         divergence_threshold=1e3, control_rate=None, noise_in_loop=False, input_limit=None,
+                         time_limit=None) -> TrialSettings:
+    """Validate a trial's length, integrator settings, sampled-data control and input limits for a
+    system of m inputs (see ``iac_gym.simulate.TrialSimulator`` for each); ``t_final / max_step``
+    may not exceed ``MAX_STEPS_LIMIT``.
+
+    Raises:
+        ValueError: naming the argument.
+    """
+    t_final = check_positive_finite("t_final", t_final, "s")
+    max_step = check_positive_finite("max_step", max_step, "s")
+    values = dict(rtol=check_positive_finite("rtol", rtol), atol=check_positive_finite("atol", atol),
+                  first_step=check_positive_finite("first_step", first_step, "s"),
+                  divergence_threshold=check_positive_finite("divergence_threshold", divergence_threshold))
+    if t_final / max_step > MAX_STEPS_LIMIT:
+        raise ValueError(f"t_final / max_step must be at most {MAX_STEPS_LIMIT:.0e} (steps per trial), got "
+                         f"t_final={_repr(t_final)} s, max_step={_repr(max_step)} s")
+    budget = check_max_steps(max_steps)
+    limit_time = check_time_limit(time_limit)
+    control_dt, in_loop, limit = check_realism(control_rate, noise_in_loop, input_limit, m, t_final)
+    if limit is not None:
+        limit.setflags(write=False)
+    return TrialSettings(t_final=t_final, max_step=max_step, max_steps=step_budget(budget, t_final, control_dt),
+                         time_limit=limit_time, control_rate=None if control_rate is None else float(control_rate),
+                         control_dt=control_dt, noise_in_loop=in_loop, input_limit=limit, **values)

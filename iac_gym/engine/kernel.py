@@ -1,19 +1,32 @@
-"""The compiled closed-loop trial: one Rosenbrock driver for every kind of trial (see
-``iac_gym.simulate`` for the method).
+"""The compiled closed-loop trial: one Rosenbrock driver for every kind of trial.
 
 Compiled once per installation and shared by every system: the system's ``affine_terms`` is the
 first argument of every function that evaluates the model (``terms``, a numba first-class
-function of the signature ``SYSTEM_SIGNATURE``), never a global, so no function here depends on
-a particular system. The layout of options, statuses and records is ``iac_gym.engine.layout``.
+function of the signature ``iac_gym.contract.SYSTEM_SIGNATURE``), never a global, so no function
+here depends on a particular system. The data the kernel reads and writes are the bundles of
+``iac_gym.engine.layout``.
 
-One trial integrates y = [z (n), J, extra states] from t = 0 to t_f with Rodas4 (``integrate``).
-What differs between trials is a *problem*, fixed for the trial and read by a few hooks:
+One trial integrates y = [z (n), J, extra states] from t = 0 to t_f with Rodas4 (``integrate``;
+Hairer and Wanner, Solving ODEs II, Sec. IV.7). The robust term ``-Bt^T P z ||Q||^2`` makes the
+error dynamics stiff (for the paper's arm the fastest mode is about 3e3 1/s while the errors
+evolve over tenths of a second): explicit methods are limited by stability there, and near that
+limit they lose accuracy too (the stiff mode tracks a moving slow manifold, as in
+Prothero-Robinson's problem; classical RK4 at 80% of its stability limit is 1e-5 off in J).
+Rodas4 is L-stable and stiffly accurate, of order 4 with an embedded order-3 error estimate and
+step-size control on ``rtol``/``atol``: the step follows the accuracy the trial needs, whatever
+the gains, Q or the system, and no dt is hard-coded. Integrating the errors rather than the
+state is the same ODE (``z' = xi' - xi_ref'``), but it keeps ``z = 0`` exactly invariant when
+``E_hat = E``.
 
-- ``field``: the closed loop's vector field. Continuous control (the paper's), with the input
-  clipped to limits if any; or sampled-data control (the input held between samples); or the
-  adapting loop, whose extra states are the X-swapping identifier's and whose plant may differ
-  from the controller's model. The controller (``control``) and the plant (``plant_sum``) are
-  each written once.
+What differs between trials is read by a few hooks; the kind of trial is decided at compile
+time by which optional bundles are None (``limits``, ``adapt``), so each kind compiles only its
+own code, on its first use:
+
+- ``field``: the closed loop's vector field. Continuous control (the paper's); with ``limits``
+  the input clipped to them, or sampled-data control (the input held between samples); with
+  ``adapt`` the adapting loop, whose extra states are the X-swapping identifier's and whose
+  plant may differ from the controller's model. The controller (``control``) and the plant
+  (``plant_sum``) are each written once.
 - ``jacobian``: from the ISS structure (``iss_jacobian``; ``adaptive_jacobian`` adds the
   identifier's rows by the chain rule), or by forward differences where that structure does not
   hold (a held or clipped input, model error).
@@ -23,21 +36,24 @@ What differs between trials is a *problem*, fixed for the trial and read by a fe
   accepted step, the projection of an adapting estimate onto its box.
 
 Interface. Arrays are float64 unless marked int (int64); n states, m outputs, p regressors,
-d parameters, N the length of y, S = 6 stages. A trial reads the closed loop's ``Model``, the
-estimate, the input limits, the ``Identifier`` and the ``Plant``, its options from flat arrays
-indexed by the layout's constants, and its ``Mode`` (derived once); it writes ``Records`` and an
-``Output``; scratch arrays are grouped by their use (``FieldWork``, ``JacobianWork``, ...).
+d parameters, N the length of y, S = 6 stages. The entry point ``run`` integrates trials
+``first .. last - 1`` of a ``Problem`` with its ``Options`` into an ``Output`` (and the first
+one's ``Records`` when recording); it releases the GIL, so threads run slices of one batch in
+parallel. Scratch arrays are grouped by their use (``FieldWork``, ``JacobianWork``, ...).
 
 All functions use numpy's error model: a division by zero inside the model gives inf or NaN
 (and so a non-ok status) instead of raising from compiled code; an exception the system's
-function raises anyway ends that trial with STATUS_MODEL_ERROR (in a batch, the other trials
-are unaffected).
+function raises anyway ends that trial with the status MODEL_ERROR (the other trials of the
+call are unaffected).
 
-Entry points (``entry``): ``trial`` (one trial, with records), ``trial_batch`` (B trials in
-parallel), ``field`` and ``field_jacobian`` (the vector field and the integrator's Jacobian at
-one point, for inspection and tests).
+Compilation. Only the entry points are cached (``iac_gym.engine.cache.jit``): their cache entry
+holds the machine code of everything they call, so the pieces below are plain numba functions
+(``hook``: compiled on their own and linked; ``inline``: inlined where called). Entry points
+(``entry``): ``run``, and ``field_at`` and ``field_jacobian`` (the vector field and the
+integrator's Jacobian at one point, for inspection and tests).
 """
 
+import sys
 import time
 from collections import namedtuple
 from types import SimpleNamespace
@@ -45,58 +61,59 @@ from types import SimpleNamespace
 import numba
 import numpy as np
 from llvmlite import ir
-from numba.core import cgutils
+from numba.core import cgutils, event
 from numba.extending import intrinsic
 
 from iac_gym._linalg import lu_factor, lu_solve, quadratic_form
+from iac_gym.contract import TERMS
 from iac_gym.control import iss_control
-from iac_gym.engine.cache import discard_damaged, is_package_function, jit
-from iac_gym.engine.layout import (  # the option indices, statuses and record types
-    ATOL,
+from iac_gym.engine.cache import active_folder, discard_damaged, jit
+from iac_gym.engine.layout import (
     ATTEMPTS_PER_STEP,
-    CONTROL_DT,
-    FIRST_STEP,
     LAW_FILTERS,
     LAW_LEAST_SQUARES,
     LAW_OFF,
-    MAX_STEP,
-    MAX_STEPS,
-    N_SAMPLES,
-    NOISE_IN_LOOP,
-    NOISE_SEED,
-    NOISE_STD,
-    RECORD,
-    RTOL,
-    SAMPLE_DT,
-    STATUS_COST_OVERFLOW,
-    STATUS_DIVERGED,
-    STATUS_MAX_STEPS,
-    STATUS_MEASUREMENT_OVERFLOW,
-    STATUS_MODEL_ERROR,
-    STATUS_OK,
-    STATUS_RECORD_FULL,
-    STATUS_STEP_UNDERFLOW,
-    STATUS_TIME_LIMIT,
+    RODAS4,
     STEP_FLOOR,
-    T_FINAL,
     TIME_CHECK_EVERY,
-    TIME_LIMIT,
-    Z_LIMIT,
-    Records,
+    Adaptive,
+    Limits,
+    TrialStatus,
 )
 from iac_gym.engine.layout import adaptive_layout as _adaptive_layout
 
+OK, DIVERGED, MAX_STEPS = int(TrialStatus.OK), int(TrialStatus.DIVERGED), int(TrialStatus.MAX_STEPS)
+RECORD_FULL, STEP_UNDERFLOW = int(TrialStatus.RECORD_FULL), int(TrialStatus.STEP_UNDERFLOW)
+COST_OVERFLOW, MEASUREMENT_OVERFLOW = int(TrialStatus.COST_OVERFLOW), int(TrialStatus.MEASUREMENT_OVERFLOW)
+MODEL_ERROR, TIME_LIMIT = int(TrialStatus.MODEL_ERROR), int(TrialStatus.TIME_LIMIT)
+
+# Rodas4's coefficients, compiled in as constants.
+TA, TC, TCT, TD, GAMMA = RODAS4.a, RODAS4.C, RODAS4.c, RODAS4.d, RODAS4.gamma
+S = TCT.shape[0]
+
 EPS = 1.4901161193847656e-08  # sqrt(machine epsilon): the relative step of every forward difference
 
-Mode = namedtuple("Mode", "held limited adaptive nominal")
-Mode.__doc__ = """The kind of a trial, derived once by ``mode_of``: held (sampled-data control),
-limited (some input has a finite limit), adaptive (y has states after J: the identifier's),
-nominal (the plant is the controller's model: no model error)."""
+
+def hook(func):
+    """A piece of the kernel compiled on its own (no reference counting: it allocates nothing),
+    uncached: the entry points that call it hold its code."""
+    return numba.njit(_nrt=False, error_model="numpy")(func)
+
+
+def inline(func):
+    """A piece of the kernel inlined where it is called."""
+    return numba.njit(_nrt=False, inline="always", error_model="numpy")(func)
+
+
+Mode = namedtuple("Mode", "held limited nominal")
+Mode.__doc__ = """A trial's run-time flags, derived once by ``mode_of``: held (sampled-data control),
+limited (some input has a finite limit), nominal (the plant is the controller's model: no model
+error). Whether the trial adapts is its type (``adapt`` not None)."""
 
 FieldWork = namedtuple("FieldWork", "xi yd b A Qv vs u work piv tp")
 JacobianWork = namedtuple("JacobianWork", "jac ft q0 dQ dQt y1 f1 dz")
 StepWork = namedtuple("StepWork", "f0 fp ys yn yo fo ks Wm wpiv cidx Sm spiv dF xc")
-HeldWork = namedtuple("HeldWork", "uh zm")
+HeldWork = namedtuple("HeldWork", "uh zm no_limit")
 AdaptiveWork = namedtuple("AdaptiveWork", "E_hat bp Ap Qp fk phi xv th tf g gw")
 
 
@@ -120,11 +137,14 @@ def monotonic(typingctx):
     return numba.types.float64(), codegen
 
 
+adaptive_layout = numba.njit(inline="always", error_model="numpy")(_adaptive_layout)
+
+
 # --- scratch ----------------------------------------------------------------------------------
 
 
-@jit(error_model="numpy")
-def work(n, m, p, N, dref, S, ident):
+@numba.njit(inline="always", error_model="numpy")
+def work(n, m, p, N, dref, adapt):
     """Every scratch array of one trial on a vector of length N (n + 1 without extra states).
 
     FieldWork: xi (n,), yd (m, r_max + 1), b (m,), A (m, m), Qv (p,), vs, u (m,), work (m, m),
@@ -133,19 +153,21 @@ def work(n, m, p, N, dref, S, ident):
     f0, fp, ys, yn, yo, fo (N,), ks (S, N) the stages; Wm (n, n), wpiv (n,) int the z block's LU;
     cidx (nC,) int, Sm (nC, nC), spiv (nC,) int, dF (nF,), xc (nC,) the Schur solve over the nF
     filter states (nC = N - nF; empty without them). HeldWork: uh (m,) the held input, zm (N,)
-    the controller's measured state. AdaptiveWork: see ``adaptive_field``.
+    the controller's measured state, no_limit (m,) inf. AdaptiveWork: see ``adaptive_field``
+    (tf (m,) the friction, zeros without model error).
     """
-    d = ident.basis.shape[0]
+    d = 0
+    nF = 0
+    if adapt is not None:
+        d = adapt.ident.basis.shape[0]
+        i_theta, i_omega0, i_omega, i_gamma, _ = adaptive_layout(n, m, d, adapt.ident.law)
+        nF = i_gamma - i_omega0
+    nC = N - nF if N > n + 1 else 0
     w = FieldWork(xi=np.empty(n), yd=np.empty((m, dref.shape[1])), b=np.empty(m), A=np.empty((m, m)),
                   Qv=np.empty(p), vs=np.empty(m), u=np.empty(m), work=np.empty((m, m)),
                   piv=np.empty(m, dtype=np.int64), tp=np.empty(dref.shape[2]))
     jw = JacobianWork(jac=np.empty((N, N)), ft=np.empty(N), q0=np.empty(p), dQ=np.empty((p, n)), dQt=np.empty(p),
                       y1=np.empty(N), f1=np.empty(N), dz=np.empty(n))
-    nF = 0
-    if N > n + 1:
-        i_theta, i_omega0, i_omega, i_gamma, _ = adaptive_layout(n, m, d, ident.law)
-        nF = i_gamma - i_omega0
-    nC = N - nF if N > n + 1 else 0
     cidx = np.empty(nC, dtype=np.int64)  # every state but the filters
     if nC > 0:
         for a in range(n + 1 + d):
@@ -155,35 +177,37 @@ def work(n, m, p, N, dref, S, ident):
     sw = StepWork(f0=np.empty(N), fp=np.empty(N), ys=np.empty(N), yn=np.empty(N), yo=np.empty(N), fo=np.empty(N),
                   ks=np.empty((S, N)), Wm=np.empty((n, n)), wpiv=np.empty(n, dtype=np.int64), cidx=cidx,
                   Sm=np.empty((nC, nC)), spiv=np.empty(nC, dtype=np.int64), dF=np.empty(nF), xc=np.empty(nC))
-    hw = HeldWork(uh=np.zeros(m), zm=np.zeros(N))
+    hw = HeldWork(uh=np.zeros(m), zm=np.zeros(N), no_limit=np.full(m, np.inf))
     aw = AdaptiveWork(E_hat=np.empty((m, p)), bp=np.empty(m), Ap=np.empty((m, m)), Qp=np.empty(p),
                       fk=np.empty(m), phi=np.empty((m, d)), xv=np.empty(m), th=np.empty(d), tf=np.zeros(m),
                       g=np.empty(d), gw=np.empty(d))
     return w, jw, sw, hw, aw
 
 
-adaptive_layout = jit(inline="always", error_model="numpy")(_adaptive_layout)
-
-
-@jit(error_model="numpy")
-def mode_of(y, model, u_max, sopts, plant):
-    """The ``Mode`` of a trial on y (N,)."""
-    nominal = not plant.distinct
-    for i in range(plant.viscous.shape[0]):
-        if plant.viscous[i] != 0.0 or plant.coulomb[i] != 0.0:
-            nominal = False
+@inline
+def mode_of(limits, adapt):
+    """The ``Mode`` of a trial."""
+    held = False
     limited = False
-    for i in range(u_max.shape[0]):
-        if u_max[i] < np.inf:
-            limited = True
-    return Mode(held=sopts[CONTROL_DT] > 0, limited=limited, adaptive=y.shape[0] > model.P.shape[0] + 1,
-                nominal=nominal)
+    if limits is not None:
+        held = limits.control_dt > 0
+        for i in range(limits.u_max.shape[0]):
+            if limits.u_max[i] < np.inf:
+                limited = True
+    nominal = True
+    if adapt is not None:
+        plant = adapt.plant
+        nominal = not plant.distinct
+        for i in range(plant.viscous.shape[0]):
+            if plant.viscous[i] != 0.0 or plant.coulomb[i] != 0.0:
+                nominal = False
+    return Mode(held=held, limited=limited, nominal=nominal)
 
 
 # --- the closed loop: reference, controller, plant --------------------------------------------
 
 
-@jit(_nrt=False, inline="always", error_model="numpy")
+@inline
 def reference(t, dref, rdeg, tp, yd):
     """yd[i, d] = d-th derivative of output i's reference at t, d = 0..r_i."""
     tp[0] = 1.0
@@ -197,7 +221,7 @@ def reference(t, dref, rdeg, tp, yd):
             yd[i, d] = acc
 
 
-@jit(_nrt=False, inline="always", error_model="numpy")
+@inline
 def system_at(terms, t, z, params, model, w):
     """The reference at t (into w.yd), the state xi = xi_ref + z (n,) (into w.xi) and the system's
     b, A, Q there with ``params`` (into w.b, w.A, w.Qv)."""
@@ -209,7 +233,7 @@ def system_at(terms, t, z, params, model, w):
     terms(w.xi, t, params, w.b, w.A, w.Qv)
 
 
-@jit(_nrt=False, inline="always", error_model="numpy")
+@inline
 def control(z, model, E_hat, w):
     """The controller's input (into w.u) for errors z (n,) or longer, from the reference and the
     system's terms ``system_at`` left in w (the nominal model: the controller never sees the
@@ -223,7 +247,7 @@ def control(z, model, E_hat, w):
     return iss_control(z, vs, w.b, w.A, w.Qv, E_hat, model.P, offs, rdeg, w.u, w.work, w.piv)
 
 
-@jit(_nrt=False, inline="always", error_model="numpy")
+@inline
 def plant_sum(x, u, tf, b, A, Q, true_E, yd, rdeg, offs, dx):
     """The plant's error dynamics into dx[:n]: z_i' = z_{i+1} within each output's block and
     z_acc,i = b_i + (A (u - tf))_i + (E Q)_i - y_d,i^(r) (tf (m,) friction, 0 for the model)."""
@@ -246,7 +270,7 @@ def plant_sum(x, u, tf, b, A, Q, true_E, yd, rdeg, offs, dx):
         dx[off + r - 1] = acc
 
 
-@jit(_nrt=False, error_model="numpy")
+@hook
 def saturate(u, u_max):
     """Clip u (m,) to |u_i| <= u_max[i] in place; returns True when some entry is at its limit."""
     hit = False
@@ -260,17 +284,17 @@ def saturate(u, u_max):
     return hit
 
 
-@jit(_nrt=False, inline="always", error_model="numpy")
-def field(terms, t, y, mode, model, E_hat, u_max, ident, plant, w, hw, aw, dx):
+@inline
+def field(terms, t, y, mode, model, E_hat, u_max, limits, adapt, w, hw, aw, dx):
     """The closed loop's vector field dx (N,) at t (s) and y (N,) for the trial's kind of control
     (``control_field`` or ``adaptive_field``). Returns whether some input is at its limit."""
-    if mode.adaptive:
-        adaptive_field(terms, t, y, model, ident, plant, w, aw, dx)
+    if adapt is not None:
+        adaptive_field(terms, t, y, model, adapt.ident, adapt.plant, w, aw, dx)
         return False
     return control_field(terms, t, y, mode.held, mode.limited, model, E_hat, u_max, hw.uh, aw.tf, w, dx)
 
 
-@jit(_nrt=False, error_model="numpy")
+@hook
 def control_field(terms, t, y, held, limited, model, E_hat, u_max, uh, tf, w, dx):
     """[z', J'] under continuous control (the input clipped to u_max if ``limited``) or, if
     ``held``, with the input held at uh (m,); tf (m,) zeros. Leaves the applied input in w.u (uh
@@ -291,23 +315,31 @@ def control_field(terms, t, y, held, limited, model, E_hat, u_max, uh, tf, w, dx
     return hit
 
 
-@jit(_nrt=False, error_model="numpy")
-def sample_control(terms, t, y, opts, sopts, model, E_hat, u_max, w, hw):
-    """The sampled controller at t: measures z (plus noise with NOISE_IN_LOOP), computes and clips
-    the input into hw.uh. Returns whether some input is at its limit."""
+@hook
+def sample_control(terms, t, y, noise_std, noise_in_loop, model, E_hat, u_max, w, hw):
+    """The sampled controller at t: measures z (plus N(0, noise_std^2) noise if ``noise_in_loop``),
+    computes and clips the input into hw.uh. Returns whether some input is at its limit."""
     n = w.xi.shape[0]
-    noisy = sopts[NOISE_IN_LOOP] != 0.0 and opts[NOISE_STD] > 0
+    noisy = noise_in_loop and noise_std > 0
     hw.zm[n] = y[n]
     for i in range(n):
         hw.zm[i] = y[i]
         if noisy:
-            hw.zm[i] += opts[NOISE_STD] * np.random.standard_normal()
+            hw.zm[i] += noise_std * np.random.standard_normal()
     system_at(terms, t, hw.zm, model.params, model, w)
     control(hw.zm, model, E_hat, w)
     hit = saturate(w.u, u_max)
     for i in range(hw.uh.shape[0]):
         hw.uh[i] = w.u[i]
     return hit
+
+
+@inline
+def sample(terms, t, y, options, model, E_hat, u_max, limits, w, hw):
+    """``sample_control`` for a trial with ``limits`` (held: the caller knows it); False without."""
+    if limits is None:
+        return False
+    return sample_control(terms, t, y, options.noise_std, limits.noise_in_loop, model, E_hat, u_max, w, hw)
 
 
 # --- the adapting loop: the X-swapping identifier and a plant with model error ----------------
@@ -319,7 +351,7 @@ def sample_control(terms, t, y, opts, sopts, model, E_hat, u_max, w, hw):
 # friction).
 
 
-@jit(_nrt=False, inline="always", error_model="numpy")
+@inline
 def identifier_field(y, n, ident, aw, dx):
     """The identifier's part of dx: theta_hat', Omega_0', Omega', Gamma' from the state y and the
     signals aw.fk, aw.phi, aw.xv, aw.th of ``adaptive_field`` (equations: ``iac_gym.adaptation``)."""
@@ -377,7 +409,7 @@ def identifier_field(y, n, ident, aw, dx):
                     dx[i_gamma + k * d + l] -= gw[k] * gw[l] / norm
 
 
-@jit(_nrt=False, error_model="numpy")
+@hook
 def adaptive_field(terms, t, y, model, ident, plant, w, aw, dx):
     """The adapting closed loop's field: the controller with E_hat = E(theta_hat) (theta_hat on its
     box, into aw.E_hat), the plant with its own constants and friction, the identifier's signals
@@ -433,7 +465,7 @@ def adaptive_field(terms, t, y, model, ident, plant, w, aw, dx):
 # --- Jacobians --------------------------------------------------------------------------------
 
 
-@jit(_nrt=False, inline="always", error_model="numpy")
+@inline
 def cost_row(W, y, jac):
     """J's row of the Jacobian, exact: dJ'/dz_k = ((W + W^T) z)_k for the n errors (J' = z^T W z)."""
     n = W.shape[0]
@@ -444,7 +476,7 @@ def cost_row(W, y, jac):
         jac[n, k] = acc
 
 
-@jit(_nrt=False, error_model="numpy")
+@hook
 def iss_jacobian(terms, t, y, model, E_hat, w, jw):
     """d[z', J']/d[z, J] and d[z', J']/dt at (t, y), into jw.jac[:n + 1, :n + 1] and jw.ft[:n + 1].
 
@@ -514,8 +546,8 @@ def iss_jacobian(terms, t, y, model, E_hat, w, jw):
         ft[row] = -acc_w * ds + de
 
 
-@jit(_nrt=False, error_model="numpy")
-def fd_jacobian(terms, t, y, f0, mode, model, E_hat, u_max, ident, plant, w, jw, hw, aw):
+@hook
+def fd_jacobian(terms, t, y, f0, mode, model, E_hat, u_max, limits, adapt, w, jw, hw, aw):
     """The Jacobian by forward differences of ``field`` at (t, y) with field f0 (N,), into jw.jac
     and jw.ft: for a held or clipped input, or model error (where the ISS structure does not
     hold). The columns of an adapting trial's filters and Gamma first (see ``identifier_columns``),
@@ -524,16 +556,17 @@ def fd_jacobian(terms, t, y, f0, mode, model, E_hat, u_max, ident, plant, w, jw,
     jac, ft, f1, y1 = jw.jac, jw.ft, jw.f1, jw.y1
     N = y.shape[0]
     n = w.xi.shape[0]
-    n_state = N if not mode.adaptive else n + 1 + ident.basis.shape[0]  # columns through the field
-    if mode.adaptive:
-        identifier_columns(y, f0, n, ident, aw, jac, y1, f1)
+    n_state = N
+    if adapt is not None:
+        n_state = n + 1 + adapt.ident.basis.shape[0]  # columns through the field
+        identifier_columns(y, f0, n, adapt.ident, aw, jac, y1, f1)
     for k in range(n_state):
         if k == n:
             continue
         dk = EPS * max(1.0, abs(y[k]))
         keep = y[k]
         y[k] = keep + dk
-        field(terms, t, y, mode, model, E_hat, u_max, ident, plant, w, hw, aw, f1)
+        field(terms, t, y, mode, model, E_hat, u_max, limits, adapt, w, hw, aw, f1)
         y[k] = keep
         for i in range(N):
             jac[i, k] = (f1[i] - f0[i]) / dk
@@ -543,13 +576,13 @@ def fd_jacobian(terms, t, y, f0, mode, model, E_hat, u_max, ident, plant, w, jw,
     for k in range(n + 1, n_state):
         jac[n, k] = 0.0
     dt = EPS * max(1.0, t)
-    field(terms, t + dt, y, mode, model, E_hat, u_max, ident, plant, w, hw, aw, f1)
+    field(terms, t + dt, y, mode, model, E_hat, u_max, limits, adapt, w, hw, aw, f1)
     for i in range(N):
         ft[i] = (f1[i] - f0[i]) / dt
     ft[n] = 0.0
 
 
-@jit(_nrt=False, error_model="numpy")
+@hook
 def identifier_columns(y, f0, n, ident, aw, jac, y1, f1):
     """jac's columns of the filters and Gamma (rows of the identifier only; the plant and the
     controller do not read these states), by forward differences of ``identifier_field``; leaves
@@ -569,7 +602,7 @@ def identifier_columns(y, f0, n, ident, aw, jac, y1, f1):
             jac[i, k] = (f1[i] - f0[i]) / dk
 
 
-@jit(_nrt=False, inline="always", error_model="numpy")
+@inline
 def signal_column(y, f0, n, ident, aw, f1, dk, jac, ft, dz, dsdt, col):
     """Add the chain-rule term of one perturbed identifier signal (already perturbed by dk in aw):
     jac[id rows, :n] += c dz^T and ft[id rows] += c dsdt with c = d(identifier field)/d(signal);
@@ -586,7 +619,7 @@ def signal_column(y, f0, n, ident, aw, f1, dk, jac, ft, dz, dsdt, col):
             ft[i] += c * dsdt
 
 
-@jit(_nrt=False, error_model="numpy")
+@hook
 def adaptive_jacobian(terms, t, y, f0, model, ident, w, jw, aw):
     """The adapting trial's Jacobian for a plant without model error, from the ISS structure: the
     z block is ``iss_jacobian``'s (with E_hat = E(theta_hat)); z_acc depends on theta_hat through
@@ -676,14 +709,17 @@ def adaptive_jacobian(terms, t, y, f0, model, ident, w, jw, aw):
             aw.phi[i, k] = keep
 
 
-@jit(_nrt=False, inline="always", error_model="numpy")
-def jacobian(terms, t, y, f0, sat, mode, model, E_hat, u_max, ident, plant, w, jw, hw, aw):
+@inline
+def jacobian(terms, t, y, f0, sat, mode, model, E_hat, u_max, limits, adapt, w, jw, hw, aw):
     """The trial's Jacobian at (t, y) with field f0 into jw.jac, jw.ft; sat: whether an input was at
-    its limit at (t, y)."""
-    if mode.adaptive and mode.nominal:
-        adaptive_jacobian(terms, t, y, f0, model, ident, w, jw, aw)
-    elif mode.adaptive or mode.held or sat:
-        fd_jacobian(terms, t, y, f0, mode, model, E_hat, u_max, ident, plant, w, jw, hw, aw)
+    its limit at (t, y). From the ISS structure where it holds, else by forward differences."""
+    if adapt is not None:
+        if mode.nominal:
+            adaptive_jacobian(terms, t, y, f0, model, adapt.ident, w, jw, aw)
+        else:
+            fd_jacobian(terms, t, y, f0, mode, model, E_hat, u_max, limits, adapt, w, jw, hw, aw)
+    elif limits is not None and (mode.held or sat):
+        fd_jacobian(terms, t, y, f0, mode, model, E_hat, u_max, limits, adapt, w, jw, hw, aw)
     else:
         iss_jacobian(terms, t, y, model, E_hat, w, jw)
 
@@ -691,7 +727,7 @@ def jacobian(terms, t, y, f0, sat, mode, model, E_hat, u_max, ident, plant, w, j
 # --- the stage's linear solve -----------------------------------------------------------------
 
 
-@jit(_nrt=False, error_model="numpy")
+@hook
 def factor_z_block(jac, inv_hg, Wm, wpiv):
     """LU-factor the z block (n, n) of I/(h gamma) - jac into Wm, wpiv.
 
@@ -705,7 +741,7 @@ def factor_z_block(jac, inv_hg, Wm, wpiv):
     lu_factor(Wm, wpiv)
 
 
-@jit(_nrt=False, error_model="numpy")
+@hook
 def solve_z_block(Wm, wpiv, jac, inv_hg, k):
     """Solve (I/(h gamma) - jac) x = k (N = n + 1,) in place with the factors of
     ``factor_z_block``: k_z by the LU, then k_J from the last row."""
@@ -717,7 +753,7 @@ def solve_z_block(Wm, wpiv, jac, inv_hg, k):
     k[n] = acc / inv_hg
 
 
-@jit(_nrt=False, inline="always", error_model="numpy")
+@inline
 def _reads_filters(jac, i, f_lo, f_hi):
     for f in range(f_lo, f_hi):
         if jac[i, f] != 0.0:
@@ -725,7 +761,7 @@ def _reads_filters(jac, i, f_lo, f_hi):
     return False
 
 
-@jit(_nrt=False, error_model="numpy")
+@hook
 def schur_factor(jac, inv_hg, f_lo, f_hi, cidx, S, piv, dF):
     """Factor I/(h gamma) - jac through its filter block F = [f_lo, f_hi): the filters' own block
     of jac is diagonal (-a0: each filter state's derivative reads no other filter state), so
@@ -755,7 +791,7 @@ def schur_factor(jac, inv_hg, f_lo, f_hi, cidx, S, piv, dF):
     lu_factor(S, piv)
 
 
-@jit(_nrt=False, error_model="numpy")
+@hook
 def schur_solve(jac, f_lo, f_hi, cidx, S, piv, dF, x, xc):
     """x <- (I/(h gamma) - jac)^-1 x with the factors of ``schur_factor``."""
     nC = cidx.shape[0]
@@ -777,20 +813,20 @@ def schur_solve(jac, f_lo, f_hi, cidx, S, piv, dF, x, xc):
         x[f] = acc
 
 
-@jit(_nrt=False, inline="always", error_model="numpy")
-def factor(inv_hg, mode, n, d, jac, sw):
+@inline
+def factor(inv_hg, adapt, n, d, jac, sw):
     """Factor I/(h gamma) - jac for the trial's solver (z block, or Schur over the filters)."""
-    if mode.adaptive:
+    if adapt is not None:
         f_lo = n + 1 + d  # the filters' block (empty without them)
         schur_factor(jac, inv_hg, f_lo, f_lo + sw.dF.shape[0], sw.cidx, sw.Sm, sw.spiv, sw.dF)
     else:
         factor_z_block(jac, inv_hg, sw.Wm, sw.wpiv)
 
 
-@jit(_nrt=False, inline="always", error_model="numpy")
-def solve(inv_hg, mode, n, d, jac, sw, k):
+@inline
+def solve(inv_hg, adapt, n, d, jac, sw, k):
     """k <- (I/(h gamma) - jac)^-1 k with the factors of ``factor``."""
-    if mode.adaptive:
+    if adapt is not None:
         f_lo = n + 1 + d
         schur_solve(jac, f_lo, f_lo + sw.dF.shape[0], sw.cidx, sw.Sm, sw.spiv, sw.dF, k, sw.xc)
     else:
@@ -800,26 +836,27 @@ def solve(inv_hg, mode, n, d, jac, sw, k):
 # --- the step's pieces ------------------------------------------------------------------------
 
 
-@jit(_nrt=False, error_model="numpy")
+@inline
 def underflow_status(ks_last, n):
     """Status of a trial whose step fell below the floor, from the last rejected error estimate
     ks_last (N,): finite (tolerances out of reach), non-finite J only, or non-finite z."""
     for i in range(n):
         if not np.isfinite(ks_last[i]):
-            return STATUS_DIVERGED
+            return DIVERGED
     if not np.isfinite(ks_last[n]):
-        return STATUS_COST_OVERFLOW
-    return STATUS_STEP_UNDERFLOW
+        return COST_OVERFLOW
+    return STEP_UNDERFLOW
 
 
-@jit(_nrt=False, error_model="numpy")
-def measured_cost(t_a, t_b, y_a, f_a, y_b, f_b, opts, n_samples, k_sample, W, zs, total):
+@inline
+def measured_cost(t_a, t_b, y_a, f_a, y_b, f_b, options, k_sample, W, zs, total):
     """The measured cost's samples in (t_a, t_b] (and t = 0 itself) on one step from (y_a, f_a) to
     (y_b, f_b) (N,) at t_a, t_b (s): each z (n,) by cubic Hermite interpolation plus
-    N(0, NOISE_STD^2) noise from numba's generator. Sample k is at k SAMPLE_DT (the last at t_f),
-    starting from index k_sample. Returns (the next sample's index, ``total`` plus each sample's
-    trapezoid weight times its noisy z^T W z, added one by one); zs (>= n,) is scratch."""
-    t_final, dt_s, sd = opts[T_FINAL], opts[SAMPLE_DT], opts[NOISE_STD]
+    N(0, noise_std^2) noise from numba's generator. Sample k is at k sample_dt (the last at t_f;
+    n_samples in all, see ``Options``), starting from index k_sample. Returns (the next sample's
+    index, ``total`` plus each sample's trapezoid weight times its noisy z^T W z, added one by
+    one); zs (>= n,) is scratch."""
+    t_final, dt_s, sd, n_samples = options.t_final, options.sample_dt, options.noise_std, options.n_samples
     n = W.shape[0]
     span = t_b - t_a
     while k_sample < n_samples:
@@ -838,7 +875,7 @@ def measured_cost(t_a, t_b, y_a, f_a, y_b, f_b, opts, n_samples, k_sample, W, zs
     return k_sample, total
 
 
-@jit(_nrt=False, error_model="numpy")
+@inline
 def track_z(y, n, z_limit, max_abs_z):
     """Update max_abs_z (n,) with |z_j| = |y[j]|; returns whether some |z_j| exceeds z_limit or
     is NaN, or a state after J (an adapting trial's) is not finite."""
@@ -855,7 +892,7 @@ def track_z(y, n, z_limit, max_abs_z):
     return bad
 
 
-@jit(_nrt=False, error_model="numpy")
+@inline
 def record_point(rec, nrec, t, y, f0, u):
     """Write row nrec of ``rec``: t (s), y and its derivative f0 (N,), the input u (m,); returns
     False (writing nothing) when ``rec`` is full."""
@@ -870,22 +907,22 @@ def record_point(rec, nrec, t, y, f0, u):
     return True
 
 
-@jit(_nrt=False, error_model="numpy")
+@inline
 def stop_status(bad_z, cost, t, t_final, steps, max_steps):
-    """How a trial at time t (s) ends before its next step: a ``STATUS_*``, or -1 to go on. bad_z
+    """How a trial at time t (s) ends before its next step: a ``TrialStatus`` code, or -1 to go on. bad_z
     from ``track_z``, cost the running J."""
     if bad_z:
-        return STATUS_DIVERGED
+        return DIVERGED
     if not np.isfinite(cost):
-        return STATUS_COST_OVERFLOW
+        return COST_OVERFLOW
     if t >= t_final:
-        return STATUS_OK
+        return OK
     if steps >= max_steps:
-        return STATUS_MAX_STEPS
+        return MAX_STEPS
     return -1
 
 
-@jit(_nrt=False, error_model="numpy")
+@inline
 def stage_point(y, ks, TA, st, ys):
     """Rosenbrock stage st's point ys = y + sum_{j < st} a[st, j] k_j (all (N,))."""
     for i in range(y.shape[0]):
@@ -895,7 +932,7 @@ def stage_point(y, ks, TA, st, ys):
         ys[i] = acc
 
 
-@jit(_nrt=False, error_model="numpy")
+@inline
 def stage_rhs(f, ft, ks, TC, TD, st, h, inv_h):
     """Stage st's right-hand side ks[st] = f + h d_st f_t + sum_{j < st} (C[st, j] / h) k_j
     (before the solve); f the field at the stage's point, ft its time derivative (N,), h (s)."""
@@ -906,7 +943,7 @@ def stage_rhs(f, ft, ks, TC, TD, st, h, inv_h):
         ks[st, i] = acc
 
 
-@jit(_nrt=False, error_model="numpy")
+@inline
 def step_error(y, ys, k_last, rtol, atol, yn):
     """The step's new solution yn = ys + k_last (N,) and its error norm: the RMS over components of
     k_last / (atol + rtol max(|y|, |yn|)), 1e10 when not finite."""
@@ -923,8 +960,8 @@ def step_error(y, ys, k_last, rtol, atol, yn):
     return err
 
 
-@jit(_nrt=False, inline="always", error_model="numpy")
-def accept_step(y, yn, f0, yo, fo, mode, n, low, high):
+@inline
+def accept_step(y, yn, f0, yo, fo, adapt, n):
     """Keep the step's start (y, f0) in (yo, fo) for the measured cost's interpolation; y = yn,
     with an adapting trial's theta_hat put back on its box (the projection of its derivative
     keeps it there up to the local error)."""
@@ -932,12 +969,13 @@ def accept_step(y, yn, f0, yo, fo, mode, n, low, high):
         yo[i] = y[i]
         fo[i] = f0[i]
         y[i] = yn[i]
-    if mode.adaptive:
+    if adapt is not None:
+        low, high = adapt.ident.low, adapt.ident.high
         for k in range(low.shape[0]):
             y[n + 1 + k] = min(max(y[n + 1 + k], low[k]), high[k])
 
 
-@jit(_nrt=False, error_model="numpy")
+@inline
 def next_step(h, err, max_step):
     """The next step size (s) after a step of h with error norm err: grown at most 6x (and to at
     most max_step) if accepted (err <= 1), else shrunk to at least 0.2 h."""
@@ -950,50 +988,54 @@ def next_step(h, err, max_step):
 # --- the driver -------------------------------------------------------------------------------
 
 
-# The integrator allocates nothing and runs without reference counting (_nrt=False): with
-# it, the atomic increments and decrements on the many small arrays cost about 40% of a trial.
-@jit(_nrt=False, error_model="numpy")
-def integrate(terms, y, opts, iopts, sopts, mode, model, E_hat, u_max, ident, plant, tab, rec, max_abs_z,
-              w, jw, sw, hw, aw):
-    """Integrate y (N,) in place from t = 0 to opts[T_FINAL] with Rodas4 and error control on every
-    component; returns (status, steps, nrec, J_meas, saturated time in s).
+# The integrator allocates nothing and runs without reference counting (_nrt=False): with it,
+# the atomic increments and decrements on the many small arrays cost about 40% of a trial.
+@hook
+def integrate(terms, y, options, record, seed, model, E_hat, limits, adapt, rec, max_abs_z, w, jw, sw, hw, aw):
+    """Integrate y (N,) in place from t = 0 to options.t_final with Rodas4 and error control on
+    every component; returns (status, steps, nrec, J_meas, saturated time in s).
 
-    ``opts``/``iopts``/``sopts`` are indexed by the layout's option constants; ``mode`` a ``Mode``;
-    ``tab`` a ``Tableau``, ``rec`` the ``Records`` (written when iopts[RECORD] != 0, every
-    accepted step), ``max_abs_z`` (n,) updated with max_t |z_j|; w, jw, sw, hw, aw the scratch. The
-    work is bounded: at most MAX_STEPS accepted steps and ATTEMPTS_PER_STEP * MAX_STEPS attempts
-    (STATUS_MAX_STEPS), and opts[TIME_LIMIT] s of wall-clock time, read every TIME_CHECK_EVERY
-    attempts (STATUS_TIME_LIMIT). With
-    opts[NOISE_STD] > 0 the errors are sampled every opts[SAMPLE_DT] s (cubic Hermite between
-    steps), each sample gets N(0, NOISE_STD^2) noise from numba's generator seeded with
-    iopts[NOISE_SEED], and the trapezoid sum of the noisy samples' z^T W z is returned as the
-    measured J (else 0). Sampled data (sopts[CONTROL_DT] > 0, dividing t_f): at t_k = k
-    CONTROL_DT the controller measures z and its clipped input is held until t_{k+1}; each hold
-    interval is integrated on its own (the integrator restarts at every sample with a fresh field
-    and Jacobian: it never steps across the input's jump). ``nrec`` is the number of records.
+    ``options`` an ``Options``; ``record``: write every accepted step into ``rec`` (``Records``);
+    ``seed`` the noise's seed; ``E_hat`` (m, p) the controller's estimate; ``limits``, ``adapt``
+    the optional bundles (None: not compiled in); ``max_abs_z`` (n,) updated with max_t |z_j|; w,
+    jw, sw, hw, aw the scratch. The work is bounded: at most max_steps accepted steps and
+    ATTEMPTS_PER_STEP * max_steps attempts (MAX_STEPS), and time_limit s of wall-clock time, read
+    every TIME_CHECK_EVERY attempts (TIME_LIMIT). With noise_std > 0 the errors are sampled every
+    sample_dt s (cubic Hermite between steps), each sample gets N(0, noise_std^2) noise from
+    numba's generator seeded with ``seed``, and the trapezoid sum of the noisy samples' z^T W z
+    is returned as the measured J (else 0). Sampled data (limits.control_dt > 0, dividing t_f):
+    at t_k = k control_dt the controller measures z and its clipped input is held until t_{k+1};
+    each hold interval is integrated on its own (the integrator restarts at every sample with a
+    fresh field and Jacobian: it never steps across the input's jump). ``nrec`` is the number of
+    records.
     """
-    t_final, rtol, atol = opts[T_FINAL], opts[RTOL], opts[ATOL]
-    h0, max_step, z_limit = opts[FIRST_STEP], opts[MAX_STEP], opts[Z_LIMIT]
-    noise_std = opts[NOISE_STD]
-    max_steps, record, n_samples = iopts[MAX_STEPS], iopts[RECORD] != 0, iopts[N_SAMPLES]
-    max_attempts, time_limit = ATTEMPTS_PER_STEP * max_steps, opts[TIME_LIMIT]
+    t_final, rtol, atol = options.t_final, options.rtol, options.atol
+    h0, max_step, z_limit = options.first_step, options.max_step, options.z_limit
+    noise_std = options.noise_std
+    max_steps = options.max_steps
+    max_attempts, time_limit = ATTEMPTS_PER_STEP * max_steps, options.time_limit
     t_start = monotonic()
     attempts = 0
-    TA, TC, TCT, TD, gam = tab.a, tab.C, tab.c, tab.d, tab.gamma
     f0, fp, ys, yn, yo, fo, ks = sw.f0, sw.fp, sw.ys, sw.yn, sw.yo, sw.fo, sw.ks
     ft, jac = jw.ft, jw.jac
     W = model.W
+    mode = mode_of(limits, adapt)
     held = mode.held
-    control_dt = sopts[CONTROL_DT]
+    u_max = hw.no_limit
+    control_dt = 0.0
+    if limits is not None:
+        u_max = limits.u_max
+        control_dt = limits.control_dt
     n_hold = int(round(t_final / control_dt)) if held else 1
     n = w.xi.shape[0]
-    d = ident.basis.shape[0]
+    d = 0
+    if adapt is not None:
+        d = adapt.ident.basis.shape[0]
     N = y.shape[0]
-    S = TCT.shape[0]
     t = 0.0
     h = min(h0, max_step, t_final)
     steps = 0
-    status = STATUS_OK
+    status = OK
     nrec = 0
     J_meas = 0.0
     k_sample = 0
@@ -1001,11 +1043,11 @@ def integrate(terms, y, opts, iopts, sopts, mode, model, E_hat, u_max, ident, pl
     k_hold = 0
     t_next = t_final if not held or n_hold <= 1 else control_dt  # the next breakpoint
     if noise_std > 0:
-        np.random.seed(iopts[NOISE_SEED])
+        np.random.seed(seed)
     sat = False
     if held:
-        sat = sample_control(terms, t, y, opts, sopts, model, E_hat, u_max, w, hw)
-    hit = field(terms, t, y, mode, model, E_hat, u_max, ident, plant, w, hw, aw, f0)
+        sat = sample(terms, t, y, options, model, E_hat, u_max, limits, w, hw)
+    hit = field(terms, t, y, mode, model, E_hat, u_max, limits, adapt, w, hw, aw, f0)
     if not held:
         sat = hit
     for i in range(N):
@@ -1014,146 +1056,125 @@ def integrate(terms, y, opts, iopts, sopts, mode, model, E_hat, u_max, ident, pl
     t_old = 0.0
     while True:
         if noise_std > 0:  # samples in (t_old, t] (and t = 0 itself), interpolated on the last step
-            k_sample, J_meas = measured_cost(t_old, t, yo, fo, y, f0, opts, n_samples, k_sample, W, ys, J_meas)
+            k_sample, J_meas = measured_cost(t_old, t, yo, fo, y, f0, options, k_sample, W, ys, J_meas)
         bad_z = track_z(y, n, z_limit, max_abs_z)
         if held and t >= t_next and t < t_final and not bad_z:
             # A sample: the controller measures and a new hold interval starts from here.
             k_hold += 1
             t_next = t_final if k_hold >= n_hold - 1 else (k_hold + 1) * control_dt
-            sat = sample_control(terms, t, y, opts, sopts, model, E_hat, u_max, w, hw)
-            field(terms, t, y, mode, model, E_hat, u_max, ident, plant, w, hw, aw, f0)
+            sat = sample(terms, t, y, options, model, E_hat, u_max, limits, w, hw)
+            field(terms, t, y, mode, model, E_hat, u_max, limits, adapt, w, hw, aw, f0)
         if record:
             if not record_point(rec, nrec, t, y, f0, hw.uh if held else w.u):  # u at (t, y)
-                status = STATUS_RECORD_FULL
+                status = RECORD_FULL
                 break
             nrec += 1
         stop = stop_status(bad_z, y[n], t, t_final, steps, max_steps)
         if stop >= 0:
             status = stop
             break
-        jacobian(terms, t, y, f0, sat, mode, model, E_hat, u_max, ident, plant, w, jw, hw, aw)
+        jacobian(terms, t, y, f0, sat, mode, model, E_hat, u_max, limits, adapt, w, jw, hw, aw)
         while True:
             if h < STEP_FLOOR * t_final:  # rejected down to nothing
                 status = underflow_status(ks[S - 1], n)
                 break
             if attempts >= max_attempts:  # the work budget, rejected attempts included
-                status = STATUS_MAX_STEPS
+                status = MAX_STEPS
                 break
             if attempts % TIME_CHECK_EVERY == 0 and monotonic() - t_start > time_limit:
-                status = STATUS_TIME_LIMIT
+                status = TIME_LIMIT
                 break
             attempts += 1
             last = h >= t_next - t
             if last:
                 h = t_next - t
             inv_h = 1.0 / h
-            inv_hg = inv_h / gam
-            factor(inv_hg, mode, n, d, jac, sw)
+            inv_hg = inv_h / GAMMA
+            factor(inv_hg, adapt, n, d, jac, sw)
             for st in range(S):
                 if st == 0:
                     stage_rhs(f0, ft, ks, TC, TD, st, h, inv_h)
                 else:
                     stage_point(y, ks, TA, st, ys)
-                    field(terms, t + TCT[st] * h, ys, mode, model, E_hat, u_max, ident, plant, w, hw, aw, fp)
+                    field(terms, t + TCT[st] * h, ys, mode, model, E_hat, u_max, limits, adapt, w, hw, aw, fp)
                     stage_rhs(fp, ft, ks, TC, TD, st, h, inv_h)
-                solve(inv_hg, mode, n, d, jac, sw, ks[st])
+                solve(inv_hg, adapt, n, d, jac, sw, ks[st])
             err = step_error(y, ys, ks[S - 1], rtol, atol, yn)
             if err <= 1.0:
                 t_old = t
                 t = t_next if last else t + h
                 if sat:
                     sat_time += t - t_old
-                accept_step(y, yn, f0, yo, fo, mode, n, ident.low, ident.high)
+                accept_step(y, yn, f0, yo, fo, adapt, n)
                 h = next_step(h, err, max_step)
                 break
             h = next_step(h, err, max_step)
-        if status != STATUS_OK:
+        if status != OK:
             break
         steps += 1
-        hit = field(terms, t, y, mode, model, E_hat, u_max, ident, plant, w, hw, aw, f0)
+        hit = field(terms, t, y, mode, model, E_hat, u_max, limits, adapt, w, hw, aw, f0)
         if not held:
             sat = hit
-    if status == STATUS_OK and noise_std > 0 and not np.isfinite(J_meas):
-        status = STATUS_MEASUREMENT_OVERFLOW
+    if status == OK and noise_std > 0 and not np.isfinite(J_meas):
+        status = MEASUREMENT_OVERFLOW
     return status, steps, nrec, J_meas, sat_time
-
-
-@jit(error_model="numpy")
-def run_trial(terms, y0, opts, iopts, sopts, u_max, model, E_hat, ident, plant, tab, rec, max_abs_z):
-    """Allocate the scratch and integrate one trial from y0 (N,): z(0), J(0) = 0 and an adapting
-    trial's initial identifier states (see ``adaptive_layout``).
-
-    Returns (J, status, steps, final y (N,), records written, J_meas, saturated fraction of
-    [0, t_f]); see ``integrate``. An exception raised by the system's function ends the trial
-    with STATUS_MODEL_ERROR.
-    """
-    n = model.P.shape[0]
-    y = y0.copy()
-    mode = mode_of(y, model, u_max, sopts, plant)
-    w, jw, sw, hw, aw = work(n, model.rdeg.shape[0], model.true_E.shape[1], y.shape[0], model.dref, tab.c.shape[0],
-                             ident)
-    try:
-        status, steps, nrec, J_meas, sat_time = integrate(terms, y, opts, iopts, sopts, mode, model, E_hat, u_max,
-                                                          ident, plant, tab, rec, max_abs_z, w, jw, sw, hw, aw)
-    except Exception:  # noqa: BLE001  (numba catches only Exception, and gives no details)
-        status, steps, nrec, J_meas, sat_time = STATUS_MODEL_ERROR, 0, 0, np.nan, 0.0
-        y[n] = np.nan
-    return y[n], status, steps, y.copy(), nrec, J_meas, sat_time / opts[T_FINAL]
 
 
 # --- entry points -----------------------------------------------------------------------------
 
 
-@jit(error_model="numpy")
-def trial(terms, y0, opts, iopts, sopts, u_max, model, E_hat, ident, plant, tab, rec, max_abs_z):
-    """One trial of any kind with records (``run_trial``), called from Python."""
-    return run_trial(terms, y0, opts, iopts, sopts, u_max, model, E_hat, ident, plant, tab, rec, max_abs_z)
-
-
-@jit(parallel=True, error_model="numpy")
-def trial_batch(terms, y0s, opts, iopts, sopts, u_max, seeds, model, E_hats, ident, plant, tab, out):
-    """``trial`` for every y0s[k] (B, N) and E_hats[k] (B, m, p) with noise seed seeds[k] (B,) int,
-    in parallel over k, into ``out`` (an ``Output``); no records."""
+@jit(nogil=True, error_model="numpy")
+def run(terms, problem, limits, adapt, options, out, rec, first, last):
+    """Trials ``first .. last - 1`` of ``problem`` (a ``Problem``) with ``options``, into ``out`` (an
+    ``Output``); with options.record the trial ``first`` writes ``rec`` (``Records``, room for
+    every step the budget allows). ``limits`` (``Limits``) and ``adapt`` (``Adaptive``) are None
+    for a trial without them. Each trial allocates its scratch and runs ``integrate``; an
+    exception raised by the system's function ends that trial with the status MODEL_ERROR.
+    Releases the GIL: threads may run disjoint slices of one ``out``."""
+    model = problem.model
+    n = model.P.shape[0]
     m = model.rdeg.shape[0]
-    N = y0s.shape[1]
-    # Plain array names inside the parallel loop (parfors does not write through tuple fields, and
-    # dropped the writes to some of the unpacked arrays: those two go through a local array).
-    J, status, steps, max_abs_z, final = out.J, out.status, out.steps, out.max_abs_z, out.final
-    scalars = np.empty((E_hats.shape[0], 2))
-    for k in numba.prange(E_hats.shape[0]):
-        io = iopts.copy()
-        io[NOISE_SEED] = seeds[k]
-        io[RECORD] = 0
-        rec = Records(t=np.empty(0), x=np.empty((0, N)), f=np.empty((0, N)), u=np.empty((0, m)))
-        Jk, sk, nk, yk, _, Jm, fraction = run_trial(terms, y0s[k], opts, io, sopts, u_max, model, E_hats[k], ident,
-                                                    plant, tab, rec, max_abs_z[k])
-        J[k] = Jk
-        status[k] = sk
-        steps[k] = nk
-        final[k, :] = yk
-        scalars[k, 0] = Jm
-        scalars[k, 1] = fraction
-    for k in range(E_hats.shape[0]):
-        out.J_measured[k] = scalars[k, 0]
-        out.saturated[k] = scalars[k, 1]
+    p = model.true_E.shape[1]
+    N = problem.y0.shape[1]
+    for k in range(first, last):
+        y = problem.y0[k].copy()
+        w, jw, sw, hw, aw = work(n, m, p, N, model.dref, adapt)
+        record = options.record and k == first
+        try:
+            status, steps, nrec, J_meas, sat_time = integrate(terms, y, options, record, problem.seed[k], model,
+                                                              problem.E_hat[k], limits, adapt, rec, out.max_abs_z[k],
+                                                              w, jw, sw, hw, aw)
+        except Exception:  # noqa: BLE001  (numba catches only Exception, and gives no details)
+            status, steps, nrec, J_meas, sat_time = MODEL_ERROR, 0, 0, np.nan, 0.0
+            y[n] = np.nan
+        out.J[k] = y[n]
+        out.J_measured[k] = J_meas
+        out.status[k] = status
+        out.steps[k] = steps
+        out.saturated[k] = sat_time / options.t_final
+        out.nrec[k] = nrec
+        for i in range(N):
+            out.final[k, i] = y[i]
 
 
-@jit(error_model="numpy")
-def _field_at(terms, t, y, sopts, u_max, model, E_hat, ident, plant):
-    """The vector field at (t, y (N,)) and the scratch it leaves: (f (N,), sat, mode, work)."""
-    mode = mode_of(y, model, u_max, sopts, plant)
-    w, jw, sw, hw, aw = work(model.P.shape[0], model.rdeg.shape[0], model.true_E.shape[1], y.shape[0], model.dref, 6,
-                             ident)
+@numba.njit(error_model="numpy")
+def _field_at(terms, t, y, model, E_hat, limits, adapt):
+    """The vector field at (t, y (N,)) and the scratch it leaves: (f (N,), sat, mode, u_max, work)."""
+    n, m, p = model.P.shape[0], model.rdeg.shape[0], model.true_E.shape[1]
+    w, jw, sw, hw, aw = work(n, m, p, y.shape[0], model.dref, adapt)
+    mode = mode_of(limits, adapt)
+    u_max = hw.no_limit
+    if limits is not None:
+        u_max = limits.u_max
     f = np.empty(y.shape[0])
-    sat = field(terms, t, y, mode, model, E_hat, u_max, ident, plant, w, hw, aw, f)
-    return f, sat, mode, w, jw, hw, aw
+    sat = field(terms, t, y, mode, model, E_hat, u_max, limits, adapt, w, hw, aw, f)
+    return f, sat, mode, u_max, w, jw, hw, aw
 
 
 @jit(error_model="numpy")
-def field_at(terms, t, y, sopts, u_max, model, E_hat, ident, plant):
-    """The vector field at (t, y (N,)) under continuous control: returns ([z', J', ...] (N,),
-    u (m,), ||Q||^2 at y's state)."""
-    dx, _, _, w, _, _, _ = _field_at(terms, t, y, sopts, u_max, model, E_hat, ident, plant)
+def field_at(terms, t, y, model, E_hat, limits, adapt):
+    """The vector field at (t, y (N,)): returns ([z', J', ...] (N,), u (m,), ||Q||^2 at y's state)."""
+    dx, _, _, _, w, _, _, _ = _field_at(terms, t, y, model, E_hat, limits, adapt)
     q_sq = 0.0
     for j in range(w.Qv.shape[0]):
         q_sq += w.Qv[j] * w.Qv[j]
@@ -1161,27 +1182,29 @@ def field_at(terms, t, y, sopts, u_max, model, E_hat, ident, plant):
 
 
 @jit(error_model="numpy")
-def field_jacobian(terms, t, y, sopts, u_max, model, E_hat, ident, plant):
+def field_jacobian(terms, t, y, model, E_hat, limits, adapt):
     """The integrator's Jacobian at (t, y (N,)): returns (d(field)/dy (N, N), d(field)/dt (N,))."""
     y = y.copy()
-    f0, sat, mode, w, jw, hw, aw = _field_at(terms, t, y, sopts, u_max, model, E_hat, ident, plant)
-    jacobian(terms, t, y, f0, sat, mode, model, E_hat, u_max, ident, plant, w, jw, hw, aw)
+    f0, sat, mode, u_max, w, jw, hw, aw = _field_at(terms, t, y, model, E_hat, limits, adapt)
+    jacobian(terms, t, y, f0, sat, mode, model, E_hat, u_max, limits, adapt, w, jw, hw, aw)
     return jw.jac.copy(), jw.ft.copy()
-
-
-SYSTEM_SIGNATURE = numba.types.void(numba.float64[::1], numba.float64, numba.float64[::1], numba.float64[::1],
-                                    numba.float64[:, ::1], numba.float64[::1])
-"""The signature of a system's ``affine_terms(xi, t, params, b, A, Q)``."""
-TERMS = numba.types.FunctionType(SYSTEM_SIGNATURE)
 
 
 def _layout_key(args) -> tuple:
     """What decides the compiled signature of ``args`` at the top level, cheaply: each array's
-    dtype, dimensions, contiguity and writability, each other argument's type. The record
-    arguments (``Model``, ``Plant``, ...) are built by ``iac_gym.simulate`` from writable C
-    float64 (int64 where marked) arrays of fixed dimensions, so their type is their class."""
+    dtype, dimensions, contiguity and writability, each other argument's type. The bundles
+    (``Problem``, ``Options``, ...) are built by ``iac_gym.engine.trials`` from writable C
+    float64 (int64 where marked) arrays of fixed dimensions and from Python floats, ints and
+    bools, so their type is their class."""
     return tuple((a.dtype.num, a.ndim, a.flags.c_contiguous, a.flags.writeable) if isinstance(a, np.ndarray)
                  else type(a) for a in args)
+
+
+def _kind(args) -> str:
+    """The kind of trial a call compiles for, from its bundles (for the compile's announcement)."""
+    kinds = [name for name, bundle in (("limited", Limits), ("adapting", Adaptive)) if any(isinstance(a, bundle)
+                                                                                            for a in args)]
+    return " and ".join(kinds) or "plain"
 
 
 class EntryPoint:
@@ -1190,61 +1213,65 @@ class EntryPoint:
     It is compiled for ``terms`` of type ``TERMS`` (a first-class function), not for a particular
     system's function: every system shares its machine code and its cache entry, and a new
     system compiles only its own ``affine_terms``. Compiled on the first call with each layout
-    of the other arguments; later calls with that layout go straight to the compiled code's
-    native entry (numba's own dispatch would type every record argument again, which costs a
-    good fraction of a short trial).
+    of the other arguments (a compilation, not a load from the cache, is announced once on
+    stderr); later calls with that layout go straight to the compiled code's native entry
+    (numba's own dispatch would type every bundle again, which costs a good fraction of a short
+    trial).
     """
 
     def __init__(self, dispatcher):
         self.dispatcher = dispatcher
         self._native: dict = {}
 
-    def __call__(self, terms, *args):
-        native = self._native.get(_layout_key(args))
-        if native is not None:
-            return native(terms, *args)
-        signature = (TERMS, *(numba.typeof(a) for a in args))
-        if signature not in self.dispatcher.overloads:
-            self._compile(signature)
-        self._native[_layout_key(args)] = self.dispatcher.overloads[signature].entry_point
-        return self.dispatcher(terms, *args)
+    def native(self, terms, *args):
+        """The compiled code's native entry for the layout of ``args`` (compiled or loaded from the
+        cache on the first call with that layout), to be called as ``native(terms, *args)``."""
+        key = _layout_key(args)
+        native = self._native.get(key)
+        if native is None:
+            signature = (TERMS, *(numba.typeof(a) for a in args))
+            if signature not in self.dispatcher.overloads:
+                self._compile(signature, _kind(args))
+            native = self._native[key] = self.dispatcher.overloads[signature].entry_point
+        return native
 
-    def _compile(self, signature) -> None:
+    def __call__(self, terms, *args):
+        return self.native(terms, *args)(terms, *args)
+
+    def _compile(self, signature, kind: str) -> None:
         self.dispatcher.disable_compile(False)
         try:
-            try:
-                self.dispatcher.compile(signature)
-            except Exception as exc:  # noqa: BLE001 (a cache entry that does not load: damage)
-                if isinstance(exc, numba.core.errors.TypingError):
-                    raise
-                discard_damaged(exc)
-                self.dispatcher.compile(signature)
+            with event.install_listener("numba:compile", _Announcement(self.dispatcher, kind)):
+                try:
+                    self.dispatcher.compile(signature)
+                except Exception as exc:  # noqa: BLE001 (a cache entry that does not load: damage)
+                    if isinstance(exc, numba.core.errors.TypingError):
+                        raise
+                    discard_damaged(exc)
+                    self.dispatcher.compile(signature)
         finally:
             self.dispatcher.disable_compile()  # never specialised on a system's own dispatcher type
 
 
-_SYSTEM_FUNCTIONS: dict = {}
+class _Announcement(event.Listener):
+    """Says once on stderr that an entry point compiles (numba's "numba:compile" event is sent
+    only when nothing was loaded from the cache)."""
+
+    def __init__(self, dispatcher, kind: str):
+        self.dispatcher, self.kind, self.said = dispatcher, kind, False
+
+    def on_start(self, ev):
+        if not self.said and ev.data["dispatcher"] is self.dispatcher:
+            self.said = True
+            folder = active_folder()
+            where = f"cached in {folder}" if folder is not None else "not cached: compiled in memory"
+            print(f"iac_gym: compiling the trial engine's {self.dispatcher.py_func.__name__} for {self.kind} trials "
+                  f"(once per installation, up to a minute; {where})", file=sys.stderr, flush=True)
+
+    def on_end(self, ev):
+        pass
 
 
-def system_terms(func):
-    """The function the kernel calls for a system's ``affine_terms``.
-
-    The package's own systems' functions (made by ``iac_gym.engine.cache.jit``, cached under its
-    checked rule) as they are; any other, a plain Python function or a numba dispatcher, is
-    compiled here from its Python source, in memory, once per process, with numpy's error model:
-    it is never read from a cache (so never stale after an edit to a helper it calls, and never
-    loaded from a folder others can write), and compiling it is all a new system costs.
-    """
-    if is_package_function(func):
-        return func
-    py_func = getattr(func, "py_func", func)
-    if not callable(py_func):
-        raise ValueError(f"affine_terms must be a function, got {func!r}")
-    if py_func not in _SYSTEM_FUNCTIONS:
-        _SYSTEM_FUNCTIONS[py_func] = numba.njit(error_model="numpy")(py_func)
-    return _SYSTEM_FUNCTIONS[py_func]
-
-
-ENTRY_POINTS = ("trial", "trial_batch", "field_at", "field_jacobian")
+ENTRY_POINTS = ("run", "field_at", "field_jacobian")
 entry = SimpleNamespace(**{name: EntryPoint(globals()[name]) for name in ENTRY_POINTS})
 """The entry points, each called as ``entry.NAME(terms, *args)``."""

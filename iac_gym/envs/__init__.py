@@ -3,31 +3,35 @@
 ``ISSBanditSpec`` holds a configuration, ``ISSBanditEnv(spec)`` is its environment and
 ``ISSBanditVectorEnv(N, spec=spec)`` its batched form; each registered id is a preset: a subclass
 that builds its spec (``TwoLinkISSEnv`` from keyword arguments, the ``ConfiguredISSEnv``
-subclasses from a system module's recommended configuration via ``spec_from_config``).
+subclasses from a system module's recommended configuration via ``spec_from_config``). Each name
+is imported from its module on first use (a preset imports its own system only).
 """
 
-from ..systems.base import entry_basis
-from .actuator_iss import SoftLandingISSEnv, SoftLandingISSVectorEnv
-from .adapt import ISSAdaptEnv, ISSAdaptVectorEnv
-from .core import TrialCore
-from .infos import trial_costs
-from .iss_bandit import ISSBanditEnv
-from .presets import ConfiguredISSEnv
-from .spec import ISSBanditSpec, spec_from_config
-from .three_link_iss import ThreeLinkISSEnv, ThreeLinkISSFullEnv, ThreeLinkISSFullVectorEnv, ThreeLinkISSVectorEnv
-from .two_link_iss import (
-                           TwoLinkISSAdaptEnv,
-                           TwoLinkISSAdaptVectorEnv,
-                           TwoLinkISSEnv,
-                           TwoLinkISSFullEnv,
-                           TwoLinkISSFullVectorEnv,
-                           TwoLinkISSVectorEnv,
-)
-from .vector import ISSBanditVectorEnv
+import importlib
 
-__all__ = ["ConfiguredISSEnv", "ISSAdaptEnv", "ISSAdaptVectorEnv", "ISSBanditEnv", "ISSBanditSpec",
-           "ISSBanditVectorEnv", "SoftLandingISSEnv", "SoftLandingISSVectorEnv", "ThreeLinkISSEnv",
-           "ThreeLinkISSFullEnv", "ThreeLinkISSFullVectorEnv", "ThreeLinkISSVectorEnv", "TrialCore",
-           "TwoLinkISSEnv", "TwoLinkISSFullEnv", "TwoLinkISSFullVectorEnv", "TwoLinkISSVectorEnv",
-           "TwoLinkISSAdaptEnv", "TwoLinkISSAdaptVectorEnv", "entry_basis", "spec_from_config",
-           "trial_costs"]
+_MODULES = {
+    "ConfiguredISSEnv": "presets", "ISSAdaptEnv": "adapt", "ISSAdaptVectorEnv": "adapt", "ISSBanditEnv": "iss_bandit",
+    "ISSBanditSpec": "spec", "ISSBanditVectorEnv": "vector", "SoftLandingISSEnv": "actuator_iss",
+    "SoftLandingISSVectorEnv": "actuator_iss", "ThreeLinkISSEnv": "three_link_iss",
+    "ThreeLinkISSFullEnv": "three_link_iss", "ThreeLinkISSFullVectorEnv": "three_link_iss",
+    "ThreeLinkISSVectorEnv": "three_link_iss", "TrialCore": "core", "TwoLinkISSAdaptEnv": "two_link_iss",
+    "TwoLinkISSAdaptVectorEnv": "two_link_iss", "TwoLinkISSEnv": "two_link_iss", "TwoLinkISSFullEnv": "two_link_iss",
+    "TwoLinkISSFullVectorEnv": "two_link_iss", "TwoLinkISSVectorEnv": "two_link_iss", "spec_from_config": "spec",
+    "trial_costs": "infos",
+}
+__all__ = sorted([*_MODULES, "entry_basis"])
+
+
+def __getattr__(name: str):
+    if name == "entry_basis":
+        from ..systems.base import entry_basis
+
+        return entry_basis
+    module = _MODULES.get(name)
+    if module is None:
+        raise AttributeError(f"module 'iac_gym.envs' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"{__name__}.{module}"), name)
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

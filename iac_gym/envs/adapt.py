@@ -93,7 +93,7 @@ class ISSAdaptEnv(gym.Env):
 
     def __init__(self, spec: ISSBanditSpec | None = None, n_trials: int = 10, truth_draw: RandomDraw | None = None,
                  error_scale: float = 0.1, **arguments):
-        arguments = deprecations.truth_draw_arguments(arguments, type(self).__name__)
+        arguments = deprecations.truth_draw_arguments(arguments, type(self).__name__, RandomDraw)
         truth_draw = arguments.pop("truth_draw", truth_draw)
         if spec is None and self.preset is not None:
             for name in ("render_mode", "record_trajectory", "truth_schedule"):

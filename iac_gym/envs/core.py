@@ -15,7 +15,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .. import deprecations
-from ..simulate import Trajectory, TrialResult
+from ..engine.results import Trajectory, TrialResult
 from ..validate import real_array
 from .spec import ISSBanditSpec
 
@@ -38,9 +38,9 @@ class TrialCore:
             ``info["trajectory"]``.
 
     Attributes:
-        spec, design (``ISSDesign``), simulator (``TrialSimulator``), action_space (the box of
-        theta_hat, float32), adaptation (the simulator's ``Adaptation`` with ``spec.adaptation``
-        or ``spec.model_error``, else None).
+        spec, design (``ISSDesign``), trials (the spec's ``Trials``, which run the kernel),
+        action_space (the box of theta_hat, float32), adaptation (the ``Adaptation`` of
+        ``spec.adaptation`` or ``spec.model_error``, else None).
     """
 
     def __init__(self, spec: ISSBanditSpec, info_views: Views | None = None, trajectory_views: Views | None = None):
@@ -48,17 +48,27 @@ class TrialCore:
             raise ValueError(f"spec must be an ISSBanditSpec, got {type(spec).__name__}")
         self.spec = spec
         self.design = spec.design()
-        self.simulator = spec.simulator(self.design)
+        self.trials = spec.trials()
         d = spec.n_parameters
         self.action_space = spaces.Box(spec.low.astype(np.float32), spec.high.astype(np.float32), (d,), np.float32)
         self._low, self._high = self.action_space.low.astype(np.float64), self.action_space.high.astype(np.float64)
         self.info_views, self.trajectory_views = dict(info_views or {}), dict(trajectory_views or {})
         self.adaptation = None
         if spec.adaptation is not None or spec.model_error is not None:
-            self.adaptation = self.simulator.adaptation(spec.basis, spec.low, spec.high, spec.adaptation,
-                                                        spec.model_error)
+            self.adaptation = self.trials.adaptation(spec.basis, spec.low, spec.high, spec.adaptation,
+                                                     spec.model_error)
         self.carries_gain = spec.adaptation is not None and spec.adaptation.law == "least_squares"
         """Whether the identifier's gain Gamma is memory that carries from trial to trial."""
+        self._simulator = None
+
+    @property
+    def simulator(self):
+        """A ``TrialSimulator`` of the spec's trial, for running or inspecting trials directly
+        (``error_derivative``, ``run_adaptive``, ...); made on first use. The environments run
+        their trials through ``trials``."""
+        if self._simulator is None:
+            self._simulator = self.spec.simulator(self.design)
+        return self._simulator
 
     # -- the boundary ------------------------------------------------------------------------------
     def action(self, action) -> tuple[np.ndarray, bool]:
@@ -103,18 +113,18 @@ class TrialCore:
         ``gammas`` (d, d) or None, ``record`` for the time series), or B for ``thetas`` (B, d)
         (``noise_seeds`` (B,), ``gammas`` (B, d, d) or None; no time series), at the plant's
         ``true_E`` (m, p). ``gammas`` is the least-squares identifier's Gamma(0) (None: its gain)."""
-        spec, sim = self.spec, self.simulator
+        spec, trials = self.spec, self.trials
         if thetas.ndim == 1:
             if self.adaptation is None:
-                return sim._run(true_E, spec.E(thetas), record, spec.noise_std, spec.measurement_rate, noise_seeds)
-            y0 = sim._adaptive_y0(self.adaptation, thetas, gammas)
-            return sim._run_adaptive(true_E, self.adaptation, y0, record, spec.noise_std, spec.measurement_rate,
-                                     noise_seeds)
+                return trials.run(true_E, spec.E(thetas), record, spec.noise_std, spec.measurement_rate, noise_seeds)
+            y0 = trials.initial_states(self.adaptation, thetas[None], None if gammas is None else gammas[None])
+            return trials.run_adaptive(true_E, self.adaptation, y0, record, spec.noise_std, spec.measurement_rate,
+                                       noise_seeds)
         seeds = np.asarray(noise_seeds, dtype=np.int64)
         if self.adaptation is None:
-            return sim._run_batch(true_E, spec.E(thetas), spec.noise_std, spec.measurement_rate, seeds)
-        return sim.run_adaptive_batch(true_E, self.adaptation, thetas, gammas, spec.noise_std, spec.measurement_rate,
-                                      seeds)
+            return trials.run_batch(true_E, spec.E(thetas), spec.noise_std, spec.measurement_rate, seeds)
+        y0s = trials.initial_states(self.adaptation, thetas, gammas)
+        return trials.run_adaptive_batch(true_E, self.adaptation, y0s, spec.noise_std, spec.measurement_rate, seeds)
 
     def noise_seed(self, rng: np.random.Generator) -> int:
         """A trial's noise seed from ``rng`` (0, drawing nothing, without noise)."""

@@ -16,18 +16,9 @@ on how the vector env resets:
 
 from __future__ import annotations
 
-import numbers
-from typing import Any
-
 import numpy as np
 
-
-def _num_envs(num_envs: Any) -> int | None:
-    if num_envs is None:
-        return None
-    if isinstance(num_envs, (bool, np.bool_)) or not isinstance(num_envs, numbers.Integral) or num_envs < 1:
-        raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-    return int(num_envs)
+from ..validate import check_integer
 
 
 def _layer(infos: dict, key: str) -> dict | None:
@@ -64,7 +55,7 @@ def trial_costs(infos: dict, num_envs: int | None = None, key: str = "J") -> np.
         raise ValueError(f"infos must be the dict returned by a vector env's step, got {type(infos).__name__}")
     if not isinstance(key, str):
         raise ValueError(f"key must be a str, got {key!r}")
-    n = _num_envs(num_envs)
+    n = None if num_envs is None else check_integer("num_envs", num_envs, 1, None)
     layer = _layer(infos, key)
     if layer is None:
         if n is None:

@@ -9,7 +9,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .. import deprecations
-from ..simulate import TrialResult
+from ..engine.results import TrialResult
 from ..validate import check_array
 from .core import TrialCore
 from .drift import truth_rng
@@ -112,7 +112,7 @@ class ISSBanditEnv(gym.Env):
             raise ValueError(f"record_trajectory must be True or False, got {record_trajectory!r}")
         self.core = TrialCore(spec, self.info_views, self.trajectory_views)
         if record_trajectory or render_mode is not None:  # every trial records: its room, up front
-            self.core.simulator.check_record(self.core.simulator.vector_size(self.core.adaptation))
+            self.core.trials.check_record(self.core.trials.vector_size(self.core.adaptation))
         self.iss_spec = spec
         self._true_E = spec.E(spec.true_theta)  # the spec is frozen: once, not every trial
         self._truth = spec.true_theta.copy()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..simulate import Trajectory
+from ..engine.results import Trajectory
 from .spec import ISSBanditSpec
 
 

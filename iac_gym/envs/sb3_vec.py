@@ -14,7 +14,10 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
-from .vector import ISSBanditVectorEnv, _seed
+import iac_gym
+
+from ..validate import check_rng_seed
+from .vector import ISSBanditVectorEnv
 
 
 class ISSBanditSB3VecEnv(VecEnv):
@@ -32,9 +35,7 @@ class ISSBanditSB3VecEnv(VecEnv):
     env_id = "TwoLinkISS-v0"
 
     def __init__(self, num_envs: int, env_id: str | None = None, seed: int | None = None, **kwargs):
-        import iac_gym  # noqa: F401  (registers the ids)
-
-        self._seed = _seed(seed, "seed")
+        self._seed = check_rng_seed("seed", seed)
         if env_id is None and "spec" in kwargs:
             self.env_id, self.vec = None, ISSBanditVectorEnv(num_envs, **kwargs)
         else:
@@ -67,7 +68,7 @@ class ISSBanditSB3VecEnv(VecEnv):
         return obs, rewards, terminated | truncated, per_env
 
     def seed(self, seed: int | None = None):
-        self._seed = _seed(seed, "seed")
+        self._seed = check_rng_seed("seed", seed)
         return [None if seed is None else seed + i for i in range(self.num_envs)]
 
     def close(self):

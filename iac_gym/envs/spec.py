@@ -24,26 +24,22 @@ from typing import Any
 import numpy as np
 
 from .. import deprecations
+from ..adaptation import ModelError, XSwapping
 from ..control import ISSDesign
+from ..engine.trials import Trials
 from ..reference import PolynomialReference, preset_reference
-from ..simulate import (
-    MAX_SAMPLES,
-    TrialSimulator,
-    check_max_steps,
-    check_measurement,
-    check_realism,
-    check_time_limit,
-    step_budget,
-)
+from ..simulate import TrialSimulator
 from ..systems.base import ControlAffineSystem
 from ..validate import (
+    MAX_SAMPLES,
     check_array,
     check_box,
+    check_measurement,
     check_names,
     check_positive_finite,
     check_psd_matrix,
+    check_trial_settings,
     real_array,
-    real_number,
 )
 from .drift import TruthSchedule
 
@@ -148,37 +144,32 @@ class ISSBanditSpec:
         if self.reference.coeffs.shape[0] != m:
             raise ValueError(f"reference must have {m} polynomials, got {self.reference.coeffs.shape[0]}")
         self.reference.derivative_table(max(self.system.relative_degrees))  # finite derivatives, or ValueError
-        if not isinstance(self.gains, (list, tuple)) or len(self.gains) != m:
-            raise ValueError(f"gains must be {m} sequences (one per output), got {self.gains!r}")
-        gains = tuple(tuple(check_array(f"gains[{i}]", k, (r,), f" (relative degree {r})").tolist())
-                      for i, (k, r) in enumerate(zip(self.gains, self.system.relative_degrees)))
+        design = ISSDesign(self.system.relative_degrees, self.gains)  # the gains, and At Hurwitz
+        settings = check_trial_settings(m, self.t_final, self.rtol, self.atol, max_steps=self.max_steps,
+                                        divergence_threshold=self.divergence_threshold,
+                                        control_rate=self.control_rate, noise_in_loop=self.noise_in_loop,
+                                        input_limit=self.input_limit, time_limit=self.time_limit)
+        noise_std, rate = check_measurement(self.noise_std, self.measurement_rate)
+        samples = settings.t_final * rate
+        if not 1.0 <= samples <= MAX_SAMPLES:  # the simulator's bound, and at least one sampling interval
+            raise ValueError(f"t_final * measurement_rate must be between 1 and {MAX_SAMPLES:g} cost samples, "
+                             f"got {samples:g}")
+        gains = tuple(tuple(design.gains_flat[off:off + r].tolist())
+                      for off, r in zip(design.offsets, self.system.relative_degrees))
         values = dict(
             basis=basis, low=low, high=high, gains=gains,
             true_theta=check_array("true_theta", self.true_theta, (d,), " (one per parameter)"),
             cost_weight=check_psd_matrix("cost_weight", self.cost_weight, (n, n)),
-            t_final=check_positive_finite("t_final", self.t_final, "s"),
-            max_steps=check_max_steps(self.max_steps),
-            time_limit=check_time_limit(self.time_limit),
-            noise_std=real_number("noise_std", self.noise_std),
-            measurement_rate=real_number("measurement_rate", self.measurement_rate),
+            t_final=settings.t_final, rtol=settings.rtol, atol=settings.atol,
+            max_steps=None if self.max_steps is None else settings.max_steps,
+            time_limit=settings.time_limit, divergence_threshold=settings.divergence_threshold,
+            divergence_penalty=check_positive_finite("divergence_penalty", self.divergence_penalty),
+            noise_std=noise_std, measurement_rate=rate, input_limit=settings.input_limit,
             parameter_names=check_names("parameter_names", self.parameter_names, d, "theta_{}"),
             parameter_units=check_names("parameter_units", self.parameter_units, d, ""),
             output_names=check_names("output_names", self.output_names, m, "y_{}"),
             output_units=check_names("output_units", self.output_units, m, ""),
         )
-        for name in ("rtol", "atol", "divergence_threshold", "divergence_penalty"):
-            values[name] = check_positive_finite(name, getattr(self, name))
-        check_measurement(values["noise_std"], values["measurement_rate"])
-        samples = values["t_final"] * values["measurement_rate"]
-        if not 1.0 <= samples <= MAX_SAMPLES:  # the simulator's bound, and at least one sampling interval
-            raise ValueError(f"t_final * measurement_rate must be between 1 and {MAX_SAMPLES:g} cost samples, "
-                             f"got {samples:g}")
-        control_dt, _, limit = check_realism(self.control_rate, self.noise_in_loop, self.input_limit, m,
-                                             values["t_final"])
-        step_budget(values["max_steps"], values["t_final"], control_dt)
-        values["input_limit"] = limit
-        if limit is not None:
-            limit.setflags(write=False)
         if self.truth_schedule is not None:
             if not isinstance(self.truth_schedule, TruthSchedule):
                 raise ValueError(f"truth_schedule must be None or a TruthSchedule (StepChange, RandomWalk, "
@@ -190,7 +181,8 @@ class ISSBanditSpec:
             object.__setattr__(self, name, value)
         for name in ("basis", "low", "high", "true_theta", "cost_weight"):
             getattr(self, name).setflags(write=False)
-        self.design()  # the gains must make At Hurwitz
+        object.__setattr__(self, "_design", design)  # derived once; not fields
+        object.__setattr__(self, "_settings", settings)
         self._check_adaptation()
         if not np.all((self.low <= self.true_theta) & (self.true_theta <= self.high)):
             warnings.warn(f"true_theta {self.true_theta.tolist()} lies outside the box [low, high] = "
@@ -199,8 +191,6 @@ class ISSBanditSpec:
 
     def _check_adaptation(self) -> None:
         """adaptation and model_error: None or the classes of ``iac_gym.adaptation``."""
-        from ..adaptation import ModelError, XSwapping
-
         if self.adaptation is not None and not isinstance(self.adaptation, XSwapping):
             raise ValueError(f"adaptation must be None or an XSwapping, got {self.adaptation!r}")
         if self.model_error is not None:
@@ -227,16 +217,21 @@ class ISSBanditSpec:
         return np.dot(theta.reshape(-1, d), self.basis.reshape(d, -1)).reshape(theta.shape[:-1] + shape)
 
     def design(self) -> ISSDesign:
-        """The ISS controller's fixed matrices for these gains (raises ValueError if not Hurwitz)."""
-        return ISSDesign(self.system.relative_degrees, [list(k) for k in self.gains])
+        """The ISS controller's fixed matrices for these gains (made once, with the spec)."""
+        return self._design
 
     def simulator(self, design: ISSDesign | None = None) -> TrialSimulator:
-        """A ``TrialSimulator`` of this spec's trial."""
+        """A ``TrialSimulator`` of this spec's trial (for direct use: it checks its arguments again)."""
         return TrialSimulator(self.system, self.design() if design is None else design, self.reference,
                               self.cost_weight, self.t_final, rtol=self.rtol, atol=self.atol,
                               max_steps=self.max_steps, divergence_threshold=self.divergence_threshold,
                               control_rate=self.control_rate, noise_in_loop=self.noise_in_loop,
                               input_limit=self.input_limit, time_limit=self.time_limit)
+
+    def trials(self) -> Trials:
+        """The ``Trials`` of this spec's trial, made from its validated values (nothing is checked again)."""
+        return Trials(self.system, self._design, self.reference, self.cost_weight, self._settings,
+                      np.zeros(self.system.n_states))
 
     def replace(self, **changes) -> "ISSBanditSpec":
         """A copy with some fields changed (validated again)."""

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numbers
 from typing import Any
 
 import numpy as np
@@ -12,22 +11,9 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .. import deprecations
+from ..validate import check_integer, check_rng_seed
 from .core import MAX_NUM_ENVS, TrialCore
 from .iss_bandit import ISSBanditEnv
-
-
-def _num_envs(value) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral) or not 1 <= value <= MAX_NUM_ENVS:
-        raise ValueError(f"num_envs must be an integer in [1, {MAX_NUM_ENVS}], got {value!r}")
-    return int(value)
-
-
-def _seed(value, what: str) -> int | None:
-    if value is None:
-        return None
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral) or value < 0:
-        raise ValueError(f"{what} must be None or an integer >= 0, got {value!r}")
-    return int(value)
 
 
 class ISSBanditVectorEnv(VectorEnv):
@@ -57,7 +43,7 @@ class ISSBanditVectorEnv(VectorEnv):
     env_class: type = ISSBanditEnv
 
     def __init__(self, num_envs: int, render_mode: str | None = None, **kwargs):
-        num_envs = _num_envs(num_envs)
+        num_envs = check_integer("num_envs", num_envs, 1, MAX_NUM_ENVS)
         if render_mode is not None:
             raise ValueError("the vector environment does not render; use the single environment with "
                              "render_mode='rgb_array'")
@@ -90,11 +76,11 @@ class ISSBanditVectorEnv(VectorEnv):
     def reset(self, *, seed: int | list | None = None, options: dict | None = None):
         if seed is not None:
             if isinstance(seed, (list, tuple, np.ndarray)):
-                seeds = [_seed(s, "each seed") for s in seed]
+                seeds = [check_rng_seed("each seed", s) for s in seed]
                 if len(seeds) != self.num_envs:
                     raise ValueError(f"reset needs one seed per env ({self.num_envs}), got {len(seeds)} seeds")
             else:
-                first = _seed(seed, "seed")
+                first = check_rng_seed("seed", seed)
                 seeds = [first + i for i in range(self.num_envs)]
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
             self._gammas = None  # a new experiment, as in the single env

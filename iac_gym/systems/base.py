@@ -17,7 +17,10 @@ from __future__ import annotations
 
 from typing import Callable
 
+import numba
 import numpy as np
+
+from ..engine.cache import is_package_function
 
 
 class ControlAffineSystem:
@@ -32,7 +35,7 @@ class ControlAffineSystem:
       Python that numba compiles (a plain function or a ``numba.njit`` one). ``xi`` may be
       longer than ``n``: read only its first ``n`` entries. The compiled trial calls it
       through a function pointer, so a new system compiles only this function (in memory,
-      once per process; see ``iac_gym.engine.kernel.system_terms``).
+      once per process; see ``system_terms``).
     - ``params``: 1-D float64 array handed to ``affine_terms`` (physical constants).
     - ``regressor_dim`` (optional): the length p of ``Q(xi, t)``; the default None means p = m.
 
@@ -76,8 +79,6 @@ class ControlAffineSystem:
         if xi.shape != (self.n_states,):
             raise ValueError(f"xi must have shape ({self.n_states},), got {xi.shape}")
         b, A, Q = np.zeros(m), np.zeros((m, m)), np.zeros(self.n_regressors)
-        from ..engine.kernel import system_terms
-
         system_terms(type(self).affine_terms)(xi, float(t), self.params, b, A, Q)
         return b, A, Q
 
@@ -91,9 +92,27 @@ def entry_basis(shape: tuple[int, int], entries) -> np.ndarray:
     return basis
 
 
-def check_relative_degrees(relative_degrees: tuple[int, ...]) -> tuple[int, ...]:
-    """Validate a vector relative degree: a non-empty tuple of integers >= 1."""
-    rd = tuple(relative_degrees)
-    if not rd or any((not isinstance(r, (int, np.integer))) or r < 1 for r in rd):
-        raise ValueError(f"relative_degrees must be a non-empty tuple of integers >= 1, got {relative_degrees!r}")
-    return tuple(int(r) for r in rd)
+_SYSTEM_FUNCTIONS: dict = {}
+
+
+def system_terms(func):
+    """The function the engine calls for a system's ``affine_terms``.
+
+    The package's own systems' functions (made by ``iac_gym.engine.cache.jit``, cached under its
+    checked rule) as they are; any other, a plain Python function or a numba dispatcher, is
+    compiled here from its Python source, in memory, once per process, with numpy's error model:
+    it is never read from a cache (so never stale after an edit to a helper it calls, and never
+    loaded from a folder others can write), and compiling it is all a new system costs.
+
+    Raises:
+        ValueError: ``func`` is not a function.
+    """
+    if is_package_function(func):
+        return func
+    py_func = getattr(func, "py_func", func)
+    if not callable(py_func):
+        raise ValueError(f"affine_terms must be a function, got {func!r}")
+    if py_func not in _SYSTEM_FUNCTIONS:
+        _SYSTEM_FUNCTIONS[py_func] = numba.njit(error_model="numpy")(py_func)
+    return _SYSTEM_FUNCTIONS[py_func]
+

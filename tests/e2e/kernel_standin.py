@@ -11,7 +11,8 @@ minute. The tests whose point is one of those rules use it; the tests of the ker
 import numpy as np
 
 from iac_gym.engine.cache import jit
-from iac_gym.engine.kernel import EntryPoint, system_terms
+from iac_gym.engine.kernel import EntryPoint
+from iac_gym.systems.base import system_terms
 
 
 def no_terms(xi, t, params, b, A, Q):

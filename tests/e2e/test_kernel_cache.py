@@ -43,7 +43,7 @@ with warnings.catch_warnings(record=True) as caught:  # the folder is checked at
     import kernel_standin
     if "standin" in sys.argv:
         out["standin"] = kernel_standin.call()
-    for name, point in (("trial", entry.trial), ("standin", kernel_standin.entry)):
+    for name, point in (("trial", entry.run), ("standin", kernel_standin.entry)):
         stats = point.dispatcher.stats
         out[name + "_hits"] = sum(stats.cache_hits.values())
         out[name + "_misses"] = sum(stats.cache_misses.values())
@@ -125,7 +125,8 @@ def test_an_entry_point_is_compiled_once_then_loaded_from_the_cache(tmp_path):
 
 def test_the_kernel_is_loaded_from_the_cache(warm):
     folder, first, second = warm
-    assert numba_files(folder, "kernel.trial", ".nbi") and numba_files(folder, "kernel.integrate", ".nbi")
+    assert numba_files(folder, "kernel.run", ".nbi")  # the entry point's entry holds all the code it calls:
+    assert not numba_files(folder, "kernel.integrate", ".nbi")  # the driver has no cache entry of its own
     for out in (first, second):
         assert abs(out["J"] - J_ZERO) < 1e-9 and out["warnings"] == []
         assert (out["trial_hits"], out["trial_misses"]) == (1, 0) and out["trial_cache"].startswith(str(folder))
@@ -142,9 +143,9 @@ def test_a_second_system_does_not_recompile_the_kernel(warm):
         from iac_gym.engine.kernel import entry
         import toy_systems as t2
         J = t2.make_sim().run(t2.E_TRUE, np.zeros((2, 2))).J
-        stats = entry.trial.dispatcher.stats
+        stats = entry.run.dispatcher.stats
         print(json.dumps([J, sum(stats.cache_hits.values()), sum(stats.cache_misses.values()),
-                          len(entry.trial.dispatcher.signatures)]))
+                          len(entry.run.dispatcher.signatures)]))
     """)
     J, hits, misses, signatures = json.loads(run(code, IAC_GYM_KERNEL_DIR=str(folder)))
     assert J == second["second"] and (hits, misses, signatures) == (1, 0, 1)
@@ -376,7 +377,7 @@ def test_a_folder_swapped_after_the_check_is_never_read(cache, tmp_path, held, s
 
 @needs_root
 def test_folder_of_another_user_is_refused(cache):
-    marker = plant_traps(cache, "kernel.trial")
+    marker = plant_traps(cache, "kernel.run")
     os.chown(cache, OTHER_UID, OTHER_UID)
     out = probe(cache)
     assert out["folder"] is None and not marker.exists()

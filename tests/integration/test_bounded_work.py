@@ -10,18 +10,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import iac_gym  # noqa: F401  (registers the ids)
-from iac_gym import simulate
 from iac_gym.adaptation import ModelError, XSwapping
+from iac_gym.engine import layout, trials
 from iac_gym.envs import ISSBanditVectorEnv
 from iac_gym.envs.core import MAX_NUM_ENVS
 from iac_gym.envs.sb3_vec import ISSBanditSB3VecEnv
-from iac_gym.simulate import (
-    ATTEMPTS_PER_STEP,
+from iac_gym.simulate import TrialSimulator
+from iac_gym.validate import (
     DEFAULT_MAX_STEPS,
     DEFAULT_TIME_LIMIT,
     MAX_RECORD_BYTES,
+    MAX_SAMPLES,
     MAX_STEPS_LIMIT,
-    TrialSimulator,
 )
 
 ZERO = np.zeros(2, dtype=np.float32)
@@ -29,17 +29,17 @@ FAST = settings(max_examples=25, deadline=None)
 
 
 class KernelCalls:
-    """Counts the compiled single-trial calls and keeps the room of the records each was handed."""
+    """Counts the kernel's calls and keeps the room of the records each was handed."""
 
     def __init__(self, monkeypatch):
         self.rows: list[int] = []
-        inner = simulate.entry.trial
+        inner = trials.run_kernel
 
-        def trial(terms, *args):
-            self.rows.append(args[-2].t.shape[0])  # the Records argument
-            return inner(terms, *args)
+        def run_kernel(terms, problem, limits, adapt, options, out, rec):
+            self.rows.append(rec.t.shape[0])
+            return inner(terms, problem, limits, adapt, options, out, rec)
 
-        monkeypatch.setattr(simulate.entry, "trial", trial)
+        monkeypatch.setattr(trials, "run_kernel", run_kernel)
 
 
 # -- wall-clock time ---------------------------------------------------------------------------------
@@ -68,7 +68,7 @@ def test_every_trial_has_a_time_limit_by_default():
     for env_id in iac_gym.ENV_IDS:
         env = gym.make(env_id).unwrapped
         assert env.iss_spec.time_limit == DEFAULT_TIME_LIMIT == 60.0
-        assert env.core.simulator._options(0.0, 1000.0)[0][simulate.layout.TIME_LIMIT] == 60.0
+        assert env.core.trials.options(0.0, 1000.0).time_limit == 60.0
 
 
 def test_a_normal_trial_is_unchanged_by_its_time_limit():
@@ -168,7 +168,7 @@ def test_the_default_budget_covers_a_fast_control_rate():
 def test_a_budget_below_the_hold_intervals_is_refused_naming_both(rate, t_final, max_steps):
     intervals = int(round(rate * t_final))
     kwargs = dict(control_rate=rate, t_final=t_final, max_steps=max_steps)
-    if intervals < 1 or intervals > simulate.MAX_SAMPLES:
+    if intervals < 1 or intervals > MAX_SAMPLES:
         with pytest.raises(ValueError, match="control_rate"):
             gym.make("TwoLinkISS-v0", **kwargs)
     elif max_steps is not None and max_steps < intervals:
@@ -212,4 +212,4 @@ def test_the_cap_on_num_envs_is_4096():
 
 
 def test_attempts_per_step_is_the_documented_factor():
-    assert ATTEMPTS_PER_STEP == simulate.layout.ATTEMPTS_PER_STEP == 4
+    assert layout.ATTEMPTS_PER_STEP == 4

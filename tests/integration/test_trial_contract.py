@@ -15,11 +15,13 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from toy_systems import Bernoulli, ProtheroRobinson, scalar_simulator
 
+from iac_gym import simulate
 from iac_gym.control import ISSDesign
-from iac_gym.engine import layout
+from iac_gym.engine import kernel, layout
 from iac_gym.reference import PolynomialReference, quintic_coefficients
-from iac_gym.simulate import MAX_SAMPLES, MAX_STEPS_LIMIT, STATUS_NAMES, TrialSimulator, TrialStatus, check_measurement
+from iac_gym.simulate import STATUS_NAMES, TrialSimulator, TrialStatus
 from iac_gym.systems import TwoLinkArm
+from iac_gym.validate import MAX_SAMPLES, MAX_STEPS_LIMIT, check_measurement
 
 E_TRUE = np.array([[0.3, 0.6], [0.0, 0.0]])
 E_ZERO = np.zeros((2, 2))
@@ -34,24 +36,23 @@ def arm_simulator(arm=None, **kwargs) -> TrialSimulator:
                           PolynomialReference(np.stack([c, c])), kwargs.pop("cost_weight", W), **kwargs)
 
 
-def test_status_enum_mirrors_the_kernel_constants():
-    kernel = {name[len("STATUS_"):]: value for name, value in vars(layout).items() if name.startswith("STATUS_")}
-    assert kernel == {s.name: s.value for s in TrialStatus}
+def test_statuses_are_defined_once_and_the_kernel_writes_their_codes():
+    assert simulate.TrialStatus is layout.TrialStatus and simulate.STATUS_NAMES is layout.STATUS_NAMES
     assert STATUS_NAMES == tuple(s.name.lower() for s in sorted(TrialStatus))
     assert list(range(len(STATUS_NAMES))) == sorted(TrialStatus)
+    codes = {name: getattr(kernel, name) for name in TrialStatus.__members__}  # the kernel's compiled-in codes
+    assert codes == {s.name: s.value for s in TrialStatus}
+    assert all(type(code) is int for code in codes.values())
 
 
-def test_options_are_written_at_their_named_indices():
+def test_options_are_the_simulators_settings():
     sim = arm_simulator(rtol=1e-5, atol=1e-7, first_step=2e-4, max_step=0.05, max_steps=1234,
                         divergence_threshold=7.0, time_limit=12.5)
-    opts, iopts = sim._options(0.25, 10.0)
-    named = {layout.T_FINAL: 2.0, layout.RTOL: 1e-5, layout.ATOL: 1e-7, layout.FIRST_STEP: 2e-4,
-             layout.MAX_STEP: 0.05, layout.Z_LIMIT: 7.0, layout.NOISE_STD: 0.25, layout.SAMPLE_DT: 0.1,
-             layout.TIME_LIMIT: 12.5}
-    assert sorted(named) == list(range(layout.N_OPTS)) and opts.shape == (layout.N_OPTS,)
-    assert {i: opts[i] for i in named} == named
-    assert iopts[layout.MAX_STEPS] == 1234 and iopts[layout.N_SAMPLES] == 21 and iopts.shape == (layout.N_IOPTS,)
-    assert sorted([layout.MAX_STEPS, layout.RECORD, layout.N_SAMPLES, layout.NOISE_SEED]) == list(range(layout.N_IOPTS))
+    options = sim.trials.options(0.25, 10.0)
+    assert options == layout.Options(t_final=2.0, rtol=1e-5, atol=1e-7, first_step=2e-4, max_step=0.05, z_limit=7.0,
+                                     noise_std=0.25, sample_dt=0.1, n_samples=21, max_steps=1234, time_limit=12.5,
+                                     record=False)
+    assert [type(v) for v in options] == [float] * 8 + [int, int, float, bool]  # the types the kernel is compiled for
 
 
 # --- a: fewer than one measurement interval per trial -------------------------------------------
@@ -62,7 +63,7 @@ def test_less_than_one_sample_interval_measures_at_the_two_ends(t_final, rate):
     assert sim.run(E_TRUE, E_ZERO, measurement_rate=rate).status == "ok"
     res = sim.run(E_TRUE, E_ZERO, noise_std=0.01, measurement_rate=rate)
     assert res.status == "ok" and math.isfinite(res.J_measured)
-    assert sim._options(0.01, rate)[1][layout.N_SAMPLES] == 2
+    assert sim.trials.options(0.01, rate).n_samples == 2
 
 
 # --- b: extreme robot parameters end with a status, single and batched --------------------------

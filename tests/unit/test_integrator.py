@@ -14,17 +14,17 @@ import numpy as np
 import pytest
 from toy_systems import Bernoulli, ProtheroRobinson, bernoulli_solution, scalar_simulator
 
-from iac_gym import simulate
+from iac_gym.engine.layout import RODAS4
 
 
 def original_form(weights: np.ndarray):
     """(alpha, Gamma, b) of the stored Rodas4 tableau, with the solution's weights on u_j."""
-    S = simulate._CT.shape[0]
+    S = RODAS4.c.shape[0]
     a = np.zeros((S, S))
     C = np.zeros((S, S))
-    a[:, :S - 1] = simulate._A
-    C[:, :S - 1] = simulate._C
-    Gamma = np.linalg.inv(np.eye(S) / simulate._GAMMA - C)
+    a[:, :S - 1] = RODAS4.a
+    C[:, :S - 1] = RODAS4.C
+    Gamma = np.linalg.inv(np.eye(S) / RODAS4.gamma - C)
     return a @ Gamma, Gamma, weights @ Gamma
 
 
@@ -50,19 +50,19 @@ def order_conditions(alpha: np.ndarray, Gamma: np.ndarray, b: np.ndarray, gamma:
     }
 
 
-MAIN = np.append(simulate._A[-1], 1.0)  # y1 = y0 + sum_{j<6} a_6j u_j + u_6 (stiffly accurate)
-EMBEDDED = np.append(simulate._A[-1], 0.0)  # y1 - u_6: the error estimate is u_6
+MAIN = np.append(RODAS4.a[-1], 1.0)  # y1 = y0 + sum_{j<6} a_6j u_j + u_6 (stiffly accurate)
+EMBEDDED = np.append(RODAS4.a[-1], 0.0)  # y1 - u_6: the error estimate is u_6
 
 
 def test_rodas4_satisfies_the_order_conditions_up_to_order_4():
     alpha, Gamma, b = original_form(MAIN)
-    residuals = order_conditions(alpha, Gamma, b, simulate._GAMMA)
+    residuals = order_conditions(alpha, Gamma, b, RODAS4.gamma)
     assert max(abs(r) for r in residuals.values()) < 1e-12, residuals
 
 
 def test_the_embedded_method_has_order_3_not_4():
     alpha, Gamma, b = original_form(EMBEDDED)
-    residuals = order_conditions(alpha, Gamma, b, simulate._GAMMA)
+    residuals = order_conditions(alpha, Gamma, b, RODAS4.gamma)
     assert max(abs(v) for k, v in residuals.items() if k[0] in "123") < 1e-12, residuals
     assert max(abs(v) for k, v in residuals.items() if k[0] == "4") > 1e-3, residuals
 
@@ -70,8 +70,8 @@ def test_the_embedded_method_has_order_3_not_4():
 def test_stored_nodes_and_f_t_coefficients_match_the_tableau():
     """The non-autonomous terms: c_i = sum_j alpha_ij and d_i = sum_j gamma_ij (HW (7.4'))."""
     alpha, Gamma, _ = original_form(MAIN)
-    np.testing.assert_allclose(alpha.sum(axis=1), simulate._CT, atol=1e-12)
-    np.testing.assert_allclose(Gamma.sum(axis=1), simulate._D, atol=1e-12)
+    np.testing.assert_allclose(alpha.sum(axis=1), RODAS4.c, atol=1e-12)
+    np.testing.assert_allclose(Gamma.sum(axis=1), RODAS4.d, atol=1e-12)
 
 
 def test_rodas4_is_l_stable():
