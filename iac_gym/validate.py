@@ -104,12 +104,12 @@ def check_nonnegative_finite(name: str, value, unit: str = "") -> float:
     return v
 
 
-def check_integer(name: str, value, low: int, high: int | None) -> int:
+def check_integer(name: str, value, low: int, high: int | None, integral_floats: bool = True) -> int:
     """An integer in [low, high] (high None: no upper bound), as an int; integral floats (``1e5``)
-    are accepted."""
+    are accepted unless ``integral_floats`` is False (counts and seeds: ``2.0`` is refused)."""
     bounds = f"an integer in [{low}, {high}]" if high is not None else f"an integer >= {low}"
     v = _scalar(value)
-    if not is_real(v):
+    if not is_real(v) or (not integral_floats and not isinstance(v, numbers.Integral)):
         raise ValueError(f"{name} must be {bounds}, got {_repr(value)}")
     if not isinstance(v, numbers.Integral):
         v = float(v)  # a real number that is not too large for a float (else OverflowError below)
@@ -122,8 +122,8 @@ def check_integer(name: str, value, low: int, high: int | None) -> int:
 
 
 def check_rng_seed(name: str, value) -> int | None:
-    """None (fresh entropy) or a random generator's seed, an integer >= 0 of any size."""
-    return None if value is None else check_integer(name, value, 0, None)
+    """None (fresh entropy) or a random generator's seed, an integer >= 0 of any size (no float)."""
+    return None if value is None else check_integer(name, value, 0, None, integral_floats=False)
 
 
 def real_array(name: str, value) -> np.ndarray:

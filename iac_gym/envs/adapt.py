@@ -173,6 +173,6 @@ class ISSAdaptVectorEnv(SyncVectorEnv):
     def __init__(self, num_envs: int, render_mode: str | None = None, **kwargs):
         if render_mode is not None:
             raise ValueError("the episodic env does not render")
-        num_envs = check_integer("num_envs", num_envs, 1, MAX_NUM_ENVS)
+        num_envs = check_integer("num_envs", num_envs, 1, MAX_NUM_ENVS, integral_floats=False)
         super().__init__([partial(self.env_class, **kwargs) for _ in range(num_envs)],
                          autoreset_mode=AutoresetMode.SAME_STEP)

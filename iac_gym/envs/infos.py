@@ -55,7 +55,7 @@ def trial_costs(infos: dict, num_envs: int | None = None, key: str = "J") -> np.
         raise ValueError(f"infos must be the dict returned by a vector env's step, got {type(infos).__name__}")
     if not isinstance(key, str):
         raise ValueError(f"key must be a str, got {key!r}")
-    n = None if num_envs is None else check_integer("num_envs", num_envs, 1, None)
+    n = None if num_envs is None else check_integer("num_envs", num_envs, 1, None, integral_floats=False)
     layer = _layer(infos, key)
     if layer is None:
         if n is None:

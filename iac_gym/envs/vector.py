@@ -43,7 +43,7 @@ class ISSBanditVectorEnv(VectorEnv):
     env_class: type = ISSBanditEnv
 
     def __init__(self, num_envs: int, render_mode: str | None = None, **kwargs):
-        num_envs = check_integer("num_envs", num_envs, 1, MAX_NUM_ENVS)
+        num_envs = check_integer("num_envs", num_envs, 1, MAX_NUM_ENVS, integral_floats=False)
         if render_mode is not None:
             raise ValueError("the vector environment does not render; use the single environment with "
                              "render_mode='rgb_array'")

@@ -172,3 +172,26 @@ def test_import_iac_gym_registers_the_ids_and_does_nothing_else(tmp_path):
     systems = [m for m in probe["after_make"] if m.startswith("iac_gym.systems.") and m != "iac_gym.systems.base"]
     assert systems == ["iac_gym.systems.two_link"], probe["after_make"]
     assert not any(m.endswith(("three_link_iss", "actuator_iss")) for m in probe["after_make"])
+
+
+def names_from(module: str, source: str) -> set[str]:
+    """The names ``module`` imports from the module ``source``."""
+    path = MODULES[module]
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module:
+            base = package
+            for _ in range(node.level - 1):
+                base = base.rpartition(".")[0]
+            if (f"{base}.{node.module}" if node.level else node.module) == source:
+                names.update(alias.name for alias in node.names)
+    return names
+
+
+@pytest.mark.parametrize("module", ["iac_gym.engine.kernel", "iac_gym.engine.trials", "iac_gym.engine.layout",
+                                    "iac_gym.engine.results"])
+def test_below_the_boundary_nothing_is_validated_again(module):
+    """The engine takes validated values: from ``iac_gym.validate`` it reads bounds (constants), no check."""
+    checks = sorted(name for name in names_from(module, "iac_gym.validate") if not name.isupper())
+    assert checks == [], f"{module} imports validators {checks}"
