@@ -49,8 +49,9 @@ call are unaffected).
 Compilation. Only the entry points are cached (``iac_gym.engine.cache.jit``): their cache entry
 holds the machine code of everything they call, so the pieces below are plain numba functions
 (``hook``: compiled on their own and linked; ``inline``: inlined where called). Entry points
-(``entry``): ``run``, and ``field_at`` and ``field_jacobian`` (the vector field and the
-integrator's Jacobian at one point, for inspection and tests).
+(``entry``), each called with the system's ``function_addresses`` first: ``run``, and
+``field_at`` and ``field_jacobian`` (the vector field and the integrator's Jacobian at one
+point, for inspection and tests).
 """
 
 import sys
@@ -62,15 +63,17 @@ import numba
 import numpy as np
 from llvmlite import ir
 from numba.core import cgutils, event
+from numba.experimental.function_type import _get_jit_address, _get_wrapper_address
 from numba.extending import intrinsic
 
 from iac_gym._linalg import lu_factor, lu_solve, quadratic_form
-from iac_gym.contract import TERMS
+from iac_gym.contract import SYSTEM_SIGNATURE, TERMS
 from iac_gym.control import iss_control
 from iac_gym.engine.cache import active_folder, discard_damaged, jit
 from iac_gym.engine.layout import (
     ATTEMPTS_PER_STEP,
     LAW_FILTERS,
+    LAW_GRADIENT,
     LAW_LEAST_SQUARES,
     LAW_OFF,
     RODAS4,
@@ -111,10 +114,10 @@ limited (some input has a finite limit), nominal (the plant is the controller's 
 error). Whether the trial adapts is its type (``adapt`` not None)."""
 
 FieldWork = namedtuple("FieldWork", "xi yd b A Qv vs u work piv tp")
-JacobianWork = namedtuple("JacobianWork", "jac ft q0 dQ dQt y1 f1 dz")
+JacobianWork = namedtuple("JacobianWork", "jac ft q0 dQ dQt f1")
 StepWork = namedtuple("StepWork", "f0 fp ys yn yo fo ks Wm wpiv cidx Sm spiv dF xc")
 HeldWork = namedtuple("HeldWork", "uh zm no_limit")
-AdaptiveWork = namedtuple("AdaptiveWork", "E_hat bp Ap Qp fk phi xv th tf g gw")
+AdaptiveWork = namedtuple("AdaptiveWork", "E_hat bp Ap Qp fk phi xv th tf g gw sv ev av mv gp")
 
 
 _CLOCK_MONOTONIC = time.CLOCK_MONOTONIC  # the platform's constant, baked into the compiled code
@@ -137,6 +140,34 @@ def monotonic(typingctx):
     return numba.types.float64(), codegen
 
 
+@intrinsic
+def function_at(typingctx, addresses):
+    """The system's ``affine_terms`` as a first-class function (type ``TERMS``) from the addresses of
+    its compiled code, ``(cfunc wrapper, numba entry)`` (``function_addresses``): the kernel calls
+    the numba entry, which passes an exception on (ending the trial with MODEL_ERROR). Handing
+    the kernel two integers instead of the function object saves numba's unboxing of a function
+    object (two Python calls) on every call."""
+    if not (isinstance(addresses, numba.types.UniTuple) and addresses.count == 2
+            and isinstance(addresses.dtype, numba.types.Integer)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        pointer = context.get_value_type(numba.types.voidptr)
+        function = cgutils.create_struct_proxy(TERMS)(context, builder)
+        function.c_addr = builder.inttoptr(builder.extract_value(args[0], 0), pointer)
+        function.py_addr = ir.Constant(pointer, None)  # no Python object: never boxed
+        function.jit_addr = builder.inttoptr(builder.extract_value(args[0], 1), pointer)
+        return function._getvalue()
+    return TERMS(addresses), codegen
+
+
+def function_addresses(func) -> tuple[int, int]:
+    """``(cfunc wrapper, numba entry)`` addresses of a compiled system function of the signature
+    ``SYSTEM_SIGNATURE`` (compiling it for that signature if need be), the kernel's handle on it
+    (``function_at``). The caller keeps ``func`` alive while the addresses are in use."""
+    return _get_wrapper_address(func, SYSTEM_SIGNATURE), _get_jit_address(func, SYSTEM_SIGNATURE)
+
+
 adaptive_layout = numba.njit(inline="always", error_model="numpy")(_adaptive_layout)
 
 
@@ -149,12 +180,13 @@ def work(n, m, p, N, dref, adapt):
 
     FieldWork: xi (n,), yd (m, r_max + 1), b (m,), A (m, m), Qv (p,), vs, u (m,), work (m, m),
     piv (m,) int, tp (K,) powers of t. JacobianWork: jac (N, N), ft (N,); q0 (p,), dQ (p, n),
-    dQt (p,) of the system's Q; y1, f1 (N,) a perturbed point and its field; dz (n,). StepWork:
+    dQt (p,) of the system's Q; f1 (N,) the field at a perturbed point. StepWork:
     f0, fp, ys, yn, yo, fo (N,), ks (S, N) the stages; Wm (n, n), wpiv (n,) int the z block's LU;
     cidx (nC,) int, Sm (nC, nC), spiv (nC,) int, dF (nF,), xc (nC,) the Schur solve over the nF
     filter states (nC = N - nF; empty without them). HeldWork: uh (m,) the held input, zm (N,)
     the controller's measured state, no_limit (m,) inf. AdaptiveWork: see ``adaptive_field``
-    (tf (m,) the friction, zeros without model error).
+    (tf (m,) the friction, zeros without model error) and ``identifier_partials`` (sv, ev, av, mv,
+    gp).
     """
     d = 0
     nF = 0
@@ -167,7 +199,7 @@ def work(n, m, p, N, dref, adapt):
                   Qv=np.empty(p), vs=np.empty(m), u=np.empty(m), work=np.empty((m, m)),
                   piv=np.empty(m, dtype=np.int64), tp=np.empty(dref.shape[2]))
     jw = JacobianWork(jac=np.empty((N, N)), ft=np.empty(N), q0=np.empty(p), dQ=np.empty((p, n)), dQt=np.empty(p),
-                      y1=np.empty(N), f1=np.empty(N), dz=np.empty(n))
+                      f1=np.empty(N))
     cidx = np.empty(nC, dtype=np.int64)  # every state but the filters
     if nC > 0:
         for a in range(n + 1 + d):
@@ -180,7 +212,8 @@ def work(n, m, p, N, dref, adapt):
     hw = HeldWork(uh=np.zeros(m), zm=np.zeros(N), no_limit=np.full(m, np.inf))
     aw = AdaptiveWork(E_hat=np.empty((m, p)), bp=np.empty(m), Ap=np.empty((m, m)), Qp=np.empty(p),
                       fk=np.empty(m), phi=np.empty((m, d)), xv=np.empty(m), th=np.empty(d), tf=np.zeros(m),
-                      g=np.empty(d), gw=np.empty(d))
+                      g=np.empty(d), gw=np.empty(d), sv=np.empty((m, d)), ev=np.empty(m), av=np.empty(d),
+                      mv=np.empty(d), gp=np.empty((d, d)))
     return w, jw, sw, hw, aw
 
 
@@ -550,16 +583,16 @@ def iss_jacobian(terms, t, y, model, E_hat, w, jw):
 def fd_jacobian(terms, t, y, f0, mode, model, E_hat, u_max, limits, adapt, w, jw, hw, aw):
     """The Jacobian by forward differences of ``field`` at (t, y) with field f0 (N,), into jw.jac
     and jw.ft: for a held or clipped input, or model error (where the ISS structure does not
-    hold). The columns of an adapting trial's filters and Gamma first (see ``identifier_columns``),
+    hold). The columns of an adapting trial's filters and Gamma first (exact: ``identifier_columns``),
     then those of z and theta_hat; J's column is zero (J feeds nothing back) and its row exact.
     Overwrites w (and, for continuous control, the input in it) and aw's signals."""
-    jac, ft, f1, y1 = jw.jac, jw.ft, jw.f1, jw.y1
+    jac, ft, f1 = jw.jac, jw.ft, jw.f1
     N = y.shape[0]
     n = w.xi.shape[0]
     n_state = N
     if adapt is not None:
         n_state = n + 1 + adapt.ident.basis.shape[0]  # columns through the field
-        identifier_columns(y, f0, n, adapt.ident, aw, jac, y1, f1)
+        identifier_columns(y, n, adapt.ident, aw, jac)
     for k in range(n_state):
         if k == n:
             continue
@@ -582,41 +615,125 @@ def fd_jacobian(terms, t, y, f0, mode, model, E_hat, u_max, limits, adapt, w, jw
     ft[n] = 0.0
 
 
-@hook
-def identifier_columns(y, f0, n, ident, aw, jac, y1, f1):
-    """jac's columns of the filters and Gamma (rows of the identifier only; the plant and the
-    controller do not read these states), by forward differences of ``identifier_field``; leaves
-    y1 = y."""
-    N = y.shape[0]
-    d = ident.basis.shape[0]
-    for i in range(N):
-        y1[i] = y[i]
-    for k in range(n + 1 + d, N):
-        for i in range(n + 1):
-            jac[i, k] = 0.0
-        dk = EPS * max(1.0, abs(y[k]))
-        y1[k] = y[k] + dk
-        identifier_field(y1, n, ident, aw, f1)
-        y1[k] = y[k]
-        for i in range(n + 1, N):
-            jac[i, k] = (f1[i] - f0[i]) / dk
-
-
 @inline
-def signal_column(y, f0, n, ident, aw, f1, dk, jac, ft, dz, dsdt, col):
-    """Add the chain-rule term of one perturbed identifier signal (already perturbed by dk in aw):
-    jac[id rows, :n] += c dz^T and ft[id rows] += c dsdt with c = d(identifier field)/d(signal);
-    or, if col >= 0, write c into jac[id rows, col] (dz, dsdt unused)."""
-    N = y.shape[0]
-    identifier_field(y, n, ident, aw, f1)
-    for i in range(n + 1, N):
-        c = (f1[i] - f0[i]) / dk
-        if col >= 0:
-            jac[i, col] = c
-        else:
-            for j in range(n):
-                jac[i, j] += c * dz[j]
-            ft[i] += c * dsdt
+def gain_entry(y, i_gamma, G, ls, k, l):
+    """Entry (k, l) of the identifier's gain: the state Gamma for least squares, else the fixed one."""
+    return y[i_gamma + k * G.shape[0] + l] if ls else G[k, l]
+
+
+@hook
+def identifier_partials(y, n, ident, aw):
+    """What the derivatives of ``identifier_field`` are made of, at y and the signals in aw (the
+    gradient or least-squares law; G the gain, the state Gamma for least squares): s_ik =
+    (G Omega_i)_k into aw.sv (m, d), eps_i = x_i - Omega_0,i - Omega_i . th into aw.ev (m,),
+    g = sum_i Omega_i eps_i into aw.g, a = G g / norm (theta_hat' before the projection) into
+    aw.av, 1.0 where theta_hat' is not projected (else 0.0) into aw.mv (d,), and, for least
+    squares, Gamma' into aw.gp (d, d). Returns the normalisation 1 + nu sum_i Omega_i^T G
+    Omega_i. The same sums, in the same order, as ``identifier_field``."""
+    low, high, law, G, nu = ident.low, ident.high, ident.law, ident.gain, ident.normalisation
+    d = ident.basis.shape[0]
+    m = ident.basis.shape[1]
+    i_theta, i_omega0, i_omega, i_gamma, N = adaptive_layout(n, m, d, law)
+    ls = law == LAW_LEAST_SQUARES
+    xv, th, g, sv, ev, av, mv = aw.xv, aw.th, aw.g, aw.sv, aw.ev, aw.av, aw.mv
+    norm = 1.0
+    for k in range(d):
+        g[k] = 0.0
+    for i in range(m):
+        eps = xv[i] - y[i_omega0 + i]
+        for k in range(d):
+            eps -= y[i_omega + i * d + k] * th[k]
+        ev[i] = eps
+        for k in range(d):
+            g[k] += y[i_omega + i * d + k] * eps
+            acc = 0.0
+            for l in range(d):
+                acc += gain_entry(y, i_gamma, G, ls, k, l) * y[i_omega + i * d + l]
+            sv[i, k] = acc
+            norm += nu * y[i_omega + i * d + k] * acc
+    for k in range(d):
+        acc = 0.0
+        for l in range(d):
+            acc += gain_entry(y, i_gamma, G, ls, k, l) * g[l]
+        acc /= norm
+        av[k] = acc
+        v = y[i_theta + k]
+        mv[k] = 0.0 if (v >= high[k] and acc > 0.0) or (v <= low[k] and acc < 0.0) else 1.0
+    if ls:
+        for k in range(d):
+            for l in range(d):
+                acc = 0.0
+                for i in range(m):
+                    acc += sv[i, k] * sv[i, l]
+                aw.gp[k, l] = -acc / norm
+    return norm
+
+
+@hook
+def identifier_columns(y, n, ident, aw, jac):
+    """jac's columns of the filters and Gamma, from the identifier's equations (``identifier_field``:
+    theta' = P(G g / norm), Omega_0,i' = -a0 (Omega_0,i - x_i) + fk_i, Omega_ik' = -a0 Omega_ik +
+    phi_ik, Gamma' = -sum_i G Omega_i Omega_i^T G / norm, P the projection) differentiated by
+    hand; only identifier rows are non-zero (the plant and the controller do not read these
+    states). ``aw`` must hold the signals at y. Returns the normalisation (``identifier_partials``,
+    whose quantities it leaves in aw), 1.0 without a gradient or least-squares law."""
+    law, nu = ident.law, ident.normalisation
+    d = ident.basis.shape[0]
+    m = ident.basis.shape[1]
+    i_theta, i_omega0, i_omega, i_gamma, N = adaptive_layout(n, m, d, law)
+    for k in range(i_omega0, N):
+        for i in range(N):
+            jac[i, k] = 0.0
+    if law == LAW_OFF:
+        return 1.0
+    a0 = ident.filter_pole
+    for k in range(i_omega0, i_gamma):
+        jac[k, k] = -a0
+    if law == LAW_FILTERS:
+        return 1.0
+    ls = law == LAW_LEAST_SQUARES
+    G = ident.gain
+    norm = identifier_partials(y, n, ident, aw)
+    sv, ev, av, mv, th, g, gp = aw.sv, aw.ev, aw.av, aw.mv, aw.th, aw.g, aw.gp
+    for j in range(m):
+        for k in range(d):  # Omega_0,j: eps_j falls with it
+            jac[i_theta + k, i_omega0 + j] = -mv[k] * sv[j, k] / norm
+        for q in range(d):  # Omega_jq: g through eps_j and Omega_j, the normalisation through Omega_j
+            col = i_omega + j * d + q
+            dn = 0.0
+            for l in range(d):
+                sym = gain_entry(y, i_gamma, G, ls, q, l) + gain_entry(y, i_gamma, G, ls, l, q)
+                dn += sym * y[i_omega + j * d + l]
+            dn *= nu
+            for k in range(d):
+                dg = gain_entry(y, i_gamma, G, ls, k, q) * ev[j] - sv[j, k] * th[q]
+                jac[i_theta + k, col] = mv[k] * (dg / norm - av[k] * dn / norm)
+            if ls:
+                for k in range(d):
+                    for l in range(d):
+                        ds = (gain_entry(y, i_gamma, G, ls, k, q) * sv[j, l]
+                              + sv[j, k] * gain_entry(y, i_gamma, G, ls, l, q))
+                        jac[i_gamma + k * d + l, col] = -ds / norm - gp[k, l] * dn / norm
+    if ls:
+        for a in range(d):  # Gamma_ab: s_i through Gamma, the normalisation through Gamma
+            for b in range(d):
+                col = i_gamma + a * d + b
+                dn = 0.0
+                for i in range(m):
+                    dn += y[i_omega + i * d + a] * y[i_omega + i * d + b]
+                dn *= nu
+                for k in range(d):
+                    jac[i_theta + k, col] = mv[k] * ((g[b] if k == a else 0.0) / norm - av[k] * dn / norm)
+                for k in range(d):
+                    for l in range(d):
+                        ds = 0.0
+                        for i in range(m):
+                            if k == a:
+                                ds += y[i_omega + i * d + b] * sv[i, l]
+                            if l == a:
+                                ds += sv[i, k] * y[i_omega + i * d + b]
+                        jac[i_gamma + k * d + l, col] = -ds / norm - gp[k, l] * dn / norm
+    return norm
 
 
 @hook
@@ -625,16 +742,21 @@ def adaptive_jacobian(terms, t, y, f0, model, ident, w, jw, aw):
     z block is ``iss_jacobian``'s (with E_hat = E(theta_hat)); z_acc depends on theta_hat through
     -E_hat Q, so d z_acc,i / d theta_k = -(B_k Q)_i; the identifier depends on z and theta_hat
     only through its signals fk = b + A u = z_acc + y_d^(r) - E Q, x = y_d^(r-1) + z and
-    phi = B_k Q, whose derivatives follow from dQ/dxi and dQ/dt (chain rule; the identifier's own
-    derivatives by forward differences of ``identifier_field``, which costs no model evaluation).
-    ``aw`` must hold the signals of the field call at (t, y) that gave f0."""
+    phi = B_k Q, whose derivatives follow from dQ/dxi and dQ/dt (chain rule), and on its own
+    states (``identifier_columns``). The identifier's derivatives in its signals are those of its
+    equations: theta' = P(G g / norm) has d/dx_i = G Omega_i / norm and d/dth_k =
+    -G sum_i Omega_i Omega_ik / norm (zero where projected), Omega_0,i' has d/dfk_i = 1 and
+    d/dx_i = a0, Omega_ik' has d/dphi_ik = 1. ``aw`` must hold the signals of the field call at
+    (t, y) that gave f0."""
     rdeg, offs, dref, true_E, basis = model.rdeg, model.offs, model.dref, model.true_E, ident.basis
-    jac, ft, y1, f1, dz = jw.jac, jw.ft, jw.y1, jw.f1, jw.dz
+    jac, ft = jw.jac, jw.ft
     N = y.shape[0]
     n = w.xi.shape[0]
     m = rdeg.shape[0]
     p = true_E.shape[1]
     d = basis.shape[0]
+    law = ident.law
+    i_theta, i_omega0, i_omega, i_gamma, _ = adaptive_layout(n, m, d, law)
     iss_jacobian(terms, t, y, model, aw.E_hat, w, jw)  # z and J rows and columns; leaves w.yd at t
     dQ, dQt, yd = jw.dQ, jw.dQt, w.yd
     for i in range(N):
@@ -642,34 +764,39 @@ def adaptive_jacobian(terms, t, y, f0, model, ident, w, jw, aw):
             jac[i, k] = 0.0
         if i > n:
             ft[i] = 0.0
-    identifier_columns(y, f0, n, ident, aw, jac, y1, f1)
+    norm = identifier_columns(y, n, ident, aw, jac)
+    sv, mv, phi = aw.sv, aw.mv, aw.phi
     for i in range(m):
         row = offs[i] + rdeg[i] - 1
         for k in range(d):
             v = y[n + 1 + k]
             if ident.low[k] <= v <= ident.high[k]:  # the controller uses the estimate on the box
-                jac[row, n + 1 + k] = -aw.phi[i, k]
+                jac[row, n + 1 + k] = -phi[i, k]
+    if law == LAW_OFF:
+        return
+    adapts = law >= LAW_GRADIENT
     # theta_hat columns of the identifier rows: th_k and, through u, fk_i = ... - (E_hat Q)_i.
     for k in range(d):
-        dk = EPS * max(1.0, abs(aw.th[k]))
-        keep = aw.th[k]
-        aw.th[k] = keep + dk
+        col = n + 1 + k
         for i in range(m):
-            aw.fk[i] -= aw.phi[i, k] * dk
-        signal_column(y, f0, n, ident, aw, f1, dk, jac, ft, dz, 0.0, n + 1 + k)
-        aw.th[k] = keep
-        for i in range(m):
-            aw.fk[i] += aw.phi[i, k] * dk
+            jac[i_omega0 + i, col] = -phi[i, k]
+        if adapts:
+            for j in range(d):
+                acc = 0.0
+                for i in range(m):
+                    acc += sv[i, j] * y[i_omega + i * d + k]
+                jac[i_theta + j, col] = -mv[j] * acc / norm
     # z columns and t of the identifier rows, through the signals.
+    a0 = ident.filter_pole
     for i in range(m):
         r = rdeg[i]
         row = offs[i] + r - 1
-        # fk_i
+        # fk_i: Omega_0,i' only
         for j in range(n):
             acc = jac[row, j]
             for l in range(p):
                 acc -= true_E[i, l] * dQ[l, j]
-            dz[j] = acc
+            jac[i_omega0 + i, j] += acc
         ydr1 = 0.0  # d/dt of y_d^(r): the r-th derivative's polynomial differentiated once more
         tk = 1.0
         for k in range(1, dref.shape[2]):
@@ -678,35 +805,27 @@ def adaptive_jacobian(terms, t, y, f0, model, ident, w, jw, aw):
         dsdt = ft[row] + ydr1
         for l in range(p):
             dsdt -= true_E[i, l] * dQt[l]
-        keep = aw.fk[i]
-        dk = EPS * max(1.0, abs(keep))
-        aw.fk[i] = keep + dk
-        signal_column(y, f0, n, ident, aw, f1, dk, jac, ft, dz, dsdt, -1)
-        aw.fk[i] = keep
-        # x_i
-        for j in range(n):
-            dz[j] = 0.0
-        dz[row] = 1.0
-        keep = aw.xv[i]
-        dk = EPS * max(1.0, abs(keep))
-        aw.xv[i] = keep + dk
-        signal_column(y, f0, n, ident, aw, f1, dk, jac, ft, dz, yd[i, r], -1)
-        aw.xv[i] = keep
-        # phi_ik
+        ft[i_omega0 + i] += dsdt
+        # x_i = y_d^(r-1) + z_row: Omega_0,i' and theta'
+        jac[i_omega0 + i, row] += a0
+        ft[i_omega0 + i] += a0 * yd[i, r]
+        if adapts:
+            for k in range(d):
+                c = mv[k] * sv[i, k] / norm
+                jac[i_theta + k, row] += c
+                ft[i_theta + k] += c * yd[i, r]
+        # phi_ik: Omega_ik' only
         for k in range(d):
+            f = i_omega + i * d + k
             for j in range(n):
                 acc = 0.0
                 for l in range(p):
                     acc += basis[k, i, l] * dQ[l, j]
-                dz[j] = acc
-            dsdt = 0.0
+                jac[f, j] += acc
+            acc = 0.0
             for l in range(p):
-                dsdt += basis[k, i, l] * dQt[l]
-            keep = aw.phi[i, k]
-            dk = EPS * max(1.0, abs(keep))
-            aw.phi[i, k] = keep + dk
-            signal_column(y, f0, n, ident, aw, f1, dk, jac, ft, dz, dsdt, -1)
-            aw.phi[i, k] = keep
+                acc += basis[k, i, l] * dQt[l]
+            ft[f] += acc
 
 
 @inline
@@ -792,16 +911,18 @@ def schur_factor(jac, inv_hg, f_lo, f_hi, cidx, S, piv, dF):
 
 
 @hook
-def schur_solve(jac, f_lo, f_hi, cidx, S, piv, dF, x, xc):
-    """x <- (I/(h gamma) - jac)^-1 x with the factors of ``schur_factor``."""
+def schur_solve(jac, f_lo, f_hi, cidx, S, piv, dF, x, xc, n1):
+    """x <- (I/(h gamma) - jac)^-1 x with the factors of ``schur_factor``; the first n1 states (z
+    and J) read no filter state."""
     nC = cidx.shape[0]
     for f in range(f_lo, f_hi):
         x[f] *= dF[f - f_lo]
     for a in range(nC):
         i = cidx[a]
         acc = x[i]
-        for f in range(f_lo, f_hi):
-            acc += jac[i, f] * x[f]
+        if a >= n1:
+            for f in range(f_lo, f_hi):
+                acc += jac[i, f] * x[f]
         xc[a] = acc
     lu_solve(S, piv, xc)
     for a in range(nC):
@@ -828,7 +949,7 @@ def solve(inv_hg, adapt, n, d, jac, sw, k):
     """k <- (I/(h gamma) - jac)^-1 k with the factors of ``factor``."""
     if adapt is not None:
         f_lo = n + 1 + d
-        schur_solve(jac, f_lo, f_lo + sw.dF.shape[0], sw.cidx, sw.Sm, sw.spiv, sw.dF, k, sw.xc)
+        schur_solve(jac, f_lo, f_lo + sw.dF.shape[0], sw.cidx, sw.Sm, sw.spiv, sw.dF, k, sw.xc, n + 1)
     else:
         solve_z_block(sw.Wm, sw.wpiv, jac, inv_hg, k)
 
@@ -1124,13 +1245,15 @@ def integrate(terms, y, options, record, seed, model, E_hat, limits, adapt, rec,
 
 
 @jit(nogil=True, error_model="numpy")
-def run(terms, problem, limits, adapt, options, out, rec, first, last):
+def run(system, problem, limits, adapt, options, out, rec, first, last):
     """Trials ``first .. last - 1`` of ``problem`` (a ``Problem``) with ``options``, into ``out`` (an
-    ``Output``); with options.record the trial ``first`` writes ``rec`` (``Records``, room for
-    every step the budget allows). ``limits`` (``Limits``) and ``adapt`` (``Adaptive``) are None
-    for a trial without them. Each trial allocates its scratch and runs ``integrate``; an
-    exception raised by the system's function ends that trial with the status MODEL_ERROR.
-    Releases the GIL: threads may run disjoint slices of one ``out``."""
+    ``Output``), for the system whose ``affine_terms`` is at ``system`` (``function_addresses``);
+    with options.record the trial ``first`` writes ``rec`` (``Records``, room for every step the
+    budget allows). ``limits`` (``Limits``) and ``adapt`` (``Adaptive``) are None for a trial
+    without them. Each trial allocates its scratch and runs ``integrate``; an exception raised by
+    the system's function ends that trial with the status MODEL_ERROR. Releases the GIL: threads
+    may run disjoint slices of one ``out``."""
+    terms = function_at(system)
     model = problem.model
     n = model.P.shape[0]
     m = model.rdeg.shape[0]
@@ -1172,9 +1295,9 @@ def _field_at(terms, t, y, model, E_hat, limits, adapt):
 
 
 @jit(error_model="numpy")
-def field_at(terms, t, y, model, E_hat, limits, adapt):
+def field_at(system, t, y, model, E_hat, limits, adapt):
     """The vector field at (t, y (N,)): returns ([z', J', ...] (N,), u (m,), ||Q||^2 at y's state)."""
-    dx, _, _, _, w, _, _, _ = _field_at(terms, t, y, model, E_hat, limits, adapt)
+    dx, _, _, _, w, _, _, _ = _field_at(function_at(system), t, y, model, E_hat, limits, adapt)
     q_sq = 0.0
     for j in range(w.Qv.shape[0]):
         q_sq += w.Qv[j] * w.Qv[j]
@@ -1182,8 +1305,9 @@ def field_at(terms, t, y, model, E_hat, limits, adapt):
 
 
 @jit(error_model="numpy")
-def field_jacobian(terms, t, y, model, E_hat, limits, adapt):
+def field_jacobian(system, t, y, model, E_hat, limits, adapt):
     """The integrator's Jacobian at (t, y (N,)): returns (d(field)/dy (N, N), d(field)/dt (N,))."""
+    terms = function_at(system)
     y = y.copy()
     f0, sat, mode, u_max, w, jw, hw, aw = _field_at(terms, t, y, model, E_hat, limits, adapt)
     jacobian(terms, t, y, f0, sat, mode, model, E_hat, u_max, limits, adapt, w, jw, hw, aw)
@@ -1208,12 +1332,12 @@ def _kind(args) -> str:
 
 
 class EntryPoint:
-    """A kernel function called from Python with a system's ``affine_terms`` first.
+    """A kernel function called from Python with a system's ``function_addresses`` first.
 
-    It is compiled for ``terms`` of type ``TERMS`` (a first-class function), not for a particular
-    system's function: every system shares its machine code and its cache entry, and a new
-    system compiles only its own ``affine_terms``. Compiled on the first call with each layout
-    of the other arguments (a compilation, not a load from the cache, is announced once on
+    The system enters as two integers (the addresses of its compiled ``affine_terms``), not as
+    its function: every system shares the entry point's machine code and its cache entry, and a
+    new system compiles only its own ``affine_terms``. Compiled on the first call with each
+    layout of the arguments (a compilation, not a load from the cache, is announced once on
     stderr); later calls with that layout go straight to the compiled code's native entry
     (numba's own dispatch would type every bundle again, which costs a good fraction of a short
     trial).
@@ -1223,20 +1347,20 @@ class EntryPoint:
         self.dispatcher = dispatcher
         self._native: dict = {}
 
-    def native(self, terms, *args):
+    def native(self, system, *args):
         """The compiled code's native entry for the layout of ``args`` (compiled or loaded from the
-        cache on the first call with that layout), to be called as ``native(terms, *args)``."""
+        cache on the first call with that layout), to be called as ``native(system, *args)``."""
         key = _layout_key(args)
         native = self._native.get(key)
         if native is None:
-            signature = (TERMS, *(numba.typeof(a) for a in args))
+            signature = (numba.types.UniTuple(numba.types.int64, 2), *(numba.typeof(a) for a in args))
             if signature not in self.dispatcher.overloads:
                 self._compile(signature, _kind(args))
             native = self._native[key] = self.dispatcher.overloads[signature].entry_point
         return native
 
-    def __call__(self, terms, *args):
-        return self.native(terms, *args)(terms, *args)
+    def __call__(self, system, *args):
+        return self.native(system, *args)(system, *args)
 
     def _compile(self, signature, kind: str) -> None:
         self.dispatcher.disable_compile(False)
@@ -1250,7 +1374,7 @@ class EntryPoint:
                     discard_damaged(exc)
                     self.dispatcher.compile(signature)
         finally:
-            self.dispatcher.disable_compile()  # never specialised on a system's own dispatcher type
+            self.dispatcher.disable_compile()  # compiled only for the layouts asked for here
 
 
 class _Announcement(event.Listener):

@@ -23,7 +23,7 @@ from ..adaptation import ModelError
 from ..systems.base import system_terms
 from ..validate import MAX_RECORD_BYTES
 from . import layout
-from .kernel import entry
+from .kernel import entry, function_addresses
 from .results import Trajectory, TrialResult
 
 _STATUS_ARRAY = np.array(layout.STATUS_NAMES, dtype=object)  # a batch's status: 8 bytes per trial
@@ -115,7 +115,8 @@ class Trials:
         m = system.n_outputs
         self._rdeg = np.asarray(system.relative_degrees, dtype=np.int64)
         self._dref = reference.derivative_table(int(self._rdeg.max()))
-        self._terms = system_terms(type(system).affine_terms)
+        self._function = system_terms(type(system).affine_terms)  # kept alive: the kernel calls its code
+        self._terms = function_addresses(self._function)
         self._limits = None
         if settings.limited:
             u_max = np.full(m, np.inf) if settings.input_limit is None else writable(settings.input_limit.copy())
@@ -267,20 +268,27 @@ class Trials:
                           z_dot=f[:, :n].copy())
 
     # -- inspection ----------------------------------------------------------------------------------
-    def _point(self, z):
-        x = np.zeros(self.system.n_states + 1)
-        x[:-1] = z
-        return x
+    def vector_field(self, t: float, y, true_E, E_hat, adaptation: Adaptation | None = None):
+        """The closed loop's field at time ``t`` (s) and integrated vector ``y`` (N,): ``(dy (N,), u (m,),
+        ||Q||^2)``, under continuous control, or adapting with ``adaptation`` (then ``E_hat`` is
+        unused: the estimate is y's theta_hat)."""
+        bundle = None if adaptation is None else adaptation.bundle
+        return entry.field_at(self._terms, t, writable(y), self.model(true_E), E_hat, None, bundle)
+
+    def vector_jacobian(self, t: float, y, true_E, E_hat, adaptation: Adaptation | None = None):
+        """The integrator's Jacobian of ``vector_field`` at (t, y): ``(jac (N, N), f_t (N,))``."""
+        bundle = None if adaptation is None else adaptation.bundle
+        return entry.field_jacobian(self._terms, t, writable(y), self.model(true_E), E_hat, None, bundle)
 
     def field_at(self, t: float, z, true_E, E_hat):
         """The closed loop's vector field under continuous control at time ``t`` (s) and errors ``z``
         (n,): ``(z_dot (n,), u (m,), ||Q||^2)``."""
-        dx, u, q_sq = entry.field_at(self._terms, t, self._point(z), self.model(true_E), E_hat, None, None)
+        dx, u, q_sq = self.vector_field(t, np.append(z, 0.0), true_E, E_hat)
         return dx[:-1], u, float(q_sq)
 
     def jacobian_at(self, t: float, z, true_E, E_hat):
         """The integrator's Jacobian at one point: ``(jac (n + 1, n + 1), f_t (n + 1,))``."""
-        return entry.field_jacobian(self._terms, t, self._point(z), self.model(true_E), E_hat, None, None)
+        return self.vector_jacobian(t, np.append(z, 0.0), true_E, E_hat)
 
     # -- adapting trials: the identifier's states after J --------------------------------------------
     def adaptation(self, basis, low, high, identifier=None, model_error=None) -> Adaptation:

@@ -1,7 +1,7 @@
 """A stand-in for the kernel's entry points in the cache tests.
 
 It is made as they are (``iac_gym.engine.cache.jit`` and ``kernel.EntryPoint``, called with a
-system's ``affine_terms`` first), so the package's code caches it, checks its files, discards
+system's ``function_addresses`` first), so the package's code caches it, checks its files, discards
 and rebuilds it when damaged and compiles it in memory when the folder is refused; but it
 compiles in a fraction of a second, where the closed-loop field takes the better part of a
 minute. The tests whose point is one of those rules use it; the tests of the kernel itself
@@ -11,7 +11,7 @@ minute. The tests whose point is one of those rules use it; the tests of the ker
 import numpy as np
 
 from iac_gym.engine.cache import jit
-from iac_gym.engine.kernel import EntryPoint
+from iac_gym.engine.kernel import EntryPoint, function_addresses
 from iac_gym.systems.base import system_terms
 
 
@@ -20,7 +20,7 @@ def no_terms(xi, t, params, b, A, Q):
 
 
 @jit(error_model="numpy")
-def doubled_sum(terms, x):
+def doubled_sum(system, x):
     """2 sum(x) for x (N,)."""
     total = 0.0
     for value in x:
@@ -33,4 +33,4 @@ entry = EntryPoint(doubled_sum)
 
 def call() -> float:
     """The stand-in's value at (0, 1, 2): 6.0."""
-    return entry(system_terms(no_terms), np.arange(3.0))
+    return entry(function_addresses(system_terms(no_terms)), np.arange(3.0))

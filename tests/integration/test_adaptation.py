@@ -311,3 +311,42 @@ def test_law_codes_are_the_kernels():
 
     codes = {"filters": kernel.LAW_FILTERS, "gradient": kernel.LAW_GRADIENT, "least_squares": kernel.LAW_LEAST_SQUARES}
     assert {law: XSwapping(law=law).law_code for law in codes} == codes
+
+
+@pytest.mark.parametrize("env_id", ["TwoLinkISS-v0", "TwoLinkISSFull-v0"])
+@pytest.mark.parametrize("law", ["filters", "gradient", "least_squares"])
+def test_the_adapting_jacobian_is_the_derivative_of_the_adapting_field(env_id, law):
+    """The integrator's Jacobian of an adapting trial (its identifier rows written out by hand)
+    against central differences of the adapting field itself, at random states inside the box
+    (no projection)."""
+    env = gym.make(env_id, adaptation=XSwapping(law=law, gain=3.0, filter_pole=1.5, normalisation=0.7))
+    core, spec = env.unwrapped.core, env.unwrapped.iss_spec
+    trials, adaptation = core.trials, core.adaptation
+    d, (i_theta, i_omega0, _, i_gamma, N) = adaptation.d, adaptation.slots
+    n = spec.system.n_states
+    true_E, E_hat = spec.E(spec.true_theta), np.zeros_like(spec.E(spec.true_theta))
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        y = np.zeros(N)
+        y[:n] = rng.normal(0, 0.05, n)
+        y[n] = rng.uniform(0, 1)
+        y[i_theta:i_theta + d] = rng.uniform(-0.8, 0.8, d)
+        y[i_omega0:i_gamma] = rng.normal(0, 1.0, i_gamma - i_omega0)
+        if law == "least_squares":
+            R = rng.normal(0, 1.0, (d, d))
+            y[i_gamma:] = (R @ R.T + d * np.eye(d)).ravel()
+        t = rng.uniform(0.1, 1.9)
+        jac, ft = trials.vector_jacobian(t, y, true_E, E_hat, adaptation)
+        field = lambda t_, y_: trials.vector_field(t_, y_, true_E, E_hat, adaptation)[0]  # noqa: E731
+        fd = np.empty((N, N))
+        for k in range(N):
+            h = 1e-6 * max(1.0, abs(y[k]))
+            up, down = y.copy(), y.copy()
+            up[k] += h
+            down[k] -= h
+            fd[:, k] = (field(t, up) - field(t, down)) / (2 * h)
+        h = 1e-6
+        fd_t = (field(t + h, y) - field(t - h, y)) / (2 * h)
+        scale = np.abs(fd).max(axis=1, keepdims=True) + 1.0
+        np.testing.assert_allclose(jac / scale, fd / scale, atol=2e-5)
+        np.testing.assert_allclose(ft / scale[:, 0], fd_t / scale[:, 0], atol=2e-5)
