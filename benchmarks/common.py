@@ -328,13 +328,13 @@ class TimedEnv(gym.Wrapper):
         return out
 
 
-def median_seconds(fn, repeats: int) -> float:
-    """Median wall time of ``fn()`` over ``repeats`` calls, s."""
+def median_seconds(fn, repeats: int, clock=time.perf_counter) -> float:
+    """Median time of ``fn()`` over ``repeats`` calls by ``clock`` (default the wall clock), s."""
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return float(np.median(times))
 
 

@@ -84,7 +84,13 @@ class Args(CommonArgs):
                               "difference quotients, one rhs call per column)", choices=("numba-fd", "sundials-dq"))
     overhead_rounds: int = arg(30, "alternated rounds (100 calls each) of env.step and the bare kernel call", low=1)
     sections: list = arg(list(SECTIONS), f"sections to run: {', '.join(SECTIONS)}", choices=SECTIONS)
+    clock: str = arg("cpu", "the clock of one-trial timings: cpu (this thread's CPU time, which a busy machine "
+                     "inflates less than wall time) or wall; batches are timed on the wall clock (they run on "
+                     "every core)", choices=("cpu", "wall"))
     page: str = page_field()
+
+
+CLOCKS = {"cpu": time.thread_time, "wall": time.perf_counter}
 
 
 def lsoda_cost(theta_hat, rtol: float, atol: float = 1e-6) -> float:
@@ -113,6 +119,8 @@ def main(args: Args, argv: list[str] | None = None) -> None:
     out = Path(args.out)
     page = ResultsPage("Speed and accuracy of a trial", __file__, argv)
     with page.report(out / "report.txt"):
+        print(f"One-trial times: {'CPU time of the timing thread' if args.clock == 'cpu' else 'wall time'}; "
+              "batches: wall time.\n")
         for name in args.sections:
             {"single": single, "overhead": overhead, "cvode": cvode, "batched": batched, "suite": suite,
              "adapting": adapting}[name](args)
@@ -134,11 +142,11 @@ def single(args: Args) -> None:
     rows = []
     for text in args.estimates:
         d, J_ref, err, J_env = against_radau(env, text)
-        t_env = median_seconds(lambda: env.step(d), args.env_repeats)
+        t_env = median_seconds(lambda: env.step(d), args.env_repeats, CLOCKS[args.clock])
         tight = (args.lsoda_tight_rtol, args.lsoda_tight_rtol / 100)
         J_ls, J_lt = lsoda_cost(d, args.lsoda_rtol), lsoda_cost(d, *tight)
-        t_ls = median_seconds(lambda: lsoda_cost(d, args.lsoda_rtol), args.lsoda_repeats)
-        t_lt = median_seconds(lambda: lsoda_cost(d, *tight), args.lsoda_repeats)
+        t_ls = median_seconds(lambda: lsoda_cost(d, args.lsoda_rtol), args.lsoda_repeats, CLOCKS[args.clock])
+        t_lt = median_seconds(lambda: lsoda_cost(d, *tight), args.lsoda_repeats, CLOCKS[args.clock])
         rows.append((t_env, t_ls, t_lt))
         print(markdown_row([text, f"{J_ref:.3e}", f"{t_env * 1e3:.3f}", f"{err(J_env):.1e}", f"{t_ls * 1e3:.1f}",
                             f"{t_ls / t_env:.0f}x", f"{err(J_ls):.1e}", f"{t_lt * 1e3:.1f}", f"{t_lt / t_env:.0f}x",
@@ -152,6 +160,7 @@ def single(args: Args) -> None:
 def overhead(args: Args) -> None:
     """What ``env.step`` adds to the compiled trial: env.step against the kernel's entry point
     called with the same trial's bundles built once, alternated in rounds, per estimate."""
+    clock = CLOCKS[args.clock]
     from iac_gym.engine import layout
     from iac_gym.engine.kernel import entry
 
@@ -178,10 +187,10 @@ def overhead(args: Args) -> None:
         times = {k: [] for k in calls}
         for round_ in range(args.overhead_rounds):
             for name, call in (calls.items() if round_ % 2 else reversed(calls.items())):  # order alternates
-                t0 = time.perf_counter()
+                t0 = clock()
                 for _ in range(100):
                     call()
-                times[name].append((time.perf_counter() - t0) / 100)
+                times[name].append((clock() - t0) / 100)
         ratio = float(np.median(np.array(times["step"]) / np.array(times["kernel"])))
         ratios.append(ratio)
         print(f"| {text} | {np.median(times['kernel']) * 1e3:.3f} | {np.median(times['step']) * 1e3:.3f} | "
@@ -306,6 +315,7 @@ class CvodePeer:
 
 def cvode(args: Args) -> None:
     """CVODE (scikit-sundae) on the same closed loop at the env's accuracy on J, timed alternately with env.step."""
+    clock = CLOCKS[args.clock]
     try:
         import sksundae  # noqa: F401
     except ImportError:
@@ -341,11 +351,11 @@ def cvode(args: Args) -> None:
         calls = f"{peer.last.nfev} ({peer.last.njev})"
         t_env, t_cv = [], []
         for _ in range(args.cvode_repeats):
-            t0 = time.perf_counter()
+            t0 = clock()
             env.step(d)
-            t1 = time.perf_counter()
+            t1 = clock()
             peer.cost(d)
-            t2 = time.perf_counter()
+            t2 = clock()
             t_env.append(t1 - t0)
             t_cv.append(t2 - t1)
         te, tc = np.median(t_env), np.median(t_cv)
@@ -362,6 +372,7 @@ def cvode(args: Args) -> None:
 
 def suite(args: Args) -> None:
     """Per registered id: d, J(theta = 0), ms per trial, and vector trials/s at N = suite_batch."""
+    clock = CLOCKS[args.clock]
     N = int(args.suite_batch)
     print(f"\n## Every registered id\n\nEach with its defaults; ms per trial: median env.step over "
           f"{args.suite_repeats} uniform random estimates; vector: one make_vec step of N = {N} such estimates "
@@ -378,9 +389,9 @@ def suite(args: Args) -> None:
         actions = rng.uniform(space.low, space.high, (max(N, args.suite_repeats), d)).astype(np.float32)
         times = []
         for a in actions[: args.suite_repeats]:
-            t0 = time.perf_counter()
+            t0 = clock()
             env.step(a)
-            times.append(time.perf_counter() - t0)
+            times.append(clock() - t0)
         vec = gym.make_vec(env_id, num_envs=N, **env_settings(args))
         vec.reset(seed=0)
         vec.step(actions[:N])
@@ -422,6 +433,7 @@ def adapting(args: Args) -> None:
     the env with ``adaptation=XSwapping(law)``, timed alternately (one plain, one adapting) so
     that the machine's drift hits both alike; the ratio is adapting / plain.
     """
+    clock = CLOCKS[args.clock]
     from iac_gym.adaptation import XSwapping
 
     print(f"\n## Adapting trials\n\nenv.step with adaptation=XSwapping(law) against the plain env.step, median of "
@@ -440,11 +452,11 @@ def adapting(args: Args) -> None:
             t_plain, t_adapt, s_plain, s_adapt = [], [], [], []
             for a in actions:
                 env.reset(seed=0)  # every adapting trial from Gamma(0) (least squares), untimed
-                t0 = time.perf_counter()
+                t0 = clock()
                 s_plain.append(plain.step(a)[4]["n_steps"])
-                t1 = time.perf_counter()
+                t1 = clock()
                 s_adapt.append(env.step(a)[4]["n_steps"])
-                t2 = time.perf_counter()
+                t2 = clock()
                 t_plain.append(t1 - t0)
                 t_adapt.append(t2 - t1)
             tp, ta = np.median(t_plain), np.median(t_adapt)

@@ -881,11 +881,13 @@ def _reads_filters(jac, i, f_lo, f_hi):
 
 
 @hook
-def schur_factor(jac, inv_hg, f_lo, f_hi, cidx, S, piv, dF):
+def schur_factor(jac, inv_hg, f_lo, f_hi, cidx, S, piv, dF, n1):
     """Factor I/(h gamma) - jac through its filter block F = [f_lo, f_hi): the filters' own block
     of jac is diagonal (-a0: each filter state's derivative reads no other filter state), so
     W_FF^-1 = dF is diagonal and only the Schur complement S = W_CC - W_CF dF W_FC over the
-    other states C (``cidx``) needs an LU. z and J rows read no filter state (W_CF = 0 there)."""
+    other states C (``cidx``) needs an LU. z and J rows read no filter state (W_CF = 0 there),
+    and the filters read only z and theta_hat (W_FC = 0 but in C's first f_lo states, which are
+    cidx's identity, bar J = state n1 - 1)."""
     nC = cidx.shape[0]
     for f in range(f_lo, f_hi):
         dF[f - f_lo] = 1.0 / (inv_hg - jac[f, f])
@@ -901,11 +903,12 @@ def schur_factor(jac, inv_hg, f_lo, f_hi, cidx, S, piv, dF):
         i = cidx[a]
         if not _reads_filters(jac, i, f_lo, f_hi):  # z and J rows
             continue
-        for b in range(nC):
-            j = cidx[b]
+        for b in range(f_lo):
+            if b == n1 - 1:
+                continue
             acc = 0.0
             for f in range(f_lo, f_hi):
-                acc += jac[i, f] * dF[f - f_lo] * jac[f, j]
+                acc += jac[i, f] * dF[f - f_lo] * jac[f, b]
             S[a, b] -= acc
     lu_factor(S, piv)
 
@@ -927,10 +930,11 @@ def schur_solve(jac, f_lo, f_hi, cidx, S, piv, dF, x, xc, n1):
     lu_solve(S, piv, xc)
     for a in range(nC):
         x[cidx[a]] = xc[a]
-    for f in range(f_lo, f_hi):
+    for f in range(f_lo, f_hi):  # the filters read z and theta_hat only (see ``schur_factor``)
         acc = x[f]
-        for a in range(nC):
-            acc += dF[f - f_lo] * jac[f, cidx[a]] * xc[a]
+        for a in range(f_lo):
+            if a != n1 - 1:
+                acc += dF[f - f_lo] * jac[f, a] * xc[a]
         x[f] = acc
 
 
@@ -939,7 +943,7 @@ def factor(inv_hg, adapt, n, d, jac, sw):
     """Factor I/(h gamma) - jac for the trial's solver (z block, or Schur over the filters)."""
     if adapt is not None:
         f_lo = n + 1 + d  # the filters' block (empty without them)
-        schur_factor(jac, inv_hg, f_lo, f_lo + sw.dF.shape[0], sw.cidx, sw.Sm, sw.spiv, sw.dF)
+        schur_factor(jac, inv_hg, f_lo, f_lo + sw.dF.shape[0], sw.cidx, sw.Sm, sw.spiv, sw.dF, n + 1)
     else:
         factor_z_block(jac, inv_hg, sw.Wm, sw.wpiv)
 
