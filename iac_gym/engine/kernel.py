@@ -183,10 +183,10 @@ def work(n, m, p, N, dref, adapt):
     dQt (p,) of the system's Q; f1 (N,) the field at a perturbed point. StepWork:
     f0, fp, ys, yn, yo, fo (N,), ks (S, N) the stages; Wm (n, n), wpiv (n,) int the z block's LU;
     cidx (nC,) int, Sm (nC, nC), spiv (nC,) int, dF (nF,), xc (nC,) the Schur solve over the nF
-    filter states (nC = N - nF; empty without them). HeldWork: uh (m,) the held input, zm (N,)
-    the controller's measured state, no_limit (m,) inf. AdaptiveWork: see ``adaptive_field``
-    (tf (m,) the friction, zeros without model error) and ``identifier_partials`` (sv, ev, av, mv,
-    gp).
+    filter states and J (nC = N - nF - 1; empty without an adapting trial's states). HeldWork: uh
+    (m,) the held input, zm (N,) the controller's measured state, no_limit (m,) inf. AdaptiveWork:
+    see ``adaptive_field`` (tf (m,) the friction, zeros without model error) and
+    ``identifier_partials`` (sv, ev, av, mv, gp).
     """
     d = 0
     nF = 0
@@ -194,18 +194,20 @@ def work(n, m, p, N, dref, adapt):
         d = adapt.ident.basis.shape[0]
         i_theta, i_omega0, i_omega, i_gamma, _ = adaptive_layout(n, m, d, adapt.ident.law)
         nF = i_gamma - i_omega0
-    nC = N - nF if N > n + 1 else 0
+    nC = N - nF - 1 if N > n + 1 else 0  # all but the filters and J
     w = FieldWork(xi=np.empty(n), yd=np.empty((m, dref.shape[1])), b=np.empty(m), A=np.empty((m, m)),
                   Qv=np.empty(p), vs=np.empty(m), u=np.empty(m), work=np.empty((m, m)),
                   piv=np.empty(m, dtype=np.int64), tp=np.empty(dref.shape[2]))
     jw = JacobianWork(jac=np.empty((N, N)), ft=np.empty(N), q0=np.empty(p), dQ=np.empty((p, n)), dQt=np.empty(p),
                       f1=np.empty(N))
-    cidx = np.empty(nC, dtype=np.int64)  # every state but the filters
+    cidx = np.empty(nC, dtype=np.int64)  # every state but the filters and J: z, theta_hat, Gamma
     if nC > 0:
-        for a in range(n + 1 + d):
+        for a in range(n):
             cidx[a] = a
+        for a in range(n + 1, n + 1 + d):
+            cidx[a - 1] = a
         for a in range(n + 1 + d + nF, N):
-            cidx[a - nF] = a
+            cidx[a - nF - 1] = a
     sw = StepWork(f0=np.empty(N), fp=np.empty(N), ys=np.empty(N), yn=np.empty(N), yo=np.empty(N), fo=np.empty(N),
                   ks=np.empty((S, N)), Wm=np.empty((n, n)), wpiv=np.empty(n, dtype=np.int64), cidx=cidx,
                   Sm=np.empty((nC, nC)), spiv=np.empty(nC, dtype=np.int64), dF=np.empty(nF), xc=np.empty(nC))
@@ -465,21 +467,16 @@ def adaptive_field(terms, t, y, model, ident, plant, w, aw, dx):
     system_at(terms, t, y, model.params, model, w)
     control(y, model, E_hat, w)
     b, A, Qv, u, xi = w.b, w.A, w.Qv, w.u, w.xi
-    if plant.distinct:
-        terms(xi, t, plant.params, aw.bp, aw.Ap, aw.Qp)
-    else:
-        for i in range(m):
-            aw.bp[i] = b[i]
-            for j in range(m):
-                aw.Ap[i, j] = A[i, j]
-        for j in range(p):
-            aw.Qp[j] = Qv[j]
     for i in range(m):
         vel = xi[offs[i] + rdeg[i] - 1]
         aw.tf[i] = plant.viscous[i] * vel
         if plant.coulomb[i] != 0.0:
             aw.tf[i] += plant.coulomb[i] * np.tanh(vel / plant.coulomb_speed)
-    plant_sum(y, u, aw.tf, aw.bp, aw.Ap, aw.Qp, model.true_E, w.yd, rdeg, offs, dx)
+    if plant.distinct:
+        terms(xi, t, plant.params, aw.bp, aw.Ap, aw.Qp)
+        plant_sum(y, u, aw.tf, aw.bp, aw.Ap, aw.Qp, model.true_E, w.yd, rdeg, offs, dx)
+    else:  # the plant's b, A, Q are the model's
+        plant_sum(y, u, aw.tf, b, A, Qv, model.true_E, w.yd, rdeg, offs, dx)
     for i in range(m):
         fk = b[i]
         for j in range(m):
@@ -881,13 +878,13 @@ def _reads_filters(jac, i, f_lo, f_hi):
 
 
 @hook
-def schur_factor(jac, inv_hg, f_lo, f_hi, cidx, S, piv, dF, n1):
-    """Factor I/(h gamma) - jac through its filter block F = [f_lo, f_hi): the filters' own block
-    of jac is diagonal (-a0: each filter state's derivative reads no other filter state), so
-    W_FF^-1 = dF is diagonal and only the Schur complement S = W_CC - W_CF dF W_FC over the
-    other states C (``cidx``) needs an LU. z and J rows read no filter state (W_CF = 0 there),
-    and the filters read only z and theta_hat (W_FC = 0 but in C's first f_lo states, which are
-    cidx's identity, bar J = state n1 - 1)."""
+def schur_factor(jac, inv_hg, f_lo, f_hi, cidx, S, piv, dF, n):
+    """Factor I/(h gamma) - jac through its filter block F = [f_lo, f_hi) and J (state n): the
+    filters' own block of jac is diagonal (-a0: each filter state's derivative reads no other
+    filter state) and nothing reads J, so W_FF^-1 = dF is diagonal, J is solved last from its
+    row, and only the Schur complement S = W_CC - W_CF dF W_FC over the other states C (``cidx``:
+    z, theta_hat, Gamma) needs an LU. z rows read no filter state (W_CF = 0 there), and the
+    filters read only z and theta_hat (W_FC = 0 but in C's first n + d states)."""
     nC = cidx.shape[0]
     for f in range(f_lo, f_hi):
         dF[f - f_lo] = 1.0 / (inv_hg - jac[f, f])
@@ -899,42 +896,45 @@ def schur_factor(jac, inv_hg, f_lo, f_hi, cidx, S, piv, dF, n1):
             if a == b:
                 v += inv_hg
             S[a, b] = v
-    for a in range(nC):
+    n_read = f_lo - 1  # C's states the filters read: z and theta_hat
+    for a in range(n, nC):
         i = cidx[a]
-        if not _reads_filters(jac, i, f_lo, f_hi):  # z and J rows
+        if not _reads_filters(jac, i, f_lo, f_hi):
             continue
-        for b in range(f_lo):
-            if b == n1 - 1:
-                continue
+        for b in range(n_read):
+            j = cidx[b]
             acc = 0.0
             for f in range(f_lo, f_hi):
-                acc += jac[i, f] * dF[f - f_lo] * jac[f, b]
+                acc += jac[i, f] * dF[f - f_lo] * jac[f, j]
             S[a, b] -= acc
     lu_factor(S, piv)
 
 
 @hook
-def schur_solve(jac, f_lo, f_hi, cidx, S, piv, dF, x, xc, n1):
-    """x <- (I/(h gamma) - jac)^-1 x with the factors of ``schur_factor``; the first n1 states (z
-    and J) read no filter state."""
+def schur_solve(jac, inv_hg, f_lo, f_hi, cidx, S, piv, dF, x, xc, n):
+    """x <- (I/(h gamma) - jac)^-1 x with the factors of ``schur_factor``."""
     nC = cidx.shape[0]
     for f in range(f_lo, f_hi):
         x[f] *= dF[f - f_lo]
     for a in range(nC):
         i = cidx[a]
         acc = x[i]
-        if a >= n1:
+        if a >= n:  # z rows read no filter state
             for f in range(f_lo, f_hi):
                 acc += jac[i, f] * x[f]
         xc[a] = acc
     lu_solve(S, piv, xc)
     for a in range(nC):
         x[cidx[a]] = xc[a]
+    acc = x[n]  # J from its row: J' reads z only
+    for j in range(n):
+        acc += jac[n, j] * x[j]
+    x[n] = acc / inv_hg
+    n_read = f_lo - 1
     for f in range(f_lo, f_hi):  # the filters read z and theta_hat only (see ``schur_factor``)
         acc = x[f]
-        for a in range(f_lo):
-            if a != n1 - 1:
-                acc += dF[f - f_lo] * jac[f, a] * xc[a]
+        for a in range(n_read):
+            acc += dF[f - f_lo] * jac[f, cidx[a]] * xc[a]
         x[f] = acc
 
 
@@ -943,7 +943,7 @@ def factor(inv_hg, adapt, n, d, jac, sw):
     """Factor I/(h gamma) - jac for the trial's solver (z block, or Schur over the filters)."""
     if adapt is not None:
         f_lo = n + 1 + d  # the filters' block (empty without them)
-        schur_factor(jac, inv_hg, f_lo, f_lo + sw.dF.shape[0], sw.cidx, sw.Sm, sw.spiv, sw.dF, n + 1)
+        schur_factor(jac, inv_hg, f_lo, f_lo + sw.dF.shape[0], sw.cidx, sw.Sm, sw.spiv, sw.dF, n)
     else:
         factor_z_block(jac, inv_hg, sw.Wm, sw.wpiv)
 
@@ -953,7 +953,7 @@ def solve(inv_hg, adapt, n, d, jac, sw, k):
     """k <- (I/(h gamma) - jac)^-1 k with the factors of ``factor``."""
     if adapt is not None:
         f_lo = n + 1 + d
-        schur_solve(jac, f_lo, f_lo + sw.dF.shape[0], sw.cidx, sw.Sm, sw.spiv, sw.dF, k, sw.xc, n + 1)
+        schur_solve(jac, inv_hg, f_lo, f_lo + sw.dF.shape[0], sw.cidx, sw.Sm, sw.spiv, sw.dF, k, sw.xc, n)
     else:
         solve_z_block(sw.Wm, sw.wpiv, jac, inv_hg, k)
 
