@@ -13,6 +13,7 @@ A batch of B trials runs as slices of one call, in threads (the kernel releases 
 
 from __future__ import annotations
 
+import functools
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -35,8 +36,10 @@ def writable(a) -> np.ndarray:
     return np.require(a, np.float64, ["C", "W"])
 
 
+@functools.cache
 def batch_threads() -> int:
-    """Threads a batch runs on: ``NUMBA_NUM_THREADS`` if set, else the usable cores."""
+    """Threads a batch runs on: ``NUMBA_NUM_THREADS`` if set, else the cores this process may use
+    (read once per process)."""
     value = os.environ.get("NUMBA_NUM_THREADS", "")
     if value.isdigit() and int(value) > 0:
         return int(value)
@@ -59,7 +62,7 @@ def run_kernel(terms, problem, limits, adapt, options, out, rec) -> None:
     out)."""
     B = problem.y0.shape[0]
     native = entry.run.native(terms, problem, limits, adapt, options, out, rec, 0, B)  # compiles if needed
-    threads = min(batch_threads(), B)
+    threads = 1 if B == 1 else min(batch_threads(), B)
     if threads <= 1:
         native(terms, problem, limits, adapt, options, out, rec, 0, B)
         return

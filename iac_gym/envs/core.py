@@ -78,17 +78,20 @@ class TrialCore:
             ValueError: not d finite real numbers (bool, complex, strings, dates are refused).
         """
         d = self.spec.n_parameters
-        try:
-            a = real_array("action", action)
-        except ValueError as exc:
-            raise ValueError(f"action must be an array of {d} numbers ({exc})") from None
-        if a.shape != (d,):
-            raise ValueError(f"action must have shape ({d},) = ({', '.join(self.spec.parameter_names)}), "
-                             f"got shape {a.shape}")
-        if not np.all(np.isfinite(a)):
+        if isinstance(action, np.ndarray) and action.dtype.kind == "f" and action.shape == (d,):
+            a = action.astype(np.float64)  # the common case, a new array
+        else:
+            try:
+                a = real_array("action", action)
+            except ValueError as exc:
+                raise ValueError(f"action must be an array of {d} numbers ({exc})") from None
+            if a.shape != (d,):
+                raise ValueError(f"action must have shape ({d},) = ({', '.join(self.spec.parameter_names)}), "
+                                 f"got shape {a.shape}")
+        if not np.isfinite(a).all():
             raise ValueError(f"action must be finite, got {a.tolist()}")
-        clipped = np.clip(a, self._low, self._high)
-        return clipped, bool(np.any(clipped != a))
+        clipped = np.minimum(np.maximum(a, self._low), self._high)  # the box's clip
+        return clipped, bool((clipped != a).any())
 
     def actions(self, actions, num_envs: int) -> tuple[np.ndarray, np.ndarray]:
         """A batch (num_envs, d) validated and clipped: (thetas (B, d), clipped (B,) bool).
@@ -157,8 +160,7 @@ class TrialCore:
             info["theta_final"] = np.asarray(result.theta_final, dtype=np.float64)
         for name, (source, index) in self.info_views.items():
             info[name] = info[source][..., index].copy()
-        everywhere = np.ones(diverged.shape, dtype=bool)
-        present = {key: everywhere for key in info}
+        present = dict.fromkeys(info, np.ones(diverged.shape, dtype=bool))
         if result.J_measured is not None:
             info["J_noiseless"] = np.where(diverged, 0.0, result.J).astype(np.float64)
             present["J_noiseless"] = ~diverged
