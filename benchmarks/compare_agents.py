@@ -134,6 +134,29 @@ def run_one(name: str, seed: int, budget: int, env_id: str, env_kwargs: dict, tr
              history.times[k], worker] for k in range(budget)]
 
 
+def grid_note(names: list[str], action_space, truth: list, budget: int) -> str:
+    """A sentence for the page when GP-UCB runs on a candidate grid that holds the truth: its final
+    error is then the rounding of the grid's coordinates (about 1e-16), not how close it gets
+    between grid points (empty otherwise)."""
+    name = next((n for n in names if n.lower() == "gpucb"), None)
+    if name is None:
+        return ""
+    learner = agents.make(name, action_space, seed=0, **agent_settings(name, budget))
+    learner.ask()  # sets up its candidates
+    if learner.candidate_set_ != "grid":
+        return ""
+    distance = float(np.min(np.linalg.norm(learner.candidates_ - np.asarray(truth), axis=1)))
+    if distance > 1e-9:
+        return ""
+    steps = [np.ptp(np.unique(axis)) / max(np.unique(axis).size - 1, 1) for axis in learner.candidates_.T]
+    return (f"GP-UCB proposes points of a grid over the box (spacing {learner.grid_spacing:g} in normalised "
+            f"coordinates, {len(learner.candidates_)} points), and the truth {np.round(truth, 12).tolist()} is one "
+            f"of them ({distance:.2e} away, in floating point): its final error of about 1e-16 is that rounding, "
+            f"once it settles on that point, not an accuracy it has between grid points (its estimate is a grid "
+            f"point: for a truth off the grid, up to {0.5 * float(np.linalg.norm(steps)):.3g} away, half a cell's "
+            f"diagonal).")
+
+
 def run_path(out: Path, name: str, seed: int) -> Path:
     return out / "runs" / f"{name}__seed{seed}.csv"
 
@@ -201,6 +224,29 @@ def table(metrics: dict, args: Args, n_seeds: int, budget: int, J0: float) -> st
                      f"{fmt(m['final_error'], '.2e')} | {fmt(m['best_J'], '.2e')} | {fmt(m['regret'], '.3g')} | "
                      f"{fmt(m['seconds'], '.2f')} |")
     return "\n".join(lines) + "\n"
+
+
+def headline(metrics: dict) -> list[tuple[str, float, int, int, float]]:
+    """Per learner: the median trials to J <= 1% J(0) (inf: never; as ``fmt`` counts them), how many
+    seeds got there, of how many, and the median final error."""
+    rows = []
+    for name, m in metrics.items():
+        trials = m["to_1pct"]
+        median = float(np.percentile(trials, 50, method="inverted_cdf")) if np.isfinite(trials).any() else np.inf
+        rows.append((name, median, int(np.isfinite(trials).sum()), trials.size, float(np.median(m["final_error"]))))
+    return rows
+
+
+def verdict(rows: list[tuple[str, float, int, int, float]], budget: int) -> str:
+    """Which learners reach J <= 1% of J(0), in how many trials (median seed), and the lowest final errors."""
+    n_seeds = rows[0][3]
+    reached = sorted((r for r in rows if np.isfinite(r[1])), key=lambda r: r[1])
+    never = [f"`{r[0]}`" for r in rows if not np.isfinite(r[1])]
+    text = (f"Fewest trials to J <= 1% of J(0) (median over {n_seeds} seeds, {budget} trials each): "
+            + (", ".join(f"`{r[0]}` {r[1]:.0f} ({r[2]}/{r[3]} seeds)" for r in reached) or "none") + "; ")
+    text += (f"the median seed of {', '.join(never)} never gets there. " if never else "every learner gets there. ")
+    low = sorted(rows, key=lambda r: r[4])[:2]
+    return text + "Lowest final error: " + ", then ".join(f"`{r[0]}` {r[4]:.2e}" for r in low) + "."
 
 
 def twins(curves: dict[str, np.ndarray]) -> dict[str, str]:
@@ -322,7 +368,8 @@ def main(args: Args, argv: list[str] | None = None) -> None:
         for by_seed in runs.values():
             for r in by_seed.values():
                 w.writerows(r["rows"])
-    text = table(summarise(runs, J0), args, len(seeds), budget, J0)
+    metrics = summarise(runs, J0)
+    text = table(metrics, args, len(seeds), budget, J0)
     (out / "table.md").write_text(text)
     computed = (f"{len(todo)} of {len(pairs)} runs computed in this run, {len(pairs) - len(todo)} replayed from "
                 f"`{out}/runs`" if len(todo) < len(pairs) else f"all {len(pairs)} runs computed in this run")
@@ -331,6 +378,10 @@ def main(args: Args, argv: list[str] | None = None) -> None:
              "the cost at theta_hat = 0; the regret is the sum of the trials' J (the minimum of J is 0, at the "
              "truth); the wall time is the run's, environment included.")
     page.add(text)
+    note = grid_note(args.agents, base.action_space, truth, budget)
+    if note:
+        page.add(note)
+    page.verdict(verdict(headline(metrics), budget))
     learning_curves(runs, out / "learning_curves.png", f"{args.env}: {len(seeds)} seeds x {budget} trials, "
                     "median and inter-quartile band", J0, plots.parameter_unit(base), page)
     page.write(out, args.page)

@@ -136,11 +136,31 @@ def main(args: Args, argv: list[str] | None = None) -> None:
     out = Path(args.out)
     page = ResultsPage("Compile times", __file__, argv)
     with page.report(out / "report.txt"):
-        report(args, source)
+        times = report(args, source)
+    page.verdict(verdict(times))
     page.write(out, args.page)
 
 
-def report(args: Args, source: Path) -> None:
+def verdict(times: dict[str, tuple[float, float]]) -> str:
+    """The first trial on an empty and on a warm cache, the first batch after it, and the range over the
+    new systems ({row: (wall s, process CPU s)})."""
+    def both(name: str) -> str:
+        wall, cpu = times[name]
+        return f"{wall:.2f} s ({cpu:.2f} s of CPU)"
+    text = (f"The first trial of a fresh installation compiles the kernel: {both('TwoLinkISS-v0, empty cache')} "
+            f"on an empty cache, {both('TwoLinkISS-v0, warm cache')} once it is cached; the first batched step "
+            f"after it {both('TwoLinkISS-v0 make_vec after single')}.")
+    new = {name: t for name, t in times.items() if "new system" in name or name.startswith("system in")}
+    if new:
+        walls = [wall for wall, _ in new.values()]
+        cpus = [cpu for _, cpu in new.values()]
+        text += (f" A new system compiles its own function only: {min(walls):.2f} to {max(walls):.2f} s "
+                 f"({min(cpus):.2f} to {max(cpus):.2f} s of CPU, the interpreter's start included).")
+    return text
+
+
+def report(args: Args, source: Path) -> dict[str, tuple[float, float]]:
+    """Print the page's table; return the median (wall time, process CPU time) of each row's first trial, s."""
     print(f"The first trial of each row, in a fresh process, on one new kernel cache folder in this order "
           f"(source: {'this checkout' if source == ROOT else f'`{source}`'}); medians over {args.repeats} cache "
           "folder(s). The process's CPU time (user + "
@@ -152,10 +172,13 @@ def report(args: Args, source: Path) -> None:
             base = Path(tmp) / f"run{k}"
             base.mkdir()
             runs.append(rows(base / "kernels", source))
+    times = {}
     for name in runs[0]:
         values = np.array([run[name] for run in runs])
         t, cpu = np.median(values, axis=0)
         print(markdown_row([name, f"{t:.2f}", f"{cpu:.2f}", ", ".join(f"{v:.2f}" for v in values[:, 0])]))
+        times[name] = (float(t), float(cpu))
+    return times
 
 
 if __name__ == "__main__":

@@ -19,6 +19,14 @@ every tighter one of the sweep; then env.step and CVODE trials timed alternately
 Then, for every registered id: d, J at theta = 0, ms per trial (env.step) and the vector env's
 trials/s at N = 256, in the same run.
 
+Section ``robots``: per robot id (a URDF's kinematic tree, ``iac_gym.systems.rigid_body``), ms per
+trial, the system evaluations a trial makes (counted by a wrapper that increments a counter) and
+so the trial's time per evaluation, and one evaluation of the system's ``affine_terms`` (CRBA,
+RNEA, H's LU and inverse) timed alone: in a compiled loop through the kernel's function pointer,
+and called from Python, beside Pinocchio's ``crba`` + ``nonLinearEffects`` and ``aba`` called
+from Python on the same URDF (Pinocchio's C++ is faster than its Python binding shows: most of a
+call from Python is the binding's overhead).
+
     python benchmarks/sim_speed.py            # about a minute
     python benchmarks/sim_speed.py --noise-std 0.01 --batch-sizes 1 256   # the noisy cost's price
 
@@ -56,7 +64,7 @@ from common import (
 import iac_gym  # noqa: F401
 from iac_gym.paper_model import PAPER, closed_loop, lyapunov_P, radau_cost, uncertainty_matrix
 
-SECTIONS = ("single", "overhead", "cvode", "batched", "suite", "adapting")
+SECTIONS = ("single", "overhead", "cvode", "batched", "suite", "adapting", "robots")
 
 
 @dataclasses.dataclass
@@ -83,6 +91,9 @@ class Args(CommonArgs):
     cvode_jacobian: str = arg("numba-fd", "CVODE's Jacobian: numba-fd (cvode_jac) or sundials-dq (CVODE's own "
                               "difference quotients, one rhs call per column)", choices=("numba-fd", "sundials-dq"))
     overhead_rounds: int = arg(30, "alternated rounds (100 calls each) of env.step and the bare kernel call", low=1)
+    robot_repeats: int = arg(50, "timed env.step calls per robot id (robots)", low=1)
+    robot_chunks: int = arg(300, "timed chunks of 100 evaluations of the system's terms per robot and way of calling",
+                            low=1)
     sections: list = arg(list(SECTIONS), f"sections to run: {', '.join(SECTIONS)}", choices=SECTIONS)
     clock: str = arg("cpu", "the clock of one-trial timings: cpu (this thread's CPU time, which a busy machine "
                      "inflates less than wall time) or wall; batches are timed on the wall clock (they run on "
@@ -117,18 +128,20 @@ def against_radau(env, text: str):
 
 def main(args: Args, argv: list[str] | None = None) -> None:
     out = Path(args.out)
-    page = ResultsPage("Speed and accuracy of a trial", __file__, argv)
+    robots_only = set(args.sections) <= {"robots", "suite"} and "robots" in args.sections
+    page = ResultsPage("Speed of the robots' trials" if robots_only else "Speed and accuracy of a trial", __file__,
+                       argv)
     with page.report(out / "report.txt"):
         print(f"One-trial times: {'CPU time of the timing thread' if args.clock == 'cpu' else 'wall time'}; "
               "batches: wall time.\n")
-        for name in args.sections:
-            {"single": single, "overhead": overhead, "cvode": cvode, "batched": batched, "suite": suite,
-             "adapting": adapting}[name](args)
+        headlines = [{"single": single, "overhead": overhead, "cvode": cvode, "batched": batched, "suite": suite,
+                      "adapting": adapting, "robots": robots}[name](args) for name in args.sections]
+    page.verdict("\n".join(f"- {line}" for line in headlines))
     page.write(out, args.page)
 
 
-def single(args: Args) -> None:
-    """One trial's time and accuracy, the env against LSODA, per estimate."""
+def single(args: Args) -> str:
+    """One trial's time and accuracy, the env against LSODA, per estimate; returns the headline."""
     env = make_env(args)
     env.reset(seed=0)
     t0 = time.perf_counter()
@@ -155,9 +168,11 @@ def single(args: Args) -> None:
     print(f"\nMedian over estimates: env {t_env * 1e3:.3f} ms per trial; LSODA rtol={args.lsoda_rtol:g}: "
           f"{t_ls * 1e3:.1f} ms ({t_ls / t_env:.0f}x); LSODA rtol={args.lsoda_tight_rtol:g}: "
           f"{t_lt * 1e3:.1f} ms ({t_lt / t_env:.0f}x)")
+    return (f"One trial takes {t_env * 1e3:.3f} ms (median over estimates), scipy's LSODA {t_ls / t_env:.0f}x "
+            f"as long at rtol={args.lsoda_rtol:g} and {t_lt / t_env:.0f}x at rtol={args.lsoda_tight_rtol:g}.")
 
 
-def overhead(args: Args) -> None:
+def overhead(args: Args) -> str:
     """What ``env.step`` adds to the compiled trial: env.step against the kernel's entry point
     called with the same trial's bundles built once, alternated in rounds, per estimate."""
     clock = CLOCKS[args.clock]
@@ -196,6 +211,7 @@ def overhead(args: Args) -> None:
         print(f"| {text} | {np.median(times['kernel']) * 1e3:.3f} | {np.median(times['step']) * 1e3:.3f} | "
               f"{(ratio - 1) * 100:.1f} % |")
     print(f"\nMedian over estimates: env.step overhead {(np.median(ratios) - 1) * 100:.1f} % of the kernel's time")
+    return f"`env.step` adds {(np.median(ratios) - 1) * 100:.1f} % to the bare kernel call (median over estimates)."
 
 
 # The CVODE peer. The closed loop's constants packed in one float vector p, indices below. scikit-sundae
@@ -313,14 +329,14 @@ class CvodePeer:
         return float(res.y[4])
 
 
-def cvode(args: Args) -> None:
+def cvode(args: Args) -> str:
     """CVODE (scikit-sundae) on the same closed loop at the env's accuracy on J, timed alternately with env.step."""
     clock = CLOCKS[args.clock]
     try:
         import sksundae  # noqa: F401
     except ImportError:
         print("\n## CVODE\n\nscikit-sundae is not installed (pip install scikit-sundae, or the bench extra); skipped")
-        return
+        return "CVODE: not measured (scikit-sundae is not installed)."
     from importlib.metadata import version
 
     env = make_env(args)
@@ -368,10 +384,14 @@ def cvode(args: Args) -> None:
     print(f"\nMedian over estimates: CVODE / env = {np.median(ratios):.1f}x (range {min(ratios):.1f}x-"
           f"{max(ratios):.1f}x) at equal accuracy on J" + (f"; target missed at {', '.join(missed)}: CVODE at the "
                                                            "tightest rtol of the sweep" if missed else ""))
+    return (f"SUNDIALS CVODE (numba right-hand side) takes {np.median(ratios):.1f}x the env's time at equal accuracy "
+            f"on J (median over estimates, range {min(ratios):.1f}x-{max(ratios):.1f}x)"
+            + (f"; its target was missed at {', '.join(missed)}." if missed else "."))
 
 
-def suite(args: Args) -> None:
-    """Per registered id: d, J(theta = 0), ms per trial, and vector trials/s at N = suite_batch."""
+def suite(args: Args) -> str:
+    """Per registered id: d, J(theta = 0), ms per trial, and vector trials/s at N = suite_batch; returns
+    the headline."""
     clock = CLOCKS[args.clock]
     N = int(args.suite_batch)
     print(f"\n## Every registered id\n\nEach with its defaults; ms per trial: median env.step over "
@@ -379,6 +399,7 @@ def suite(args: Args) -> None:
           f"(median of {args.batch_repeats}).\n")
     print(markdown_table(["id", "system", "d", "J(theta = 0)", "ms per trial", f"vector N={N} [trials/s]"]))
     rng = np.random.default_rng(0)
+    per_trial = {}
     for env_id in iac_gym.ENV_IDS:
         env = gym.make(env_id, **env_settings(args))
         env.reset(seed=0)
@@ -398,10 +419,15 @@ def suite(args: Args) -> None:
         t_vec = median_seconds(lambda: vec.step(actions[:N]), args.batch_repeats)
         print(markdown_row([f"`{env_id}`", spec.system_name, d, f"{J0:.4g}", f"{np.median(times) * 1e3:.3f}",
                             f"{N / t_vec:.0f}"]))
+        per_trial[env_id] = np.median(times) * 1e3
+    fast, slow = min(per_trial, key=per_trial.get), max(per_trial, key=per_trial.get)
+    return (f"Over the registered ids a trial takes {per_trial[fast]:.3f} ms (`{fast}`) to {per_trial[slow]:.3f} ms "
+            f"(`{slow}`).")
 
 
-def batched(args: Args) -> None:
-    """Trials per second of gym.make_vec steps against N sequential single-env steps, same actions."""
+def batched(args: Args) -> str:
+    """Trials per second of gym.make_vec steps against N sequential single-env steps, same actions;
+    returns the headline."""
     import tracemalloc
 
     print("\n## Batched trials\n\nOne `gym.make_vec('TwoLinkISS-v0', num_envs=N)` step against N env.step calls "
@@ -410,6 +436,7 @@ def batched(args: Args) -> None:
     env = make_env(args)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
+    speed_ups = {}
     for N in (int(n) for n in args.batch_sizes):
         vec = make_vec(args, N)
         vec.reset(seed=0)
@@ -424,9 +451,12 @@ def batched(args: Args) -> None:
         tracemalloc.stop()
         print(markdown_row([N, f"{N / t_vec:.0f}", f"{1 / t_seq:.0f}", f"{t_seq * N / t_vec:.2f}x",
                             f"{peak / 1024:.0f} KiB ({peak / N:.0f} B/trial)"]))
+        speed_ups[N] = t_seq * N / t_vec
+    return ("A `make_vec` step of N trials against N single steps: "
+            + ", ".join(f"{s:.2f}x as fast at N = {N}" for N, s in speed_ups.items()) + ".")
 
 
-def adapting(args: Args) -> None:
+def adapting(args: Args) -> str:
     """An adapting trial (X-swapping identifier, extra states of the trial) against a plain one.
 
     Per id and law: the median of ``env.step`` over the same estimates for the plain env and for
@@ -440,6 +470,7 @@ def adapting(args: Args) -> None:
           f"{args.adapt_repeats} alternated steps at uniform random estimates.\n")
     print(markdown_table(["id", "law", "plain [ms]", "adapting [ms]", "ratio", "steps plain / adapting"]))
     rng = np.random.default_rng(0)
+    ratios = {}
     for env_id in ("TwoLinkISS-v0", "TwoLinkISSFull-v0"):
         plain = gym.make(env_id)
         plain.reset(seed=0)
@@ -462,6 +493,130 @@ def adapting(args: Args) -> None:
             tp, ta = np.median(t_plain), np.median(t_adapt)
             print(markdown_row([f"`{env_id}`", law, f"{tp * 1e3:.3f}", f"{ta * 1e3:.3f}", f"{ta / tp:.2f}x",
                                 f"{np.median(s_plain):.0f} / {np.median(s_adapt):.0f}"]))
+            ratios[env_id, law] = ta / tp
+    low, high = min(ratios, key=ratios.get), max(ratios, key=ratios.get)
+    return (f"An adapting trial takes {ratios[low]:.2f}x ({low[1]}, `{low[0]}`) to {ratios[high]:.2f}x ({high[1]}, "
+            f"`{high[0]}`) a plain one.")
+
+
+ROBOT_IDS = ("PandaISS-v0", "PandaISSFull-v0", "UR5ISS-v0")
+
+
+@numba.njit
+def _terms_loop(terms, xi, params, b, A, Q, calls):
+    """``calls`` evaluations of ``terms`` through the function pointer (xi[0] moves: no hoisting)."""
+    acc = 0.0
+    for k in range(calls):
+        xi[0] = 1e-9 * k
+        terms(xi, 0.0, params, b, A, Q)
+        acc += b[0]
+    return acc
+
+
+def _counting_system(system):
+    """``system`` with an affine_terms that counts its calls in one extra entry of params."""
+    from iac_gym.systems._tree_dynamics import rigid_body_affine_terms
+    from iac_gym.systems.rigid_body import RigidBodySystem
+
+    def counting_terms(xi, t, p, b, A, Q):
+        rigid_body_affine_terms(xi, t, p[:-1], b, A, Q)
+        try:  # the dry run of a new system passes read-only params: nothing to count there
+            p[p.shape[0] - 1] += 1.0
+        except Exception:  # noqa: BLE001
+            pass
+
+    class Counting(RigidBodySystem):
+        affine_terms = counting_terms
+
+    counting = Counting(system.tree, system.regressor)
+    counting.params = np.append(system.params, 0.0)
+    return counting
+
+
+CHUNK = 100
+"""Evaluations per timed chunk: each way of calling is timed in the same chunks (the median over
+chunks, per call), so that a loaded machine's interruptions hit them alike."""
+
+
+def per_call(chunk, chunks: int) -> float:
+    """Median over ``chunks`` calls of ``chunk()`` (``CHUNK`` evaluations) of the time per evaluation, s."""
+    return median_seconds(chunk, chunks) / CHUNK
+
+
+def robots(args: Args) -> str:
+    """Per robot id: ms per trial, evaluations per trial, and one evaluation of the system's terms
+    three ways (compiled through the function pointer, from Python, Pinocchio from Python)."""
+    from iac_gym.contract import TERMS
+    from iac_gym.systems.base import system_terms
+    from iac_gym.systems.rigid_body import robot_files
+
+    try:
+        import pinocchio as pin
+    except ImportError:
+        pin = None
+    print(f"\n## Robots from their URDFs\n\nms per trial: median env.step over {args.robot_repeats} uniform random "
+          "estimates; evaluations: the system's affine_terms calls per trial (median), and the trial's time divided "
+          f"by them; one evaluation alone at one random state, per call, the median over {args.robot_chunks} "
+          f"chunks of {CHUNK} calls: compiled "
+          "(a numba loop through the kernel's function pointer) and from Python (the compiled function called with "
+          "arrays), and Pinocchio " + (f"{pin.__version__}" if pin else "(not installed)") + " from Python on the "
+          "same URDF.\n")
+    print(markdown_table(["id", "n", "d", "ms per trial", "steps", "evaluations", "us per evaluation in a trial",
+                          "affine_terms compiled [us]", "affine_terms from Python [us]",
+                          "Pinocchio crba + nle from Python [us]", "Pinocchio aba from Python [us]"]))
+    rng = np.random.default_rng(0)
+    loop = _terms_loop.compile(numba.float64(TERMS, numba.float64[::1], numba.float64[::1], numba.float64[::1],
+                                             numba.float64[:, ::1], numba.float64[::1], numba.int64))
+    rows = {}
+    for env_id in ROBOT_IDS:
+        env = gym.make(env_id)
+        env.reset(seed=0)
+        spec = env.unwrapped.iss_spec
+        system, d, n = spec.system, spec.n_parameters, spec.system.n_outputs
+        actions = rng.uniform(-1, 1, (args.robot_repeats, d)).astype(np.float32)
+        env.step(actions[0])
+        times, steps = [], []
+        for a in actions:
+            t0 = time.perf_counter()
+            steps.append(env.step(a)[4]["n_steps"])
+            times.append(time.perf_counter() - t0)
+        counting = spec.replace(system=_counting_system(system)).simulator()
+        calls = []
+        for a in actions[:10]:
+            before = counting.system.params[-1]
+            counting.run(spec.E(spec.true_theta), spec.E(a))
+            calls.append(counting.system.params[-1] - before)
+        q = rng.uniform(np.maximum(system.lower, -np.pi), np.minimum(system.upper, np.pi))
+        qd = rng.uniform(-1, 1, n)
+        xi = np.empty(2 * n)
+        xi[0::2], xi[1::2] = q, qd
+        b, A, Q, params = np.empty(n), np.empty((n, n)), np.empty(system.n_regressors), np.array(system.params)
+        terms = system_terms(type(system).affine_terms)
+        loop(terms, xi, params, b, A, Q, 10)
+        chunks = args.robot_chunks
+        t_loop = per_call(lambda: loop(terms, xi, params, b, A, Q, CHUNK), chunks)
+        t_py = per_call(lambda: [terms(xi, 0.0, params, b, A, Q) for _ in range(CHUNK)], chunks)
+        t_crba = t_aba = float("nan")
+        if pin is not None:
+            model = pin.buildModelFromUrdf(str(robot_files(system.tree.name)["urdf"]))
+            if system.tree.locked:
+                model = pin.buildReducedModel(model, [model.getJointId(j) for j in system.tree.locked],
+                                              pin.neutral(model))
+            data = model.createData()
+            tau = rng.uniform(-1, 1, n)
+            t_crba = per_call(lambda: [(pin.crba(model, data, q), pin.nonLinearEffects(model, data, q, qd))
+                                       for _ in range(CHUNK)], chunks)
+            t_aba = per_call(lambda: [pin.aba(model, data, q, qd, tau) for _ in range(CHUNK)], chunks)
+        ms = np.median(times) * 1e3
+        per_eval = np.median(times) / np.median(calls)
+        print(markdown_row([f"`{env_id}`", n, d, f"{ms:.2f}", f"{np.median(steps):.0f}", f"{np.median(calls):.0f}",
+                            f"{per_eval * 1e6:.2f}", f"{t_loop * 1e6:.2f}", f"{t_py * 1e6:.2f}",
+                            f"{t_crba * 1e6:.2f}", f"{t_aba * 1e6:.2f}"]))
+        rows[env_id] = (ms, t_loop * 1e6, t_crba * 1e6)
+    ms, t_loop, t_crba = rows["PandaISS-v0"]
+    pinocchio = f", Pinocchio's crba + nle from Python {t_crba:.2f} us" if pin is not None else ""
+    return (f"A trial of the 7-joint Panda (`PandaISS-v0`) takes {ms:.2f} ms; one evaluation of its dynamics "
+            f"{t_loop:.2f} us compiled{pinocchio}.")
 
 
 if __name__ == "__main__":

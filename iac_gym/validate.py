@@ -239,7 +239,7 @@ def check_seeds(name: str, value, size: int) -> np.ndarray:
 
 
 def check_batch(name: str, value, shape: tuple[int, ...], items: str = "rows") -> np.ndarray:
-    """B finite real arrays of one ``shape``: a new C float64 array (B, *shape), B >= 1; the
+    """B finite real arrays of one ``shape``: a new C float64 array ``(B, *shape)``, B >= 1; the
     ``items`` (e.g. "trials") that are not finite are named by their index."""
     arr = real_array(name, value)
     if arr.ndim != len(shape) + 1 or arr.shape[1:] != tuple(shape) or arr.shape[0] < 1:

@@ -1381,9 +1381,15 @@ class EntryPoint:
             self.dispatcher.disable_compile()  # compiled only for the layouts asked for here
 
 
+COMPILE_TIME = "about half a minute of CPU on a 2-core machine"
+"""What the announcement of a kernel compilation says it takes (an entry point's first compilation
+for one kind of trial, measured by ``benchmarks/compile_time.py``); every later process loads it
+from the cache in about a second."""
+
+
 class _Announcement(event.Listener):
-    """Says once on stderr that an entry point compiles (numba's "numba:compile" event is sent
-    only when nothing was loaded from the cache)."""
+    """One line on stderr when numba starts compiling an entry point for a kind of trial (numba's
+    "numba:compile" event is sent only on a cache miss: a load from the cache says nothing)."""
 
     def __init__(self, dispatcher, kind: str):
         self.dispatcher, self.kind, self.said = dispatcher, kind, False
@@ -1392,9 +1398,9 @@ class _Announcement(event.Listener):
         if not self.said and ev.data["dispatcher"] is self.dispatcher:
             self.said = True
             folder = active_folder()
-            where = f"cached in {folder}" if folder is not None else "not cached: compiled in memory"
-            print(f"iac_gym: compiling the trial engine's {self.dispatcher.py_func.__name__} for {self.kind} trials "
-                  f"(once per installation, up to a minute; {where})", file=sys.stderr, flush=True)
+            where = f"it is cached in {folder}" if folder is not None else "not cached: compiled in memory"
+            print(f"iac_gym: compiling the simulation kernel ({self.dispatcher.py_func.__name__}, {self.kind} "
+                  f"trials), once for this installation: {COMPILE_TIME}; {where}", file=sys.stderr, flush=True)
 
     def on_end(self, ev):
         pass

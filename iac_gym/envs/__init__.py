@@ -11,13 +11,14 @@ import importlib
 
 _MODULES = {
     "ConfiguredISSEnv": "presets", "ISSAdaptEnv": "adapt", "ISSAdaptVectorEnv": "adapt", "ISSBanditEnv": "iss_bandit",
-    "ISSBanditSpec": "spec", "ISSBanditVectorEnv": "vector", "SoftLandingISSEnv": "actuator_iss",
+    "ISSBanditSpec": "spec", "ISSBanditVectorEnv": "vector", "PandaISSEnv": "robot_iss", "PandaISSFullEnv": "robot_iss",
+    "PandaISSFullVectorEnv": "robot_iss", "PandaISSVectorEnv": "robot_iss", "SoftLandingISSEnv": "actuator_iss",
     "SoftLandingISSVectorEnv": "actuator_iss", "ThreeLinkISSEnv": "three_link_iss",
     "ThreeLinkISSFullEnv": "three_link_iss", "ThreeLinkISSFullVectorEnv": "three_link_iss",
     "ThreeLinkISSVectorEnv": "three_link_iss", "TrialCore": "core", "TwoLinkISSAdaptEnv": "two_link_iss",
     "TwoLinkISSAdaptVectorEnv": "two_link_iss", "TwoLinkISSEnv": "two_link_iss", "TwoLinkISSFullEnv": "two_link_iss",
     "TwoLinkISSFullVectorEnv": "two_link_iss", "TwoLinkISSVectorEnv": "two_link_iss", "spec_from_config": "spec",
-    "trial_costs": "infos",
+    "UR5ISSEnv": "robot_iss", "UR5ISSVectorEnv": "robot_iss", "trial_costs": "infos",
 }
 __all__ = sorted([*_MODULES, "entry_basis"])
 

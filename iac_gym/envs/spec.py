@@ -28,7 +28,7 @@ from ..adaptation import ModelError, XSwapping
 from ..control import ISSDesign
 from ..engine.trials import Trials
 from ..reference import PolynomialReference, preset_reference
-from ..simulate import TrialSimulator
+from ..simulate import TrialSimulator, checked_terms
 from ..systems.base import ControlAffineSystem
 from ..validate import (
     MAX_SAMPLES,
@@ -183,6 +183,7 @@ class ISSBanditSpec:
             getattr(self, name).setflags(write=False)
         object.__setattr__(self, "_design", design)  # derived once; not fields
         object.__setattr__(self, "_settings", settings)
+        checked_terms(self.system, self.reference, self.t_final)  # a system of the user's own: a dry run
         self._check_adaptation()
         if not np.all((self.low <= self.true_theta) & (self.true_theta <= self.high)):
             warnings.warn(f"true_theta {self.true_theta.tolist()} lies outside the box [low, high] = "

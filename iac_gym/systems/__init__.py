@@ -2,8 +2,8 @@
 
 import importlib
 
-_MODULES = {"ControlAffineSystem": "base", "SoftLandingActuator": "actuator", "ThreeLinkArm": "three_link",
-            "TwoLinkArm": "two_link"}
+_MODULES = {"ControlAffineSystem": "base", "KinematicTree": "rigid_body", "RigidBodySystem": "rigid_body",
+            "SoftLandingActuator": "actuator", "ThreeLinkArm": "three_link", "TwoLinkArm": "two_link"}
 __all__ = sorted(_MODULES)
 
 

@@ -113,7 +113,7 @@ def test_registered_once_and_importable():
     ours = [name for name in gym.registry if str(gym.registry[name].entry_point).startswith("iac_gym.")]
     assert sorted(ours) == sorted(iac_gym.ENV_IDS + iac_gym.EPISODIC_IDS) and len(set(ours)) == len(ours)
     spec = gym.spec("TwoLinkISS-v0")
-    assert spec.entry_point == "iac_gym.envs.two_link_iss:TwoLinkISSEnv"
+    assert spec.entry_point == "iac_gym.envs.checker:TwoLinkISSEnv"  # the env in the package's checker
     assert spec.vector_entry_point == "iac_gym.envs.two_link_iss:TwoLinkISSVectorEnv"
     assert all(gym.spec(i).vector_entry_point for i in iac_gym.ENV_IDS)
     assert iac_gym.__version__
@@ -122,6 +122,52 @@ def test_registered_once_and_importable():
         warnings.simplefilter("error")  # gymnasium warns when an id is registered again
         importlib.reload(iac_gym)
     assert all(gym.spec(i) is specs[i] for i in iac_gym.ENV_IDS)
+
+
+ALL_IDS = [*iac_gym.ENV_IDS, *iac_gym.EPISODIC_IDS]
+
+
+@pytest.mark.parametrize("env_id", ALL_IDS)
+def test_a_refused_reset_or_step_leaves_the_made_env_working_and_checked(env_id):
+    # Gymnasium's checker marks its first reset checked before calling it: after a refused first
+    # reset its first step raised TypeError (cannot unpack non-iterable NoneType) from the checker.
+    env = gym.make(env_id)
+    checker = env.env
+    assert isinstance(checker, gym.wrappers.PassiveEnvChecker) and checker.env is env.unwrapped
+    d = env.action_space.shape[0]
+    for options in ("not a dict", {"true_theta": [float("nan")] + [0.0] * (d - 1)}):
+        with pytest.raises(ValueError):
+            env.reset(options=options)
+        assert not checker.checked_reset  # the check waits for a reset that returns
+    env.reset(seed=0)
+    assert checker.checked_reset
+    with pytest.raises(ValueError, match="action"):
+        env.step(np.full(d, np.nan, dtype=np.float32))
+    assert not checker.checked_step
+    _, reward, *_ = env.step(np.zeros(d, dtype=np.float32))
+    assert np.isfinite(reward) and checker.checked_step
+    env.reset(seed=0)
+    _, again, *_ = env.step(np.zeros(d, dtype=np.float32))
+    assert again == reward
+
+
+def test_a_diverged_noisy_trial_reports_no_noiseless_cost():
+    # J_noiseless is the exact J of a completed noisy trial; a diverged one has none (its J is the
+    # penalty), in the single env (no key) and in the vector env (its mask is False there).
+    kwargs = dict(noise_std=0.01, divergence_threshold=1e-3)
+    actions = np.array([[0.3, 0.6], [-1.0, -1.0]], dtype=np.float32)  # at the truth: ok; far off: diverged
+    env = gym.make("TwoLinkISS-v0", **kwargs)
+    infos = []
+    for a in actions:
+        env.reset(seed=0)
+        infos.append(env.step(a)[4])
+    assert not infos[0]["diverged"] and "J_noiseless" in infos[0]
+    assert infos[1]["diverged"] and "J_noiseless" not in infos[1] and infos[1]["J"] == 1e6
+    vec = gym.make_vec("TwoLinkISS-v0", num_envs=2, **kwargs)
+    vec.reset(seed=0)
+    final = vec.step(actions)[4]["final_info"]
+    assert final["_J_noiseless"].tolist() == [True, False] and final["diverged"].tolist() == [False, True]
+    assert final["J_noiseless"][0] == infos[0]["J_noiseless"]  # the exact J: whatever the noise seed
 
 
 def test_measurement_noise_is_seeded():

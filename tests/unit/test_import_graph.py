@@ -154,10 +154,11 @@ import gymnasium as gym
 registered = all(env_id in gym.registry for env_id in iac_gym.ENV_IDS + iac_gym.EPISODIC_IDS)
 after_import = sorted(m for m in sys.modules if m.startswith("iac_gym"))
 numba = "numba" in sys.modules
-gym.make("TwoLinkISS-v0")
+written, folder = list(writes), os.path.exists(os.environ["IAC_GYM_KERNEL_DIR"])
+gym.make("TwoLinkISS-v0")  # may compile (and cache) the system's function: not part of the import
 after_make = sorted(m for m in sys.modules if m.startswith("iac_gym"))
 print(json.dumps(dict(registered=registered, after_import=after_import, numba=numba, after_make=after_make,
-                      writes=writes, folder=os.path.exists(os.environ["IAC_GYM_KERNEL_DIR"]))))
+                      writes=written, folder=folder)))
 """
 
 
@@ -167,7 +168,7 @@ def test_import_iac_gym_registers_the_ids_and_does_nothing_else(tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     probe = json.loads(out.stdout.strip().splitlines()[-1])
     assert probe["registered"] and probe["after_import"] == ["iac_gym"] and not probe["numba"]
-    assert probe["writes"] == [] and not probe["folder"]  # no file written, no cache folder made
+    assert probe["writes"] == [] and not probe["folder"]  # the import wrote no file, made no cache folder
     # gym.make of one id imports that id's system, no other
     systems = [m for m in probe["after_make"] if m.startswith("iac_gym.systems.") and m != "iac_gym.systems.base"]
     assert systems == ["iac_gym.systems.two_link"], probe["after_make"]
