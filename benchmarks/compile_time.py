@@ -17,7 +17,7 @@ inflates less than wall time), medians over ``--repeats`` folders. ``--source DI
 another checkout of the package (e.g. an older build) with the same rows. Before/after numbers:
 run it once per checkout, one after the other.
 
-    python benchmarks/compile_time.py                      # about 3 minutes on 2 cores
+    python benchmarks/compile_time.py                      # about a minute on 2 cores
     python benchmarks/compile_time.py --source ../old-checkout
 
 The report (Markdown) goes to ``--out``/report.txt and to the run's results page

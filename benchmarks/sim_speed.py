@@ -538,9 +538,10 @@ CHUNK = 100
 chunks, per call), so that a loaded machine's interruptions hit them alike."""
 
 
-def per_call(chunk, chunks: int) -> float:
-    """Median over ``chunks`` calls of ``chunk()`` (``CHUNK`` evaluations) of the time per evaluation, s."""
-    return median_seconds(chunk, chunks) / CHUNK
+def per_call(chunk, chunks: int, clock=time.perf_counter) -> float:
+    """Median over ``chunks`` calls of ``chunk()`` (``CHUNK`` evaluations) of the time per evaluation by
+    ``clock``, s."""
+    return median_seconds(chunk, chunks, clock) / CHUNK
 
 
 def robots(args: Args) -> str:
@@ -549,6 +550,8 @@ def robots(args: Args) -> str:
     from iac_gym.contract import TERMS
     from iac_gym.systems.base import system_terms
     from iac_gym.systems.rigid_body import robot_files
+
+    clock = CLOCKS[args.clock]
 
     try:
         import pinocchio as pin
@@ -577,9 +580,9 @@ def robots(args: Args) -> str:
         env.step(actions[0])
         times, steps = [], []
         for a in actions:
-            t0 = time.perf_counter()
+            t0 = clock()
             steps.append(env.step(a)[4]["n_steps"])
-            times.append(time.perf_counter() - t0)
+            times.append(clock() - t0)
         counting = spec.replace(system=_counting_system(system)).simulator()
         calls = []
         for a in actions[:10]:
@@ -594,8 +597,8 @@ def robots(args: Args) -> str:
         terms = system_terms(type(system).affine_terms)
         loop(terms, xi, params, b, A, Q, 10)
         chunks = args.robot_chunks
-        t_loop = per_call(lambda: loop(terms, xi, params, b, A, Q, CHUNK), chunks)
-        t_py = per_call(lambda: [terms(xi, 0.0, params, b, A, Q) for _ in range(CHUNK)], chunks)
+        t_loop = per_call(lambda: loop(terms, xi, params, b, A, Q, CHUNK), chunks, clock)
+        t_py = per_call(lambda: [terms(xi, 0.0, params, b, A, Q) for _ in range(CHUNK)], chunks, clock)
         t_crba = t_aba = float("nan")
         if pin is not None:
             model = pin.buildModelFromUrdf(str(robot_files(system.tree.name)["urdf"]))
@@ -605,8 +608,8 @@ def robots(args: Args) -> str:
             data = model.createData()
             tau = rng.uniform(-1, 1, n)
             t_crba = per_call(lambda: [(pin.crba(model, data, q), pin.nonLinearEffects(model, data, q, qd))
-                                       for _ in range(CHUNK)], chunks)
-            t_aba = per_call(lambda: [pin.aba(model, data, q, qd, tau) for _ in range(CHUNK)], chunks)
+                                       for _ in range(CHUNK)], chunks, clock)
+            t_aba = per_call(lambda: [pin.aba(model, data, q, qd, tau) for _ in range(CHUNK)], chunks, clock)
         ms = np.median(times) * 1e3
         per_eval = np.median(times) / np.median(calls)
         print(markdown_row([f"`{env_id}`", n, d, f"{ms:.2f}", f"{np.median(steps):.0f}", f"{np.median(calls):.0f}",

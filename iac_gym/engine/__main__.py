@@ -1,6 +1,6 @@
 """``python -m iac_gym.engine``: compile the trial engine and the package's systems into the cache.
 
-The first trial of an installation compiles the kernel (a couple of minutes on a small machine);
+The first trial of an installation compiles the kernel (about half a minute of CPU on a small machine);
 this runs that compilation up front, with one plain trial, one batch, one adapting trial and
 one batched adapting trial of every registered id, so that the first ``env.step`` of a session
 costs only loading. Prints what it did and how long it took; a second run only loads.
