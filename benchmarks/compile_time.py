@@ -5,7 +5,9 @@ Every measurement is a fresh process with the kernel cache at a folder of this r
 
 - "empty cache": ``TwoLinkISS-v0``'s first trial on a new empty folder (the kernel compiles);
 - "warm cache": the same again (everything loads);
-- ``ThreeLinkISS-v0`` and ``SoftLandingISS-v0``: a new system of the package on that folder;
+- ``ThreeLinkISS-v0``, ``SoftLandingISS-v0`` and ``PandaISS-v0``: a new system of the package on that
+  folder (the robot's first compiles the rigid-body functions that serve every robot), then
+  ``PandaISS-v0`` again on the warm folder (a robot in a fresh process on a warm install);
 - "system in a module": the README's pendulum imported from a module of its own;
 - "system in __main__": the same pendulum defined in the script itself;
 - "make_vec after single": an id's single env steps, then the first batch of ``gym.make_vec``
@@ -121,8 +123,9 @@ def rows(folder: Path, source: Path) -> dict[str, tuple[float, float]]:
     (modules / "pendulum_module.py").write_text(textwrap.dedent(PENDULUM))
     out = {"TwoLinkISS-v0, empty cache": timed(FIRST_TRIAL, folder, source, "TwoLinkISS-v0"),
            "TwoLinkISS-v0, warm cache": timed(FIRST_TRIAL, folder, source, "TwoLinkISS-v0")}
-    for env_id in ("ThreeLinkISS-v0", "SoftLandingISS-v0"):
+    for env_id in ("ThreeLinkISS-v0", "SoftLandingISS-v0", "PandaISS-v0"):
         out[f"{env_id}, new system"] = timed(FIRST_TRIAL, folder, source, env_id)
+    out["PandaISS-v0, warm cache"] = timed(FIRST_TRIAL, folder, source, "PandaISS-v0")
     out["system in a module"] = timed("from pendulum_module import Pendulum\n" + PENDULUM_TRIAL, folder, source,
                                       path=str(modules))
     out["system in __main__"] = timed(PENDULUM + PENDULUM_TRIAL, folder, source)
