@@ -5,12 +5,15 @@ Every measurement is a fresh process with the kernel cache at a folder of this r
 
 - "empty cache": ``TwoLinkISS-v0``'s first trial on a new empty folder (the kernel compiles);
 - "warm cache": the same again (everything loads);
-- ``ThreeLinkISS-v0`` and ``SoftLandingISS-v0``: a new system of the package on that folder;
+- ``ThreeLinkISS-v0``, ``SoftLandingISS-v0`` and ``PandaISS-v0``: a new system of the package on that
+  folder (the robot's first compiles the rigid-body functions that serve every robot), then
+  ``PandaISS-v0`` again on the warm folder (a robot in a fresh process on a warm install);
 - "system in a module": the README's pendulum imported from a module of its own;
 - "system in __main__": the same pendulum defined in the script itself;
 - "make_vec after single": an id's single env steps, then the first batch of ``gym.make_vec``
-  in the same process is timed (``TwoLinkISS-v0`` first: the batched entry point compiles;
-  then ``ThreeLinkISS-v0``, a second system's first batch).
+  in the same process is timed (``TwoLinkISS-v0`` first, the first batch of the installation: a
+  batch runs the single trial's compiled code, so it should compile nothing; then
+  ``ThreeLinkISS-v0``, a second system's first batch).
 
 Prints each row's time (s) and the process's CPU time (user + system, which a busy machine
 inflates less than wall time), medians over ``--repeats`` folders. ``--source DIR`` measures
@@ -121,8 +124,9 @@ def rows(folder: Path, source: Path) -> dict[str, tuple[float, float]]:
     (modules / "pendulum_module.py").write_text(textwrap.dedent(PENDULUM))
     out = {"TwoLinkISS-v0, empty cache": timed(FIRST_TRIAL, folder, source, "TwoLinkISS-v0"),
            "TwoLinkISS-v0, warm cache": timed(FIRST_TRIAL, folder, source, "TwoLinkISS-v0")}
-    for env_id in ("ThreeLinkISS-v0", "SoftLandingISS-v0"):
+    for env_id in ("ThreeLinkISS-v0", "SoftLandingISS-v0", "PandaISS-v0"):
         out[f"{env_id}, new system"] = timed(FIRST_TRIAL, folder, source, env_id)
+    out["PandaISS-v0, warm cache"] = timed(FIRST_TRIAL, folder, source, "PandaISS-v0")
     out["system in a module"] = timed("from pendulum_module import Pendulum\n" + PENDULUM_TRIAL, folder, source,
                                       path=str(modules))
     out["system in __main__"] = timed(PENDULUM + PENDULUM_TRIAL, folder, source)
@@ -150,12 +154,16 @@ def verdict(times: dict[str, tuple[float, float]]) -> str:
     text = (f"The first trial of a fresh installation compiles the kernel: {both('TwoLinkISS-v0, empty cache')} "
             f"on an empty cache, {both('TwoLinkISS-v0, warm cache')} once it is cached; the first batched step "
             f"after it {both('TwoLinkISS-v0 make_vec after single')}.")
-    new = {name: t for name, t in times.items() if "new system" in name or name.startswith("system in")}
-    if new:
-        walls = [wall for wall, _ in new.values()]
-        cpus = [cpu for _, cpu in new.values()]
-        text += (f" A new system compiles its own function only: {min(walls):.2f} to {max(walls):.2f} s "
-                 f"({min(cpus):.2f} to {max(cpus):.2f} s of CPU, the interpreter's start included).")
+    def span(rows: list[tuple[float, float]]) -> str:
+        walls, cpus = [wall for wall, _ in rows], [cpu for _, cpu in rows]
+        return (f"{min(walls):.2f} to {max(walls):.2f} s ({min(cpus):.2f} to {max(cpus):.2f} s of CPU, the "
+                "interpreter's start included)")
+    own = [t for name, t in times.items() if name.startswith("system in")]
+    package = [t for name, t in times.items() if "new system" in name]
+    if own:
+        text += f" A system of the user's own compiles its own function only: {span(own)}."
+    if package:
+        text += f" A new system of the package, on the warm cache, compiles its own functions: {span(package)}."
     return text
 
 
