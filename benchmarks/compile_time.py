@@ -11,15 +11,16 @@ Every measurement is a fresh process with the kernel cache at a folder of this r
 - "system in a module": the README's pendulum imported from a module of its own;
 - "system in __main__": the same pendulum defined in the script itself;
 - "make_vec after single": an id's single env steps, then the first batch of ``gym.make_vec``
-  in the same process is timed (``TwoLinkISS-v0`` first: the batched entry point compiles;
-  then ``ThreeLinkISS-v0``, a second system's first batch).
+  in the same process is timed (``TwoLinkISS-v0`` first, the first batch of the installation: a
+  batch runs the single trial's compiled code, so it should compile nothing; then
+  ``ThreeLinkISS-v0``, a second system's first batch).
 
 Prints each row's time (s) and the process's CPU time (user + system, which a busy machine
 inflates less than wall time), medians over ``--repeats`` folders. ``--source DIR`` measures
 another checkout of the package (e.g. an older build) with the same rows. Before/after numbers:
 run it once per checkout, one after the other.
 
-    python benchmarks/compile_time.py                      # about 3 minutes on 2 cores
+    python benchmarks/compile_time.py                      # about a minute on 2 cores
     python benchmarks/compile_time.py --source ../old-checkout
 
 The report (Markdown) goes to ``--out``/report.txt and to the run's results page
@@ -144,18 +145,30 @@ def main(args: Args, argv: list[str] | None = None) -> None:
     page.write(out, args.page)
 
 
-def verdict(times: dict[str, float]) -> str:
-    """The first trial on an empty and on a warm cache, and the range over the new systems ({row: s})."""
-    text = (f"The first trial of a fresh installation compiles the kernel: {times['TwoLinkISS-v0, empty cache']:.2f} s "
-            f"on an empty cache, {times['TwoLinkISS-v0, warm cache']:.2f} s once it is cached.")
-    new = {name: s for name, s in times.items() if "new system" in name or name.startswith("system in")}
-    if new:
-        text += f" A new system compiles its own function only: {min(new.values()):.2f} to {max(new.values()):.2f} s."
+def verdict(times: dict[str, tuple[float, float]]) -> str:
+    """The first trial on an empty and on a warm cache, the first batch after it, and the range over the
+    new systems ({row: (wall s, process CPU s)})."""
+    def both(name: str) -> str:
+        wall, cpu = times[name]
+        return f"{wall:.2f} s ({cpu:.2f} s of CPU)"
+    text = (f"The first trial of a fresh installation compiles the kernel: {both('TwoLinkISS-v0, empty cache')} "
+            f"on an empty cache, {both('TwoLinkISS-v0, warm cache')} once it is cached; the first batched step "
+            f"after it {both('TwoLinkISS-v0 make_vec after single')}.")
+    def span(rows: list[tuple[float, float]]) -> str:
+        walls, cpus = [wall for wall, _ in rows], [cpu for _, cpu in rows]
+        return (f"{min(walls):.2f} to {max(walls):.2f} s ({min(cpus):.2f} to {max(cpus):.2f} s of CPU, the "
+                "interpreter's start included)")
+    own = [t for name, t in times.items() if name.startswith("system in")]
+    package = [t for name, t in times.items() if "new system" in name]
+    if own:
+        text += f" A system of the user's own compiles its own function only: {span(own)}."
+    if package:
+        text += f" A new system of the package, on the warm cache, compiles its own functions: {span(package)}."
     return text
 
 
-def report(args: Args, source: Path) -> dict[str, float]:
-    """Print the page's table; return the median wall time of each row's first trial, s."""
+def report(args: Args, source: Path) -> dict[str, tuple[float, float]]:
+    """Print the page's table; return the median (wall time, process CPU time) of each row's first trial, s."""
     print(f"The first trial of each row, in a fresh process, on one new kernel cache folder in this order "
           f"(source: {'this checkout' if source == ROOT else f'`{source}`'}); medians over {args.repeats} cache "
           "folder(s). The process's CPU time (user + "
@@ -172,7 +185,7 @@ def report(args: Args, source: Path) -> dict[str, float]:
         values = np.array([run[name] for run in runs])
         t, cpu = np.median(values, axis=0)
         print(markdown_row([name, f"{t:.2f}", f"{cpu:.2f}", ", ".join(f"{v:.2f}" for v in values[:, 0])]))
-        times[name] = float(t)
+        times[name] = (float(t), float(cpu))
     return times
 
 

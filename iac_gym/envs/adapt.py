@@ -93,7 +93,7 @@ class ISSAdaptEnv(gym.Env):
 
     def __init__(self, spec: ISSBanditSpec | None = None, n_trials: int = 10, truth_draw: RandomDraw | None = None,
                  error_scale: float = 0.1, **arguments):
-        arguments = deprecations.truth_draw_arguments(arguments, type(self).__name__)
+        arguments = deprecations.truth_draw_arguments(arguments, type(self).__name__, RandomDraw)
         truth_draw = arguments.pop("truth_draw", truth_draw)
         if spec is None and self.preset is not None:
             for name in ("render_mode", "record_trajectory", "truth_schedule"):
@@ -173,6 +173,6 @@ class ISSAdaptVectorEnv(SyncVectorEnv):
     def __init__(self, num_envs: int, render_mode: str | None = None, **kwargs):
         if render_mode is not None:
             raise ValueError("the episodic env does not render")
-        num_envs = check_integer("num_envs", num_envs, 1, MAX_NUM_ENVS)
+        num_envs = check_integer("num_envs", num_envs, 1, MAX_NUM_ENVS, integral_floats=False)
         super().__init__([partial(self.env_class, **kwargs) for _ in range(num_envs)],
                          autoreset_mode=AutoresetMode.SAME_STEP)

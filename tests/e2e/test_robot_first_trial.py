@@ -35,7 +35,7 @@ if len(sys.argv) > 1:  # a URDF never seen: the Panda with a heavier third link,
     new = ISSBanditEnv(spec)
     new.reset(seed=0)
     out["J_new"] = float(-new.step(np.zeros(7, dtype=np.float32))[1])
-for name, dispatcher in (("trial", entry.trial.dispatcher), ("terms", td.rigid_body_affine_terms),
+for name, dispatcher in (("trial", entry.run.dispatcher), ("terms", td.rigid_body_affine_terms),
                          ("dynamics", td.dynamics_at)):
     out[name + "_hits"] = sum(dispatcher.stats.cache_hits.values())
     out[name + "_misses"] = sum(dispatcher.stats.cache_misses.values())
