@@ -145,7 +145,8 @@ def test_sim_speed_writes_its_tables_as_a_page(tmp_path):
                  "--page", str(page_dir))
     text = (out / "index.md").read_text()
     assert run_id_of(out / "index.md") and (page_dir / "index.md").read_text() == text
-    assert sections(text)[1:4] == ["## Verdict", "## The run", "## One trial against scipy"]
+    assert sections(text)[1:5] == ["## Verdict", "## The run", "## Measured", "## One trial against scipy"]
+    assert "One-trial times: CPU time of the timing thread; batches: wall time." in text  # --clock thread
     assert re.search(r"## Verdict\n\n- One trial takes [\d.]+ ms .*\n- A `make_vec` step of N trials against N "
                      r"single steps: [\d.]+x as fast at N = 2\.\n", text), text[:1000]
     assert (out / "report.txt").read_text() in stdout and (out / "report.txt").read_text().strip() in text
