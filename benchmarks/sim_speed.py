@@ -95,7 +95,13 @@ class Args(CommonArgs):
     robot_chunks: int = arg(300, "timed chunks of 100 evaluations of the system's terms per robot and way of calling",
                             low=1)
     sections: list = arg(list(SECTIONS), f"sections to run: {', '.join(SECTIONS)}", choices=SECTIONS)
+    clock: str = arg("cpu", "the clock of one-trial timings: cpu (this thread's CPU time, which a busy machine "
+                     "inflates less than wall time) or wall; batches are timed on the wall clock (they run on "
+                     "every core)", choices=("cpu", "wall"))
     page: str = page_field()
+
+
+CLOCKS = {"cpu": time.thread_time, "wall": time.perf_counter}
 
 
 def lsoda_cost(theta_hat, rtol: float, atol: float = 1e-6) -> float:
@@ -126,6 +132,8 @@ def main(args: Args, argv: list[str] | None = None) -> None:
     page = ResultsPage("Speed of the robots' trials" if robots_only else "Speed and accuracy of a trial", __file__,
                        argv)
     with page.report(out / "report.txt"):
+        print(f"One-trial times: {'CPU time of the timing thread' if args.clock == 'cpu' else 'wall time'}; "
+              "batches: wall time.\n")
         headlines = [{"single": single, "overhead": overhead, "cvode": cvode, "batched": batched, "suite": suite,
                       "adapting": adapting, "robots": robots}[name](args) for name in args.sections]
     page.verdict("\n".join(f"- {line}" for line in headlines))
@@ -147,11 +155,11 @@ def single(args: Args) -> str:
     rows = []
     for text in args.estimates:
         d, J_ref, err, J_env = against_radau(env, text)
-        t_env = median_seconds(lambda: env.step(d), args.env_repeats)
+        t_env = median_seconds(lambda: env.step(d), args.env_repeats, CLOCKS[args.clock])
         tight = (args.lsoda_tight_rtol, args.lsoda_tight_rtol / 100)
         J_ls, J_lt = lsoda_cost(d, args.lsoda_rtol), lsoda_cost(d, *tight)
-        t_ls = median_seconds(lambda: lsoda_cost(d, args.lsoda_rtol), args.lsoda_repeats)
-        t_lt = median_seconds(lambda: lsoda_cost(d, *tight), args.lsoda_repeats)
+        t_ls = median_seconds(lambda: lsoda_cost(d, args.lsoda_rtol), args.lsoda_repeats, CLOCKS[args.clock])
+        t_lt = median_seconds(lambda: lsoda_cost(d, *tight), args.lsoda_repeats, CLOCKS[args.clock])
         rows.append((t_env, t_ls, t_lt))
         print(markdown_row([text, f"{J_ref:.3e}", f"{t_env * 1e3:.3f}", f"{err(J_env):.1e}", f"{t_ls * 1e3:.1f}",
                             f"{t_ls / t_env:.0f}x", f"{err(J_ls):.1e}", f"{t_lt * 1e3:.1f}", f"{t_lt / t_env:.0f}x",
@@ -166,12 +174,14 @@ def single(args: Args) -> str:
 
 def overhead(args: Args) -> str:
     """What ``env.step`` adds to the compiled trial: env.step against the kernel's entry point
-    called with the same trial's arguments built once, alternated in rounds, per estimate."""
+    called with the same trial's bundles built once, alternated in rounds, per estimate."""
+    clock = CLOCKS[args.clock]
+    from iac_gym.engine import layout
     from iac_gym.engine.kernel import entry
 
     env = make_env(args).unwrapped
     env.reset(seed=0)
-    sim, spec = env.core.simulator, env.iss_spec
+    trials, spec = env.core.trials, env.iss_spec
     print(f"\n## env.step overhead over the bare kernel call\n\n{args.overhead_rounds} alternated rounds of 100 "
           "calls each.\n")
     print(markdown_table(["estimate", "kernel [ms]", "env.step [ms]", "overhead (median of per-round ratios - 1)"]))
@@ -180,20 +190,22 @@ def overhead(args: Args) -> str:
         theta = estimate(text)
         env.step(theta)  # compiles or loads
         true_E, E_hat = spec.E(env.true_theta), spec.E(theta)
-        opts, iopts = sim._options(spec.noise_std, spec.measurement_rate)
-        n = sim.system.n_states
-        rec = sim._no_records[n + 1]
-        kernel_args = (sim._y0, opts, iopts, sim._sopts, sim._u_max, sim._model(true_E), E_hat, sim._no_identifier,
-                       sim._plant(), sim._tableau, rec)
-        calls = {"kernel": lambda: entry.trial(sim._terms, *kernel_args, np.zeros(n)),
-                 "step": lambda: env.step(theta)}
+        n = trials.system.n_states
+        options = trials.options(spec.noise_std, spec.measurement_rate)
+        problem = layout.Problem(model=trials.model(true_E), E_hat=E_hat[None], y0=np.zeros((1, n + 1)),
+                                 seed=np.zeros(1, dtype=np.int64))
+        out = layout.Output(J=np.empty(1), J_measured=np.empty(1), status=np.empty(1, dtype=np.int64),
+                            steps=np.empty(1, dtype=np.int64), saturated=np.empty(1), max_abs_z=np.zeros((1, n)),
+                            final=np.empty((1, n + 1)), nrec=np.empty(1, dtype=np.int64))
+        kernel_args = (problem, None, None, options, out, trials._records(n + 1, False), 0, 1)
+        calls = {"kernel": lambda: entry.run(trials._terms, *kernel_args), "step": lambda: env.step(theta)}
         times = {k: [] for k in calls}
         for round_ in range(args.overhead_rounds):
             for name, call in (calls.items() if round_ % 2 else reversed(calls.items())):  # order alternates
-                t0 = time.perf_counter()
+                t0 = clock()
                 for _ in range(100):
                     call()
-                times[name].append((time.perf_counter() - t0) / 100)
+                times[name].append((clock() - t0) / 100)
         ratio = float(np.median(np.array(times["step"]) / np.array(times["kernel"])))
         ratios.append(ratio)
         print(f"| {text} | {np.median(times['kernel']) * 1e3:.3f} | {np.median(times['step']) * 1e3:.3f} | "
@@ -319,11 +331,12 @@ class CvodePeer:
 
 def cvode(args: Args) -> str:
     """CVODE (scikit-sundae) on the same closed loop at the env's accuracy on J, timed alternately with env.step."""
+    clock = CLOCKS[args.clock]
     try:
         import sksundae  # noqa: F401
     except ImportError:
         print("\n## CVODE\n\nscikit-sundae is not installed (pip install scikit-sundae, or the bench extra); skipped")
-        return
+        return "CVODE: not measured (scikit-sundae is not installed)."
     from importlib.metadata import version
 
     env = make_env(args)
@@ -354,11 +367,11 @@ def cvode(args: Args) -> str:
         calls = f"{peer.last.nfev} ({peer.last.njev})"
         t_env, t_cv = [], []
         for _ in range(args.cvode_repeats):
-            t0 = time.perf_counter()
+            t0 = clock()
             env.step(d)
-            t1 = time.perf_counter()
+            t1 = clock()
             peer.cost(d)
-            t2 = time.perf_counter()
+            t2 = clock()
             t_env.append(t1 - t0)
             t_cv.append(t2 - t1)
         te, tc = np.median(t_env), np.median(t_cv)
@@ -379,6 +392,7 @@ def cvode(args: Args) -> str:
 def suite(args: Args) -> str:
     """Per registered id: d, J(theta = 0), ms per trial, and vector trials/s at N = suite_batch; returns
     the headline."""
+    clock = CLOCKS[args.clock]
     N = int(args.suite_batch)
     print(f"\n## Every registered id\n\nEach with its defaults; ms per trial: median env.step over "
           f"{args.suite_repeats} uniform random estimates; vector: one make_vec step of N = {N} such estimates "
@@ -396,9 +410,9 @@ def suite(args: Args) -> str:
         actions = rng.uniform(space.low, space.high, (max(N, args.suite_repeats), d)).astype(np.float32)
         times = []
         for a in actions[: args.suite_repeats]:
-            t0 = time.perf_counter()
+            t0 = clock()
             env.step(a)
-            times.append(time.perf_counter() - t0)
+            times.append(clock() - t0)
         vec = gym.make_vec(env_id, num_envs=N, **env_settings(args))
         vec.reset(seed=0)
         vec.step(actions[:N])
@@ -449,6 +463,7 @@ def adapting(args: Args) -> str:
     the env with ``adaptation=XSwapping(law)``, timed alternately (one plain, one adapting) so
     that the machine's drift hits both alike; the ratio is adapting / plain.
     """
+    clock = CLOCKS[args.clock]
     from iac_gym.adaptation import XSwapping
 
     print(f"\n## Adapting trials\n\nenv.step with adaptation=XSwapping(law) against the plain env.step, median of "
@@ -468,11 +483,11 @@ def adapting(args: Args) -> str:
             t_plain, t_adapt, s_plain, s_adapt = [], [], [], []
             for a in actions:
                 env.reset(seed=0)  # every adapting trial from Gamma(0) (least squares), untimed
-                t0 = time.perf_counter()
+                t0 = clock()
                 s_plain.append(plain.step(a)[4]["n_steps"])
-                t1 = time.perf_counter()
+                t1 = clock()
                 s_adapt.append(env.step(a)[4]["n_steps"])
-                t2 = time.perf_counter()
+                t2 = clock()
                 t_plain.append(t1 - t0)
                 t_adapt.append(t2 - t1)
             tp, ta = np.median(t_plain), np.median(t_adapt)
@@ -523,16 +538,20 @@ CHUNK = 100
 chunks, per call), so that a loaded machine's interruptions hit them alike."""
 
 
-def per_call(chunk, chunks: int) -> float:
-    """Median over ``chunks`` calls of ``chunk()`` (``CHUNK`` evaluations) of the time per evaluation, s."""
-    return median_seconds(chunk, chunks) / CHUNK
+def per_call(chunk, chunks: int, clock=time.perf_counter) -> float:
+    """Median over ``chunks`` calls of ``chunk()`` (``CHUNK`` evaluations) of the time per evaluation by
+    ``clock``, s."""
+    return median_seconds(chunk, chunks, clock) / CHUNK
 
 
 def robots(args: Args) -> str:
     """Per robot id: ms per trial, evaluations per trial, and one evaluation of the system's terms
     three ways (compiled through the function pointer, from Python, Pinocchio from Python)."""
-    from iac_gym.engine.kernel import TERMS, system_terms
+    from iac_gym.contract import TERMS
+    from iac_gym.systems.base import system_terms
     from iac_gym.systems.rigid_body import robot_files
+
+    clock = CLOCKS[args.clock]
 
     try:
         import pinocchio as pin
@@ -561,9 +580,9 @@ def robots(args: Args) -> str:
         env.step(actions[0])
         times, steps = [], []
         for a in actions:
-            t0 = time.perf_counter()
+            t0 = clock()
             steps.append(env.step(a)[4]["n_steps"])
-            times.append(time.perf_counter() - t0)
+            times.append(clock() - t0)
         counting = spec.replace(system=_counting_system(system)).simulator()
         calls = []
         for a in actions[:10]:
@@ -578,8 +597,8 @@ def robots(args: Args) -> str:
         terms = system_terms(type(system).affine_terms)
         loop(terms, xi, params, b, A, Q, 10)
         chunks = args.robot_chunks
-        t_loop = per_call(lambda: loop(terms, xi, params, b, A, Q, CHUNK), chunks)
-        t_py = per_call(lambda: [terms(xi, 0.0, params, b, A, Q) for _ in range(CHUNK)], chunks)
+        t_loop = per_call(lambda: loop(terms, xi, params, b, A, Q, CHUNK), chunks, clock)
+        t_py = per_call(lambda: [terms(xi, 0.0, params, b, A, Q) for _ in range(CHUNK)], chunks, clock)
         t_crba = t_aba = float("nan")
         if pin is not None:
             model = pin.buildModelFromUrdf(str(robot_files(system.tree.name)["urdf"]))
@@ -589,8 +608,8 @@ def robots(args: Args) -> str:
             data = model.createData()
             tau = rng.uniform(-1, 1, n)
             t_crba = per_call(lambda: [(pin.crba(model, data, q), pin.nonLinearEffects(model, data, q, qd))
-                                       for _ in range(CHUNK)], chunks)
-            t_aba = per_call(lambda: [pin.aba(model, data, q, qd, tau) for _ in range(CHUNK)], chunks)
+                                       for _ in range(CHUNK)], chunks, clock)
+            t_aba = per_call(lambda: [pin.aba(model, data, q, qd, tau) for _ in range(CHUNK)], chunks, clock)
         ms = np.median(times) * 1e3
         per_eval = np.median(times) / np.median(calls)
         print(markdown_row([f"`{env_id}`", n, d, f"{ms:.2f}", f"{np.median(steps):.0f}", f"{np.median(calls):.0f}",

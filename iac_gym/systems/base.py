@@ -15,9 +15,14 @@ new system is a new subclass and no change elsewhere.
 
 from __future__ import annotations
 
+import re
 from typing import Callable
 
+import numba
 import numpy as np
+
+from ..contract import SYSTEM_SIGNATURE
+from ..engine.cache import is_package_function
 
 
 class ControlAffineSystem:
@@ -32,7 +37,7 @@ class ControlAffineSystem:
       Python that numba compiles (a plain function or a ``numba.njit`` one). ``xi`` may be
       longer than ``n``: read only its first ``n`` entries. The compiled trial calls it
       through a function pointer, so a new system compiles only this function (in memory,
-      once per process; see ``iac_gym.engine.kernel.system_terms``).
+      once per process; see ``system_terms``).
     - ``params``: 1-D float64 array handed to ``affine_terms`` (physical constants).
     - ``regressor_dim`` (optional): the length p of ``Q(xi, t)``; the default None means p = m.
 
@@ -76,8 +81,6 @@ class ControlAffineSystem:
         if xi.shape != (self.n_states,):
             raise ValueError(f"xi must have shape ({self.n_states},), got {xi.shape}")
         b, A, Q = np.zeros(m), np.zeros((m, m)), np.zeros(self.n_regressors)
-        from ..engine.kernel import system_terms
-
         system_terms(type(self).affine_terms)(xi, float(t), self.params, b, A, Q)
         return b, A, Q
 
@@ -91,9 +94,46 @@ def entry_basis(shape: tuple[int, int], entries) -> np.ndarray:
     return basis
 
 
-def check_relative_degrees(relative_degrees: tuple[int, ...]) -> tuple[int, ...]:
-    """Validate a vector relative degree: a non-empty tuple of integers >= 1."""
-    rd = tuple(relative_degrees)
-    if not rd or any((not isinstance(r, (int, np.integer))) or r < 1 for r in rd):
-        raise ValueError(f"relative_degrees must be a non-empty tuple of integers >= 1, got {relative_degrees!r}")
-    return tuple(int(r) for r in rd)
+_SYSTEM_FUNCTIONS: dict = {}
+
+
+def compile_failure(exc: BaseException) -> str:
+    """Why numba could not compile a system's function for ``SYSTEM_SIGNATURE``: its message's first
+    two lines, without numba's terminal colours."""
+    lines = [line.strip() for line in re.sub(r"\x1b\[[0-9;]*m", "", str(exc)).splitlines() if line.strip()]
+    return (f"numba cannot compile it for float64 arrays xi, params, b, Q (1-d, C order), A (2-d) and a float t: "
+            f"{' '.join(lines[:2]) if lines else type(exc).__name__}")
+
+
+def system_terms(func):
+    """The function the engine calls for a system's ``affine_terms``.
+
+    The package's own systems' functions (made by ``iac_gym.engine.cache.jit``, cached under its
+    checked rule) as they are; any other, a plain Python function or a numba dispatcher, is
+    compiled here from its Python source, in memory, once per process, with numpy's error model:
+    it is never read from a cache (so never stale after an edit to a helper it calls, and never
+    loaded from a folder others can write), and compiling it is all a new system costs. It is
+    compiled here, for ``SYSTEM_SIGNATURE``: what numba cannot compile (an undefined name, a call
+    of a plain Python function, a wrong number of arguments) raises a ``ValueError`` naming
+    ``affine_terms`` with numba's own reason, not a typing error from inside the kernel.
+
+    Raises:
+        ValueError: ``func`` is not a function, or numba cannot compile it for ``SYSTEM_SIGNATURE``.
+    """
+    py_func = getattr(func, "py_func", func)
+    if not callable(py_func):
+        raise ValueError(f"affine_terms must be a function, got {func!r:.100}")
+    if is_package_function(func):
+        return func
+    if py_func not in _SYSTEM_FUNCTIONS:
+        dispatcher = numba.njit(error_model="numpy")(py_func)
+        try:
+            dispatcher.compile(SYSTEM_SIGNATURE)
+        except (numba.core.errors.NumbaError, TypeError) as exc:  # numba's typing errors, a wrong signature
+            raise ValueError(f"affine_terms ({getattr(py_func, '__qualname__', py_func)!s}): {compile_failure(exc)}; "
+                             f"expected a function affine_terms(xi, t, params, b, A, Q) in the subset of Python "
+                             f"numba compiles that writes b (m,), A (m, m) and Q (p,) in place and returns "
+                             f"nothing") from exc
+        _SYSTEM_FUNCTIONS[py_func] = dispatcher
+    return _SYSTEM_FUNCTIONS[py_func]
+

@@ -172,7 +172,7 @@ INVALID = {
                                            "--overhead-rounds", "--robot-repeats", "--robot-chunks")},
         "--lsoda-rtol": POSITIVE, "--lsoda-tight-rtol": POSITIVE, "--estimates": BAD_ESTIMATE,
         "--cvode-rtols": POSITIVE, "--cvode-err-floor": NONNEGATIVE,
-        "--cvode-jacobian": name_not_in(["numba-fd", "sundials-dq"]),
+        "--cvode-jacobian": name_not_in(["numba-fd", "sundials-dq"]), "--clock": name_not_in(["cpu", "wall"]),
         "--sections": name_not_in(["single", "overhead", "cvode", "batched", "suite", "adapting", "robots"])},
 }
 FREE = {"--out", "--page"}  # any text (a folder)
@@ -339,7 +339,7 @@ VALID = {
     "--gradient-gain": floats(0.0, 1e4, positive=True), "--ls-gain": floats(0.0, 1e4, positive=True),
     "--lsoda-rtol": floats(0.0, 0.1, positive=True), "--lsoda-tight-rtol": floats(0.0, 0.1, positive=True),
     "--cvode-rtols": floats(0.0, 0.1, positive=True), "--cvode-err-floor": floats(0.0, 1e-3),
-    "--cvode-jacobian": names(["numba-fd", "sundials-dq"]),
+    "--cvode-jacobian": names(["numba-fd", "sundials-dq"]), "--clock": names(["cpu", "wall"]),
     "--sections": names(["single", "overhead", "cvode", "batched", "suite", "adapting"]),
     "--backend": names(BACKENDS),
     "--methods": names(["xswap-gradient", "xswap-ls", "batch-ls", "mes", "gpucb", "best"]),
