@@ -9,7 +9,8 @@ each without noise and at both noise levels; ``ThreeLinkISSFull-v0``, d = 9; the
 URDFs, ``PandaISS-v0``, d = 7, ``UR5ISS-v0``, d = 6, and ``PandaISSFull-v0``, d = 49), 10 seeds each
 (5 at d = 9, 3 at d = 49), and prints per configuration the median and the worst estimate error
 ``|theta_hat - theta|`` over the seeds at its budgets (d = 2: 10, 15, 20 trials; d > 2: 5d, 10d,
-20d; d = 9: 5d and 10d; d = 49: 5d for every learner, 10d and 20d for QuadGP only). Each
+20d; d = 9: 5d and 10d, 20d for QuadGP only; d = 49: 5d, 10d for QuadGP only; on the robots
+this repository's ``gpucb`` and ``mes`` beside them, with their defaults). Each
 library's estimate is given twice: its best observed point, and the minimiser of its own model's
 posterior mean fitted on the same trials. QuadGP's estimate is always its posterior-mean
 minimiser; on the noisy d = 2 configurations it also runs to 50 and 100 trials (does it
@@ -52,6 +53,7 @@ from minimiser_bound import crb_covariance, hessian, median_norm, quadratic_radi
 from runqueue import Job, QueueArgs, run_jobs
 
 import agents
+from agents.quadgp import ABLATIONS, Rules
 
 ROOT = Path(__file__).resolve().parent.parent
 LEVEL = 0.9
@@ -60,6 +62,13 @@ NOISE_TRIALS = 40
 """Trials at the truth (other noise seeds) that measure the cost's noise for the reference bound."""
 BOUND_WITHIN = 2.0
 """Target on the noisy configurations: `best`'s median error at most this factor above the bound."""
+ABLATED = {f"best-no-{rule.replace('_', '-')}": rule for rule in ABLATIONS}
+"""``best`` with one of its rules switched off (``agents.quadgp.Rules.without``): the ablations."""
+OURS = ("best", *ABLATED)
+"""QuadGP and its ablations: run to the long budgets too, with credible regions."""
+COMPARED = ("gpucb", "mes")
+"""This repository's other learners (``agents.make`` defaults), on the configurations that ask for
+them (``SuiteConfig.compared``): reported beside the others, no targets."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,6 +80,15 @@ class SuiteConfig:
     budgets: tuple
     long_budgets: tuple = ()  # QuadGP only: does its estimate keep improving?
     max_seeds: int | None = None  # the first this many of --seeds only (compute)
+    ablations: bool = True  # the ablation learners run here too (compute)
+    compared: bool = False  # COMPARED run here too
+    learners: tuple | None = None  # only these of --learners run here (compute); None: all
+
+    def runs(self, learner: str) -> bool:
+        """Whether ``learner`` (one of --learners) runs on this configuration."""
+        if self.learners is not None and learner not in self.learners:
+            return False
+        return (learner not in ABLATED or self.ablations) and (learner not in COMPARED or self.compared)
 
     def key(self) -> dict:
         """What a run's result depends on (``max_seeds`` only picks runs)."""
@@ -86,41 +104,61 @@ class SuiteConfig:
 
 
 D2 = (10, 15, 20)
+LONG = (50, 100)
 
 
 def diagonal(*weights: float) -> tuple:
     """A diagonal cost weight as nested tuples (a run's key is plain data): z = [e1, e1', e2, e2']."""
     return tuple(tuple(w if i == j else 0.0 for j in range(len(weights))) for i, w in enumerate(weights))
 
+
+SOFT = {"gains": ((4.0, 3.0), (4.0, 3.0)), "cost_weight": diagonal(10.0, 1.0, 10.0, 1.0)}
+STIFF = {"gains": ((25.0, 10.0), (25.0, 10.0))}
+VELOCITY = {"cost_weight": diagonal(400.0, 10.0, 100.0, 10.0)}
 CONFIGS = {
     "default": SuiteConfig("TwoLinkISS-v0", {}, D2),
     "truth-edge": SuiteConfig("TwoLinkISS-v0", {"true_theta": (0.95, 0.1)}, D2),
     "truth-corner": SuiteConfig("TwoLinkISS-v0", {"true_theta": (-0.9, 0.9)}, D2),
     "truth-corner-2": SuiteConfig("TwoLinkISS-v0", {"true_theta": (0.85, -0.9)}, D2),
     "truth-interior": SuiteConfig("TwoLinkISS-v0", {"true_theta": (-0.4, -0.55)}, D2),
-    "stiff-gains": SuiteConfig("TwoLinkISS-v0", {"gains": ((25.0, 10.0), (25.0, 10.0))}, D2),
-    "soft-gains-weights": SuiteConfig("TwoLinkISS-v0", {"gains": ((4.0, 3.0), (4.0, 3.0)),
-                                                        "cost_weight": diagonal(10.0, 1.0, 10.0, 1.0)}, D2),
-    "weights-velocity": SuiteConfig("TwoLinkISS-v0", {"cost_weight": diagonal(400.0, 10.0, 100.0, 10.0)}, D2),
-    "noise-0.01": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.01}, D2, (50, 100)),
-    "noise-0.05": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.05}, D2, (50, 100)),
-    "noise-0.01-corner": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.01, "true_theta": (-0.9, 0.9)}, D2, (50, 100)),
     "truth-edge-2": SuiteConfig("TwoLinkISS-v0", {"true_theta": (-0.15, -0.95)}, D2),
+    "stiff-gains": SuiteConfig("TwoLinkISS-v0", STIFF, D2),
+    "soft-gains-weights": SuiteConfig("TwoLinkISS-v0", SOFT, D2),
+    "weights-velocity": SuiteConfig("TwoLinkISS-v0", VELOCITY, D2),
+    # truths near edges and corners under other gains and weights: the cases no rule was tuned on
+    "edge-soft": SuiteConfig("TwoLinkISS-v0", {"true_theta": (0.1, 0.97), **SOFT}, D2),
+    "edge-stiff": SuiteConfig("TwoLinkISS-v0", {"true_theta": (-0.97, -0.2), **STIFF}, D2),
+    "corner-velocity": SuiteConfig("TwoLinkISS-v0", {"true_theta": (0.92, 0.92), **VELOCITY}, D2),
+    "corner-soft": SuiteConfig("TwoLinkISS-v0", {"true_theta": (-0.93, -0.93), **SOFT}, D2),
+    "edge-velocity-stiff": SuiteConfig("TwoLinkISS-v0", {"true_theta": (0.6, -0.97), **STIFF, **VELOCITY}, D2),
+    "noise-0.01": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.01}, D2, LONG),
+    "noise-0.05": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.05}, D2, LONG),
+    "noise-0.01-corner": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.01, "true_theta": (-0.9, 0.9)}, D2, LONG),
+    "noise-0.01-edge-stiff": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.01, "true_theta": (0.95, 0.1), **STIFF},
+                                         D2, LONG),
+    "noise-0.05-corner-velocity": SuiteConfig("TwoLinkISS-v0", {"noise_std": 0.05, "true_theta": (0.85, -0.9),
+                                                                **VELOCITY}, D2, LONG),
     "actuator": SuiteConfig("SoftLandingISS-v0", {}, D2),
-    "actuator-noise-0.01": SuiteConfig("SoftLandingISS-v0", {"noise_std": 0.01}, D2, (50, 100)),
+    "actuator-edge": SuiteConfig("SoftLandingISS-v0", {"true_theta": (-0.9, 0.8)}, D2),
+    "actuator-corner": SuiteConfig("SoftLandingISS-v0", {"true_theta": (0.95, 0.95)}, D2),
+    "actuator-noise-0.01": SuiteConfig("SoftLandingISS-v0", {"noise_std": 0.01}, D2, LONG),
     "three-link-d3": SuiteConfig("ThreeLinkISS-v0", {}, (15, 30, 60)),
+    "three-link-d3-edge": SuiteConfig("ThreeLinkISS-v0", {"true_theta": (-0.8, 0.9, 0.3)}, (15, 30, 60)),
     "three-link-d3-noise-0.01": SuiteConfig("ThreeLinkISS-v0", {"noise_std": 0.01}, (15, 30, 60)),
     "three-link-d3-noise-0.05": SuiteConfig("ThreeLinkISS-v0", {"noise_std": 0.05}, (15, 30, 60)),
     "full-E-d4": SuiteConfig("TwoLinkISSFull-v0", {}, (20, 40, 80)),
+    "full-E-d4-edge": SuiteConfig("TwoLinkISSFull-v0", {"true_theta": (0.9, -0.7, -0.9, 0.5)}, (20, 40, 80)),
     "full-E-d4-noise-0.01": SuiteConfig("TwoLinkISSFull-v0", {"noise_std": 0.01}, (20, 40, 80)),
     "full-E-d4-noise-0.05": SuiteConfig("TwoLinkISSFull-v0", {"noise_std": 0.05}, (20, 40, 80)),
-    # 20d = 180 trials and seeds beyond 5 left out: one 90-trial run of BoTorch takes 197 s on
-    # this machine, of gp_minimize 113 s.
-    "three-link-d9": SuiteConfig("ThreeLinkISSFull-v0", {}, (45, 90), max_seeds=5),
-    "panda-d7": SuiteConfig("PandaISS-v0", {}, (35, 70, 140)),
-    "ur5-d6": SuiteConfig("UR5ISS-v0", {}, (30, 60, 120)),
-    # The libraries' Gaussian processes in 49 dimensions past 245 trials would take hours per run.
-    "panda-d49": SuiteConfig("PandaISSFull-v0", {}, (245,), (490, 980), max_seeds=3),
+    # seeds beyond 5, the ablations and the libraries' 20d = 180 trials left out: one 90-trial run of BoTorch
+    # takes about 200 s on this machine, of gp_minimize 110 s
+    "three-link-d9": SuiteConfig("ThreeLinkISSFull-v0", {}, (45, 90), (180,), max_seeds=5, ablations=False),
+    "panda-d7": SuiteConfig("PandaISS-v0", {}, (35, 70, 140), compared=True),
+    "ur5-d6": SuiteConfig("UR5ISS-v0", {}, (30, 60, 120), compared=True),
+    # The libraries' Gaussian processes in 49 dimensions: Optuna's GPSampler took 6 s per trial at
+    # 40 trials on this machine (load 11), so their 10d = 490 trials would take hours per run.
+    "panda-d49": SuiteConfig("PandaISSFull-v0", {}, (245,), (490,), max_seeds=3, ablations=False,
+                             learners=("best", "optuna", "botorch")),
 }
 
 
@@ -128,11 +166,14 @@ CONFIGS = {
 class Args(QueueArgs):
     out: str = arg("results/learner_suite", "output folder (results/ is git-ignored)")
     seeds: list = seeds_arg(range(10))
-    learners: list = arg(["best", *EXTERNAL], f"'best' and any of {', '.join(EXTERNAL)}",
-                         choices=["best", *EXTERNAL], distinct=True)
+    learners: list = arg(["best", *COMPARED, *EXTERNAL], f"'best', its ablations ({', '.join(ABLATED)}), "
+                         f"{', '.join(COMPARED)} (where a configuration asks for them) and any of "
+                         f"{', '.join(EXTERNAL)}", choices=[*OURS, *COMPARED, *EXTERNAL], distinct=True)
     configs: list = arg(list(CONFIGS), "configurations to run, by name", choices=CONFIGS,
                         distinct=True)
     resume: bool = arg(True, "reuse finished runs in --out/runs whose settings and code are unchanged")
+    compute: bool = arg(True, "compute the runs not stored (--no-compute: report the stored ones only, each "
+                              "row with its count of seeds, and list the runs left out)")
     page: str = page_field()
 
 
@@ -203,7 +244,7 @@ def run_once(config: SuiteConfig, learner: str, seed: int) -> dict:
     """One learning run: errors after every trial, model errors and overheads at the budgets."""
     env = TimedEnv(make_env(config))
     truth = env.unwrapped.true_theta  # reporting only: the learners never see it
-    budgets = sorted({*config.budgets, *(config.long_budgets if learner == "best" else ())})
+    budgets = sorted({*config.budgets, *(config.long_budgets if learner in OURS else ())})
     n = budgets[-1]
     t0 = time.perf_counter()
     out = {"overhead": {}, "model_error": {}, "covered": {}, "covered_coords": {}}
@@ -216,6 +257,8 @@ def run_once(config: SuiteConfig, learner: str, seed: int) -> dict:
         def at_budget(k: int, agent) -> None:
             if k in budgets:
                 out["overhead"][k] = time.perf_counter() - t0 - env.step_time - regions_time[0]
+                if learner not in OURS:
+                    return
                 t1 = time.perf_counter()
                 region = agent.credible_region(LEVEL)
                 out["covered"][k] = bool(region.contains(truth))
@@ -223,10 +266,12 @@ def run_once(config: SuiteConfig, learner: str, seed: int) -> dict:
                 regions_time[0] += time.perf_counter() - t1
 
         regions_time = [0.0]
-        agent = agents.make(learner, env.action_space, seed=seed)
+        agent = (agents.make(learner, env.action_space, seed=seed) if learner in ("best", *COMPARED)
+                 else agents.QuadGP(env.action_space, seed=seed, rules=Rules().without(ABLATED[learner])))
         history = agents.run(agent, env, n, seed=seed, on_trial=at_budget)
         agent.close()
     out["error"] = np.linalg.norm(history.estimates - truth, axis=1).tolist()
+    out["wall"] = time.perf_counter() - t0  # s, this run on its worker (reporting only)
     return out
 
 
@@ -264,7 +309,8 @@ def computed_run(config_name: str, learner: str, seed: int) -> dict:
 
 
 def main(args: Args, argv: list[str] | None = None) -> None:
-    unknown = [c for c in args.configs if c not in CONFIGS] + [l for l in args.learners if l not in ("best", *EXTERNAL)]
+    unknown = [c for c in args.configs if c not in CONFIGS] + [l for l in args.learners
+                                                                  if l not in (*OURS, *COMPARED, *EXTERNAL)]
     if unknown:
         raise SystemExit(f"unknown configurations or learners {unknown}; configurations: {', '.join(CONFIGS)}")
     out = Path(args.out)
@@ -281,7 +327,7 @@ def main(args: Args, argv: list[str] | None = None) -> None:
 TARGET_KINDS = {"median": "`best`'s median error <= the lowest external median",
                 "worst": "its worst seed <= the lowest external worst seed",
                 "default": "on the default configuration, its worst seed at 20 trials <= 5e-3",
-                "converges": "under noise, its median error lower at 50 and 100 trials than at 20",
+                "converges": "its median error lower at its longer budgets than at the longest budget the others ran",
                 "bound": f"under noise, its median error within {BOUND_WITHIN:g}x of the reference bound from 50 "
                          "trials on"}
 
@@ -312,11 +358,17 @@ def run_all(args: Args, out: Path, run_id: str = "") -> dict:
     """{(config, learner): [result per seed]}: the stored runs reused (``--resume``), the others
     computed through the run queue and stored as each finishes (with ``run_id``). Prints how many
     runs were computed and which earlier runs computed the reused ones."""
-    runs = [(c, l, int(s)) for c in args.configs for l in args.learners for s in CONFIGS[c].seeds(args.seeds)]
+    runs = [(c, l, int(s)) for c in args.configs for l in args.learners for s in CONFIGS[c].seeds(args.seeds)
+            if CONFIGS[c].runs(l)]
     keys = {run: run_key(*run) for run in runs}
     results = {run: stored_run(run_path(out, *run), keys[run]) if args.resume else None for run in runs}
     todo = sorted((run for run in runs if results[run] is None), key=work, reverse=True)
+    if not args.compute:
+        runs, left_out, todo = [run for run in runs if results[run] is not None], todo, []
+        results = {run: results[run] for run in runs}
     print(provenance(out, [run for run in runs if results[run] is not None], len(runs)))
+    if not args.compute:
+        print(not_computed(left_out))
     jobs = [Job(run, computed_run, run) for run in todo]  # (config, learner, seed): seeded per run
     results.update(run_jobs(jobs, args, on_done=lambda run, result: save_run(run_path(out, *run), keys[run], result,
                                                                                run_id)))
@@ -324,6 +376,18 @@ def run_all(args: Args, out: Path, run_id: str = "") -> dict:
     for (c, l, _), result in results.items():
         by_pair.setdefault((c, l), []).append(result)
     return by_pair
+
+
+def not_computed(todo: list[tuple]) -> str:
+    """The runs left out (``--no-compute``): seeds per configuration and learner."""
+    if not todo:
+        return "Every run was stored: none left out.\n"
+    missing: dict = {}
+    for c, l, s in todo:
+        missing.setdefault((c, l), []).append(s)
+    listed = "; ".join(f"{c} {l} (seeds {', '.join(map(str, sorted(seeds)))})" for (c, l), seeds in missing.items())
+    return (f"Not computed (left out of every table, `--no-compute`, for the machine's time): {len(todo)} runs: "
+            f"{listed}.\n")
 
 
 def provenance(out: Path, reused: list[tuple], total: int) -> str:
@@ -355,9 +419,12 @@ def rows(args: Args, config: SuiteConfig, results: dict, name: str) -> list[tupl
         runs = results.get((name, learner))
         if runs is None:
             continue
-        if learner == "best":
+        if learner in OURS:
             budgets = sorted({*config.budgets, *config.long_budgets})
-            out.append(("best", "posterior mean", {k: errors_at(runs, k) for k in budgets}))
+            out.append((learner, "posterior mean", {k: errors_at(runs, k) for k in budgets}))
+            continue
+        if learner in COMPARED:
+            out.append((learner, "its estimate", {k: errors_at(runs, k) for k in config.budgets}))
             continue
         out.append((learner, "best observed", {k: errors_at(runs, k) for k in config.budgets}))
         if learner not in NO_MODEL:
@@ -371,19 +438,26 @@ def cell(errors: np.ndarray | None) -> str:
 
 def report(args: Args, results: dict) -> list[tuple[str, str, int, bool]]:
     """Print the page's text; return the targets' outcomes (see ``verdict``)."""
-    print(f"Seeds {[int(s) for s in args.seeds]} (fewer where a configuration says); error = "
+    print(f"Seeds {[int(s) for s in args.seeds]} (fewer where a configuration says, or where runs were left out: "
+          f"each row's seeds column); error = "
           f"|theta_hat - theta| (Euclidean), median / worst over the seeds.\n")
     for name in args.configs:
         config = CONFIGS[name]
         truth = true_theta(name)
         budgets = sorted({*config.budgets, *config.long_budgets})
         print(f"## {name}: {config.env_id} {config.kwargs or '(defaults)'}, d = {truth.size}, "
-              f"truth {np.round(truth, 3).tolist()}, {len(config.seeds(args.seeds))} seeds")
-        print(markdown_table(["learner", "estimate", *(f"{k} trials" for k in budgets)]))
+              f"truth {np.round(truth, 3).tolist()}, up to {len(config.seeds(args.seeds))} seeds")
+        if not rows(args, config, results, name):
+            print("Not computed.\n")
+            continue
+        print(markdown_table(["learner", "estimate", "seeds", *(f"{k} trials" for k in budgets)]))
         for learner, kind, cells in rows(args, config, results, name):
-            print(markdown_row([learner, kind, *(cell(cells[k]) if k in cells else "" for k in budgets)]))
+            if learner not in ABLATED:  # the ablations have their own table
+                print(markdown_row([learner, kind, len(results[(name, learner)]),
+                                    *(cell(cells[k]) if k in cells else "" for k in budgets)]))
         print()
     outcomes = targets(args, results) + bounds(args, results)
+    ablations(args, results)
     overheads(args, results)
     print()
     coverage(args, results)
@@ -395,7 +469,7 @@ def peer_best(args: Args, config: SuiteConfig, results: dict, name: str, k: int)
     best = (np.inf, "none")
     for learner, kind, cells in rows(args, config, results, name):
         errors = cells.get(k)
-        if learner != "best" and errors is not None and np.median(errors) < best[0]:
+        if learner in EXTERNAL and errors is not None and np.median(errors) < best[0]:
             best = (float(np.median(errors)), f"{learner} ({kind})")
     return best
 
@@ -405,51 +479,116 @@ def peer_best_worst(args: Args, config: SuiteConfig, results: dict, name: str, k
     best = (np.inf, "none")
     for learner, kind, cells in rows(args, config, results, name):
         errors = cells.get(k)
-        if learner != "best" and errors is not None and errors.max() < best[0]:
+        if learner in EXTERNAL and errors is not None and errors.max() < best[0]:
             best = (float(errors.max()), f"{learner} ({kind})")
     return best
 
 
-def targets(args: Args, results: dict) -> list[tuple[str, str, int, bool]]:
-    """The targets as one table: best's median error against the lowest external median; returns
-    (kind, configuration, trials, met) per row with external rows to compare with."""
-    print("targets: `best`'s median error <= the lowest median among the external rows (at 20 trials for "
-          "d = 2, at every budget for d > 2); its worst seed <= the lowest worst seed among them (\"worst\" rows: "
-          "at 10 and 15 trials for d = 2, at 5d for d > 2); noisy: lower at 50 and 100 trials than at 20; "
-          "default: worst seed at 20 trials <= 5e-3\n")
-    print(markdown_table(["configuration", "trials", "`best` median / worst", "lowest external median (whose)",
-                          "target"]))
-    outcomes = []
+def target_budgets(config: SuiteConfig, d: int) -> tuple[tuple, tuple]:
+    """The budgets of the median targets (every budget: d = 2 from 10 trials on, d > 2 from 5d on)
+    and of the worst-seed targets (d = 2: 10, 15 and 20 trials; d > 2: 5d and 10d)."""
+    if d == 2:
+        return tuple(k for k in config.budgets if k >= 10), tuple(k for k in config.budgets if k in (10, 15, 20))
+    return tuple(k for k in config.budgets if k >= 5 * d), tuple(k for k in config.budgets if k in (5 * d, 10 * d))
+
+
+def outcomes_of(args: Args, results: dict, learner: str = "best") -> list[tuple]:
+    """(kind, configuration, trials, met, learner's value, lowest external value, whose) for every
+    median and worst-seed target of ``learner`` with external rows to compare with."""
+    out = []
     for name in args.configs:
-        config = CONFIGS[name]
-        runs = results.get((name, "best"))
+        config, runs = CONFIGS[name], results.get((name, learner))
         if runs is None:
             continue
-        d = true_theta(name).size
-        for k in (config.budgets if d > 2 else (20,)):
+        medians, worsts = target_budgets(config, true_theta(name).size)
+        for k in sorted({*medians, *worsts}):
             errors = errors_at(runs, k)
-            peer, who = peer_best(args, config, results, name, k)
-            verdict = "no external rows" if who == "none" else ("met" if np.median(errors) <= peer else "NOT MET")
-            print(markdown_row([name, k, cell(errors), f"{peer:.1e} ({who})", verdict]))
-            outcomes += [("median", name, k, verdict == "met")] if who != "none" else []
-        for k in ((10, 15) if d == 2 else (5 * d,)):
-            worst = float(errors_at(runs, k).max())
-            peer, who = peer_best_worst(args, config, results, name, k)
-            verdict = "no external rows" if who == "none" else ("met" if worst <= peer else "NOT MET")
-            print(markdown_row([f"{name}, worst seed", k, f"{worst:.1e}", f"{peer:.1e} ({who}, its worst)", verdict]))
-            outcomes += [("worst", name, k, verdict == "met")] if who != "none" else []
+            if k in medians:
+                peer, who = peer_best(args, config, results, name, k)
+                if who != "none":
+                    out.append(("median", name, k, bool(np.median(errors) <= peer), float(np.median(errors)), peer,
+                                who))
+            if k in worsts:
+                peer, who = peer_best_worst(args, config, results, name, k)
+                if who != "none":
+                    out.append(("worst", name, k, bool(errors.max() <= peer), float(errors.max()), peer, who))
+    return out
+
+
+def targets(args: Args, results: dict) -> list[tuple[str, str, int, bool]]:
+    """The targets as one table, a row per configuration and budget: best's median error against
+    the lowest external median, its worst seed against the lowest external worst seed; returns
+    (kind, configuration, trials, met) per target."""
+    print("targets, a row per configuration and budget: `best`'s median error <= the lowest median among the "
+          "external rows (at every budget: d = 2 from 10 trials on, d > 2 from 5d on); its worst seed <= the lowest "
+          "worst seed among them (d = 2: at 10, 15 and 20 trials; d > 2: at 5d and 10d); converges: lower at "
+          "`best`'s longer budgets than at the longest the others ran; default: worst seed at 20 trials <= 5e-3; "
+          "each configuration's seeds as in its own table above\n")
+    print(markdown_table(["configuration", "trials", "`best` median / worst", "lowest external median (whose)",
+                          "median", "lowest external worst (whose)", "worst seed"]))
+    found = {(kind, name, k): (met, peer, who) for kind, name, k, met, _, peer, who in outcomes_of(args, results)}
+    outcomes = []
+    for name in args.configs:
+        config, runs = CONFIGS[name], results.get((name, "best"))
+        if runs is None:
+            print(markdown_row([name, ", ".join(map(str, config.budgets)), "not computed", "", "", "", ""]))
+            continue
+        medians, worsts = target_budgets(config, true_theta(name).size)
+        for k in sorted({*medians, *worsts}):
+            cells = [name, k, cell(errors_at(runs, k))]
+            for kind, budgets in (("median", medians), ("worst", worsts)):
+                if (kind, name, k) in found:
+                    met, peer, who = found[(kind, name, k)]
+                    cells += [f"{peer:.1e} ({who})", "met" if met else "NOT MET"]
+                    outcomes.append((kind, name, k, met))
+                else:
+                    cells += ["(no external runs)", "not computed"] if k in budgets else ["", ""]
+            print(markdown_row(cells))
         if name == "default":
             worst = float(errors_at(runs, 20).max())
-            print(markdown_row(["default, worst seed", 20, f"{worst:.1e}", "",
+            print(markdown_row(["default, worst seed", 20, f"{worst:.1e}", "", "", "",
                                 f"{'met' if worst <= 5e-3 else 'NOT MET'} (<= 5e-3)"]))
             outcomes.append(("default", name, 20, worst <= 5e-3))
         base = max(config.budgets)  # every learner's longest run
         for k in config.long_budgets:
             before, later = np.median(errors_at(runs, base)), np.median(errors_at(runs, k))
             print(markdown_row([f"{name}, converges", k, cell(errors_at(runs, k)), "",
-                                f"{'met' if later < before else 'NOT MET'} ({later:.1e} vs {before:.1e} at {base})"]))
+                                f"{'met' if later < before else 'NOT MET'} ({later:.1e} vs {before:.1e} at {base})",
+                                "", ""]))
             outcomes.append(("converges", name, k, bool(later < before)))
     return outcomes
+
+
+def ablations(args: Args, results: dict) -> None:
+    """Each rule of ``best`` switched off in turn: its targets met against ``best``'s on the same
+    configurations, and the geometric mean (over the targets' configurations and budgets) of its
+    median error and of its worst seed relative to ``best``'s."""
+    ablated = [l for l in args.learners if l in ABLATED]
+    if not ablated:
+        return
+    print("\nablations: `best` with one rule switched off (`agents.quadgp.Rules.without`), on the configurations "
+          "it ran; targets as above (median, worst seed); ratios: geometric mean over those targets' "
+          "configurations and budgets of the ablated learner's median error (worst seed) over `best`'s, > 1: the "
+          "rule helps\n")
+    print(markdown_table(["rule switched off", "configurations", "targets met: median", "worst seed",
+                          "`best`: median", "worst seed", "median error ratio", "worst-seed ratio",
+                          "largest worst-seed ratio (where)"]))
+    best = {(kind, name, k): (met, value) for kind, name, k, met, value, *_ in outcomes_of(args, results)}
+    for learner in ablated:
+        mine = [o for o in outcomes_of(args, results, learner) if (o[0], o[1], o[2]) in best]
+        if not mine:
+            continue
+        names = sorted({o[1] for o in mine})
+        counts, ratios = [], {}
+        for kind in ("median", "worst"):
+            rows = [o for o in mine if o[0] == kind]
+            counts.append(f"{sum(o[3] for o in rows)} of {len(rows)}")
+            counts.append(f"{sum(best[(kind, o[1], o[2])][0] for o in rows)} of {len(rows)}")
+            ratios[kind] = [(max(o[4], 1e-12) / max(best[(kind, o[1], o[2])][1], 1e-12), o[1], o[2]) for o in rows]
+        geo = {kind: float(np.exp(np.mean([np.log(r) for r, *_ in ratios[kind]]))) for kind in ratios}
+        top = max(ratios["worst"], default=(np.nan, "", 0))
+        print(markdown_row([f"`{ABLATED[learner]}` ({learner})", len(names), counts[0], counts[2], counts[1], counts[3],
+                            f"{geo['median']:.2f}", f"{geo['worst']:.2f}", f"{top[0]:.1f} ({top[1]} at {top[2]})"]))
 
 
 def bounds(args: Args, results: dict) -> list[tuple[str, str, int, bool]]:
@@ -483,7 +622,7 @@ def overheads(args: Args, results: dict) -> None:
     for name in args.configs:
         config = CONFIGS[name]
         parts = []
-        for learner in args.learners:
+        for learner in (l for l in args.learners if l not in ABLATED):
             runs = results.get((name, learner))
             if runs:
                 k = max(config.budgets)  # every learner's run reaches it (`best` also has the long budgets)
@@ -517,7 +656,7 @@ def plot(args: Args, results: dict, path: Path, page: ResultsPage | None = None)
                                                        plots.MUTED * 2)}
     for ax, name in zip(axes.flat, args.configs):
         config = CONFIGS[name]
-        for learner in args.learners:
+        for learner in (l for l in args.learners if l not in ABLATED):
             runs = results.get((name, learner))
             if runs:
                 err = np.median(np.asarray([r["error"][: len(runs[0]["error"])] for r in runs]), axis=0)

@@ -49,22 +49,21 @@ def test_noisy_quadratic_estimate_error_is_within_the_noise_bound():
 
 
 @pytest.mark.slow
-def test_the_estimate_stays_once_the_minimum_has_been_observed():
-    # A noiseless, non-quadratic bowl: once a point within 1e-8 of the minimum value has been
-    # observed, the estimate must stay within 1e-3 of the minimiser on every later trial.
+def test_the_estimate_stays_once_the_minimiser_is_pinned_down():
+    # A noiseless, non-quadratic bowl: once the estimate is within 1e-4 of the minimiser, it must
+    # stay within 1e-3 of it on every later trial.
     def bowl(x, rng):
         r = x - X_STAR
         return float(np.log1p(r @ HESSIAN @ r) + 0.3 * np.sum(r**4))
 
     checked = 0
     for seed in range(2):
-        learner, estimates = run(bowl, 2, 40, seed)
-        costs = np.asarray(learner.y_)
-        pinned = np.flatnonzero(np.minimum.accumulate(costs) <= 1e-8)
-        assert pinned.size, f"seed {seed}: no cost within 1e-8 of the minimum in 40 trials (best {costs.min():.1e})"
-        later = np.linalg.norm(estimates[pinned[0]:] - X_STAR, axis=1)
-        assert later.max() <= 1e-3, (seed, pinned[0], later.max())
-        checked += later.size
+        _, estimates = run(bowl, 2, 40, seed)
+        errors = np.linalg.norm(estimates - X_STAR, axis=1)
+        pinned = np.flatnonzero(errors <= 1e-4)
+        assert pinned.size, f"seed {seed}: never within 1e-4 of the minimiser in 40 trials (best {errors.min():.1e})"
+        assert errors[pinned[0]:].max() <= 1e-3, (seed, pinned[0], errors[pinned[0]:].max())
+        checked += errors.size - pinned[0]
     assert checked > 10
 
 
@@ -79,8 +78,12 @@ def test_a_nine_parameter_bowl_is_solved_within_eighty_trials():
         r = x - x_star
         return 0.5 * r @ H @ r + 0.05 * np.sum(r**4)
 
+    # Measured: 1.2e-2 after 60 trials and 7.0e-4 after 80; without the centre points
+    # (Rules.centre: the estimate queried while the model is unsure of the cost there) 3.2e-2 and
+    # 2.2e-3.
     _, estimates = run(bowl, 9, 80, seed=0)
-    assert np.linalg.norm(estimates[-1] - x_star) < 0.05
+    errors = np.linalg.norm(estimates - x_star, axis=1)
+    assert errors[59] < 2e-2 and errors[79] < 1.5e-3, (errors[59], errors[79])
 
 
 def test_same_seed_same_run_other_seed_other_run():
@@ -150,9 +153,11 @@ def test_marginal_likelihood_matches_scikit_learn_and_its_gradient_matches_finit
     kernel = (ConstantKernel(a2) * RBF(ell) + ConstantKernel(b2) * Exponentiation(DotProduct(s0), 2)
               + WhiteKernel(noise))
     reference = GaussianProcessRegressor(kernel, alpha=0.0, optimizer=None).fit(C, y).log_marginal_likelihood_value_
-    value, grad = QuadraticGP.negative_log_likelihood(theta, C, y)
+    model = QuadraticGP(prior=False)
+    model._start(3, None)
+    value, grad = model.negative_log_likelihood(theta, C + 0.5, y)  # the model's points: the unit cube
     assert value == pytest.approx(-reference, rel=1e-10)
-    numeric = approx_fprime(theta, lambda t: QuadraticGP.negative_log_likelihood(t, C, y)[0], 1e-7)
+    numeric = approx_fprime(theta, lambda t: model.negative_log_likelihood(t, C + 0.5, y)[0], 1e-7)
     np.testing.assert_allclose(grad, numeric, rtol=1e-4, atol=1e-6)
 
 
@@ -212,8 +217,10 @@ def test_credible_intervals_are_the_equal_tailed_order_statistics_of_the_draws(l
         s = np.sort(region.samples[:, j])
         for value, rank in ((region.lower[j], tail * (n - 1)), (region.upper[j], (1.0 - tail) * (n - 1))):
             assert s[int(np.floor(rank))] <= value <= s[int(np.ceil(rank))], (j, value, rank)
-        inside = np.mean((region.samples[:, j] >= region.lower[j]) & (region.samples[:, j] <= region.upper[j]))
-        assert level - 0.01 <= inside <= level + 0.1  # ties among the draws add to the inside only
+        x = region.samples[:, j]
+        closed = np.mean((x >= region.lower[j]) & (x <= region.upper[j]))
+        open_ = np.mean((x > region.lower[j]) & (x < region.upper[j]))
+        assert open_ <= level + 2.0 / n and closed >= level - 2.0 / n  # draws tied at an end count either way
 
 
 def test_posterior_draws_have_the_posterior_spread_on_a_cost_scale_far_from_one():
@@ -241,7 +248,8 @@ def test_with_a_window_the_inner_minimisation_starts_from_the_windows_best_point
     # The best cost of all lies outside the window: the window's best point is a start, that one is not.
     import agents.quadgp as quadgp_module
 
-    learner = agents.QuadGP(spaces.Box(-1.0, 1.0, (2,), np.float64), seed=0, window=4, n_starts=2)
+    learner = agents.QuadGP(spaces.Box(-1.0, 1.0, (2,), np.float64), seed=0, window=4, n_starts=2,
+                            acquisition="lcb")
     told = []
     for k in range(8):
         x = learner.ask()
@@ -271,10 +279,22 @@ def test_under_noise_the_error_keeps_falling_with_trials():
     assert at_60 <= 0.7 * at_15, errors
 
 
-def test_no_estimate_on_a_face_of_the_box_that_no_observation_supports():
+@pytest.mark.slow
+def test_under_noise_the_query_region_keeps_the_worst_seed_close_at_a_hundred_trials():
+    # Rules.region_max: the queries within the region where the model's quadratic holds to the
+    # noise level, not over the whole box. Measured on this noisy quadratic, 4 seeds, the worst
+    # error after 100 trials: 4.6e-3 with the region, 1.6e-2 with candidates over the whole box
+    # (medians 3.5e-3 and 3.3e-3: the region buys the worst seed).
+    errors = [np.linalg.norm(run(noisy_bowl(0.01), 2, 100, seed)[1][-1] - X_STAR) for seed in range(4)]
+    assert max(errors) <= 1e-2, errors
+
+
+def test_the_estimate_stays_within_the_trust_radius_of_the_best_observation():
     # Two bowls with an interior minimiser that a quadratic model extrapolates badly early on: the
-    # estimate may sit at a box face (within 0.02 of it) only where an observation lies within
-    # 0.2 (a tenth of the box's width).
+    # estimate is the posterior mean's minimiser within Rules.trust_radius (per coordinate, unit
+    # cube) of the observation with the lowest posterior mean, never an extrapolation beyond.
+    from agents.quadgp import Rules
+
     def log_bowl(x, rng):
         r = x - X_STAR
         return float(np.log1p(r @ HESSIAN @ r) + 0.3 * np.sum(r**4))
@@ -283,17 +303,19 @@ def test_no_estimate_on_a_face_of_the_box_that_no_observation_supports():
         r = x - X_STAR
         return float(np.sqrt(0.01 + r @ HESSIAN @ r))
 
-    unsupported = []
+    radius, outside = Rules().trust_radius, []
     for f in (log_bowl, cone):
-        for seed in range(6):
+        for seed in range(4):
             learner = agents.QuadGP(spaces.Box(-1.0, 1.0, (2,), np.float64), seed=seed)
             for trial in range(1, 16):
                 x = learner.ask()
                 learner.tell(x, -f(x, None))
-                e, seen = learner.estimate, np.asarray(learner.U_) * 2.0 - 1.0
-                if np.any(1.0 - np.abs(e) <= 0.02) and np.min(np.linalg.norm(seen - e, axis=1)) > 0.2:
-                    unsupported.append((f.__name__, seed, trial, e.round(3).tolist()))
-    assert not unsupported, unsupported
+                U = np.asarray(learner.U_)
+                centre = U[int(np.argmin(learner.model_.mean(U)))] if learner.model_ is not None else U[-1]
+                distance = np.max(np.abs(learner._to_unit(learner.estimate) - centre))
+                if distance > radius + 1e-12:
+                    outside.append((f.__name__, seed, trial, distance))
+    assert not outside, outside
 
 
 @pytest.mark.parametrize("noise", [0.3, 0.0])
@@ -326,8 +348,8 @@ def test_a_trial_appended_gives_the_posterior_of_a_fit_with_the_hyperparameters_
 
 
 def test_past_a_hundred_trials_the_hyperparameters_are_refitted_on_a_geometric_schedule(monkeypatch):
-    """Beyond ``FIT_EVERY_TRIAL_UNTIL`` observations a marginal-likelihood fit only when the data
-    has grown by ``RESTART_GROWTH`` (the work per trial then grows as n^2, not n^3)."""
+    """Beyond ``Rules.fit_every_trial_until`` observations a marginal-likelihood fit only when the
+    data has grown by ``Rules.restart_growth`` (the work per trial then grows as n^2, not n^3)."""
     from agents import quadgp
     from agents.surrogate import QuadraticGP
 
@@ -342,110 +364,29 @@ def test_past_a_hundred_trials_the_hyperparameters_are_refitted_on_a_geometric_s
 
     monkeypatch.setattr(QuadraticGP, "fit", counted)
     run(noisy_bowl(0.02), 2, 160, seed=0)
-    late = [n for n in fits if n > quadgp.FIT_EVERY_TRIAL_UNTIL]
-    assert [n for n in fits if n <= quadgp.FIT_EVERY_TRIAL_UNTIL] == list(range(2, quadgp.FIT_EVERY_TRIAL_UNTIL + 1))
+    rules = quadgp.Rules()
+    late = [n for n in fits if n > rules.fit_every_trial_until]
+    assert [n for n in fits if n <= rules.fit_every_trial_until] == list(range(2, rules.fit_every_trial_until + 1))
     assert 1 <= len(late) <= 3 and set(late) <= set(restarts)
-    assert all(b >= quadgp.RESTART_GROWTH * a for a, b in zip(restarts, restarts[1:]))
+    assert all(b >= rules.restart_growth * a for a, b in zip(restarts, restarts[1:]))
 
 
-def test_noise_far_below_the_costs_spread_still_gets_the_local_design():
-    """Noise of std 1e-4 on a bowl whose costs spread over about 1 fits at about 1e-7 of the
-    costs' variance: below ``NOISE_MATERIAL`` but in every fit, so the design takes over."""
-    from agents import quadgp
+@pytest.mark.slow
+def test_the_worst_of_twenty_bowls_with_minimisers_near_edges_and_corners_is_close_after_fifteen_trials():
+    # EdgeBowl (tests/bandits.py): 20 exact costs shaped like the arms' (within 0.6 to 1.4 of their
+    # quadratic at the minimiser), condition numbers up to 300, minimisers within 0.15 of a face
+    # or two. Measured after 15 trials, the worst of the 20 errors: 2.1e-3; with the likelihood
+    # alone (Rules.hyperprior off) 3.7e-2, the lower confidence bound instead of the locating
+    # queries 4.0e-2, no mirrored pairs 1.3e-2; a lower-confidence-bound learner without the prior
+    # and the trust region, estimating on unsupported faces from the best observation, 0.11.
+    from bandits import EdgeBowl
 
-    for seed in range(3):
-        learner, _ = run(noisy_bowl(1e-4), 2, 40, seed=seed)
-        assert all(quadgp.NOISE_PERSISTENT < v < quadgp.NOISE_MATERIAL for v in learner.noise_fits_[-3:]), seed
-        assert learner._noise_is_material(), seed
-
-
-def test_a_fit_that_calls_the_costs_noise_leaves_the_estimate_where_it_was():
-    """With a sliding window, a run that has converged on a noiseless bowl holds near-identical
-    costs, and some fits then call most of their variance noise (``NOISE_IMPLAUSIBLE``): the
-    posterior mean is nearly flat and its minimiser arbitrary, so on those trials the estimate
-    must stay where the last credible fit put it."""
-    from agents import quadgp
-
-    def bowl(x):
-        r = x - X_STAR
-        return float(np.log1p(r @ HESSIAN @ r) + 0.3 * np.sum(r**4))
-
-    window, d, failed = 15, 2, 0
-    for seed in range(4):
-        learner = agents.QuadGP(spaces.Box(-1.0, 1.0, (d,), np.float64), seed=seed, window=window)
-        for _ in range(40):
-            before = learner.estimate
-            x = learner.ask()
-            learner.tell(x, -bowl(x))
-            if len(learner.U_) >= (d + 1) * (d + 2) and learner.noise_fits_[-1] >= quadgp.NOISE_IMPLAUSIBLE:
-                failed += 1
-                np.testing.assert_array_equal(learner.estimate, before)
-    assert failed > 0  # the case arises, so the rule was exercised
-
-
-def test_the_local_design_radius_reaches_where_the_bowl_rises_by_its_signal_level():
-    """Under noise, on a cost that is no quadratic (the posterior mean leaves its own quadratic
-    model within a short radius), each design radius is at least where that quadratic rises by
-    ``DESIGN_SIGNAL`` noise levels, lam r^2 / 2 >= DESIGN_SIGNAL sigma_n (or the largest radius)."""
-    from agents import quadgp
-
-    def log_bowl(x, rng):
-        r = x - X_STAR
-        return float(np.log1p(r @ HESSIAN @ r) + 0.3 * np.sum(r**4) + 0.01 * rng.standard_normal())
-
-    below_valid, checked = 0, 0
-    for seed in (2,):
+    errors = []
+    for seed in range(20):
+        bowl = EdgeBowl(2, seed)
         learner = agents.QuadGP(spaces.Box(-1.0, 1.0, (2,), np.float64), seed=seed)
-        rng = np.random.default_rng(seed)
-        for _ in range(18):
+        for _ in range(15):
             x = learner.ask()
-            learner.tell(x, -log_bowl(x, rng))
-            c = learner._to_unit(learner.estimate_)
-            if learner.model_ is None or not learner._noise_is_material() or learner._on_face(c):
-                continue
-            values, vectors = np.linalg.eigh(learner.model_.mean_hessian(c))
-            if values[0] <= 0:
-                continue
-            noise, slope = learner.model_.noise_std, learner.model_.bound_and_gradient(c, 0.0)[1]
-            for lam, v in zip(values, vectors.T):
-                r = learner._valid_radius(c, lam, v, slope, noise)
-                checked += 1
-                if r < quadgp.DESIGN_RADIUS_MAX:
-                    assert 0.5 * lam * r**2 >= quadgp.DESIGN_SIGNAL * noise * (1 - 1e-9), (seed, r, lam, noise)
-                    # where the quadratic holds to the noise level: the signal level is what set r
-                    below_valid += bool(np.isclose(0.5 * lam * r**2, quadgp.DESIGN_SIGNAL * noise, rtol=1e-9))
-    assert checked and below_valid  # the signal level set some radius: the rule was exercised
-
-
-def test_an_unsupported_face_estimate_falls_back_to_the_observation_of_lowest_posterior_mean():
-    """Under noise the lowest observed cost is often a lucky draw: the fallback for an estimate on
-    a face that no observation supports is the observation the posterior mean puts lowest."""
-    corners = np.array([[0.0, 0.0], [0.0, 1.0], [1.0, 0.0], [1.0, 1.0]])
-    differ = 0
-    for seed in (1, 2, 3):
-        learner, _ = run(noisy_bowl(0.5), 2, 14, seed=seed)
-        U = np.asarray(learner.U_)
-        mean = learner.model_.mean(U)
-        far = [u for u in corners if np.min(np.linalg.norm(U - u, axis=1)) > 0.1]
-        assert far, seed
-        for u in far:
-            fallback = learner._to_unit(learner._credible(learner._to_box(u)))
-            k = int(np.argmin(np.linalg.norm(U - fallback, axis=1)))
-            np.testing.assert_allclose(fallback, U[k], atol=1e-12)  # an observed point
-            assert mean[k] == mean.min(), (seed, mean[k], mean.min())
-        differ += int(np.argmin(mean)) != int(np.argmin(learner.y_))
-    assert differ  # the lowest observed cost is elsewhere in some run: the rule was exercised
-
-
-def test_the_persistent_noise_rule_needs_every_one_of_the_last_fits_above_its_level():
-    """From 1.5 (d + 1)(d + 2) observations on, fits below ``NOISE_MATERIAL`` call for the local
-    design only if each of the last ``NOISE_PERSISTENCE`` is above ``NOISE_PERSISTENT``."""
-    from agents import quadgp
-
-    d = 2
-    learner, _ = run(noisy_bowl(0.0), d, 3 * (d + 1) * (d + 2) // 2, seed=0)
-    level = quadgp.NOISE_PERSISTENT
-    for fits, material in (([2 * level] * 3, True), ([2 * level, level / 2, 2 * level], False),
-                           ([level / 2, 2 * level, 2 * level], False), ([2 * level, 2 * level, level], False)):
-        learner.noise_fits_[-quadgp.NOISE_PERSISTENCE:] = fits
-        assert bool(learner._noise_is_material()) == material, fits
+            learner.tell(x, -bowl.measure(x))
+        errors.append(float(np.linalg.norm(learner.estimate - bowl.minimiser)))
+    assert max(errors) <= 1e-2, sorted(errors)[-3:]
