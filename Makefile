@@ -62,7 +62,7 @@ $(STAMP): | $(PY)
 	touch $@
 
 # Only what the demo needs (no torch), then the first trial, which compiles the simulation
-# kernel into the per-user cache (about 2 minutes, once per installation).
+# kernel into the per-user cache (about 20 s of CPU, once per installation).
 $(DEMO_STAMP): | $(PY)
 	$(PY) -m pip install --quiet -e ".[demo]"
 	$(PY) -c "import gymnasium as gym, iac_gym; gym.make('TwoLinkISS-v0').unwrapped.simulate([0.0, 0.0])"
