@@ -2,6 +2,9 @@
 Pinocchio's dynamics, the presets' design rules (J of order 1 at 0, the minimum at the truth, no
 divergence on the box, J's Hessian), rendering and batching."""
 
+import sys
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -9,6 +12,9 @@ from reference_models import radau_cost
 
 import iac_gym  # noqa: F401  (registers the ids)
 from iac_gym.systems.rigid_body import parse_regressor, robot_files
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+from system_configs import hessian  # noqa: E402  (the figures system_configs.py prints, checked here)
 
 ROBOT_IDS = ("PandaISS-v0", "PandaISSFull-v0", "UR5ISS-v0")
 
@@ -76,27 +82,6 @@ def test_the_preset_is_of_order_one_minimal_at_the_truth_and_bounded_on_its_box(
     assert res.J.min() > 1e-4 and res.max_abs_z.max() < 1.0  # rad, rad/s
 
 
-def hessian(sim, spec, step=0.02):
-    """J's Hessian at the truth in the normalised parameters, by central differences (one batch)."""
-    d, truth = spec.n_parameters, spec.true_theta
-    eye = np.eye(d) * step
-    points = [truth]
-    for a in range(d):
-        points += [truth + eye[a], truth - eye[a]]
-        for b in range(a):
-            points += [truth + eye[a] + eye[b], truth + eye[a] - eye[b], truth - eye[a] + eye[b],
-                       truth - eye[a] - eye[b]]
-    J = sim.run_batch(spec.E(truth), spec.E(np.array(points))).J
-    H, k = np.zeros((d, d)), 1
-    for a in range(d):
-        H[a, a] = (J[k] - 2 * J[0] + J[k + 1]) / step**2
-        k += 2
-        for b in range(a):
-            H[a, b] = H[b, a] = (J[k] - J[k + 1] - J[k + 2] + J[k + 3]) / (4 * step**2)
-            k += 4
-    return H
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("env_id, condition", [("PandaISS-v0", 1e4), ("UR5ISS-v0", 1.1)])
 def test_every_unknown_is_seen_and_moves_j_equally(env_id, condition):
@@ -104,7 +89,8 @@ def test_every_unknown_is_seen_and_moves_j_equally(env_id, condition):
     nearly dependent signals at condition 4.7e3, the UR5's separable diagonal at 1.0), and its
     diagonal is 1 (each box scaled so that each unknown moves J equally)."""
     env = gym.make(env_id).unwrapped
-    H = hessian(env.core.simulator, env.iss_spec)
+    spec = env.iss_spec
+    H = hessian(env.core.simulator, spec.basis, spec.true_theta, step=0.02)
     eig = np.linalg.eigvalsh(H)
     assert eig.min() > 0 and eig.max() / eig.min() < condition, eig
     np.testing.assert_allclose(np.diag(H), 1.0, rtol=0.02)
