@@ -199,7 +199,11 @@ MUTATIONS = [
              "            spread = np.maximum(3.0 * minimisers.std(axis=0), 1e-9)",
              "            spread = np.full(d, 1e-9)",
              ("tests/unit/test_quadgp.py::test_credible_regions_cover_the_truth_at_their_nominal_rate",)),
-    # Issue 10: the identifier's projection, the model-based learner's information.
+    # The identifier's projection (one implementation: the field and the Jacobian both read it).
+    Mutation("identifier-without-its-projection", "iac_gym/engine/kernel.py",
+             "        mv[k] = 0.0 if (v >= high[k] and acc > 0.0) or (v <= low[k] and acc < 0.0) else 1.0",
+             "        mv[k] = 1.0",
+             ("tests/integration/test_adaptation.py::test_projection_holds_the_estimate_on_either_face_at_no_extra_cost",)),
     # The engine's cache: every ancestor is checked, and group access counts.
     Mutation("cache-checks-only-the-parent", "iac_gym/engine/cache.py",
              "    for parent in real.parents:",
@@ -230,7 +234,7 @@ MUTATIONS = [
     Mutation("xswapping-not-projected", "iac_gym/engine/kernel.py",
              "            y[n + 1 + k] = min(max(y[n + 1 + k], low[k]), high[k])",
              "            pass",
-             ("tests/integration/test_adaptation.py::test_projection_keeps_the_estimate_in_the_box",)),
+             ("tests/integration/test_adaptation.py::test_projection_holds_the_estimate_on_either_face_at_no_extra_cost",)),
     Mutation("run-hands-every-info-key", "agents/run.py",
              "            agent.observe({key: info[key] for key in keys})",
              "            agent.observe(dict(info))",

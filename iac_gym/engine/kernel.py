@@ -117,7 +117,7 @@ FieldWork = namedtuple("FieldWork", "xi yd b A Qv vs u work piv tp")
 JacobianWork = namedtuple("JacobianWork", "jac ft q0 dQ dQt f1")
 StepWork = namedtuple("StepWork", "f0 fp ys yn yo fo ks Wm wpiv cidx Sm spiv dF xc")
 HeldWork = namedtuple("HeldWork", "uh zm no_limit")
-AdaptiveWork = namedtuple("AdaptiveWork", "E_hat bp Ap Qp fk phi xv th tf g gw sv ev av mv gp")
+AdaptiveWork = namedtuple("AdaptiveWork", "E_hat bp Ap Qp fk phi xv th tf g sv ev av mv gp")
 
 
 _CLOCK_MONOTONIC = time.CLOCK_MONOTONIC  # the platform's constant, baked into the compiled code
@@ -186,7 +186,7 @@ def work(n, m, p, N, dref, adapt):
     filter states and J (nC = N - nF - 1; empty without an adapting trial's states). HeldWork: uh
     (m,) the held input, zm (N,) the controller's measured state, no_limit (m,) inf. AdaptiveWork:
     see ``adaptive_field`` (tf (m,) the friction, zeros without model error) and
-    ``identifier_partials`` (sv, ev, av, mv, gp).
+    ``identifier_partials`` (sv, ev, av, mv) and ``identifier_columns`` (gp).
     """
     d = 0
     nF = 0
@@ -214,7 +214,7 @@ def work(n, m, p, N, dref, adapt):
     hw = HeldWork(uh=np.zeros(m), zm=np.zeros(N), no_limit=np.full(m, np.inf))
     aw = AdaptiveWork(E_hat=np.empty((m, p)), bp=np.empty(m), Ap=np.empty((m, m)), Qp=np.empty(p),
                       fk=np.empty(m), phi=np.empty((m, d)), xv=np.empty(m), th=np.empty(d), tf=np.zeros(m),
-                      g=np.empty(d), gw=np.empty(d), sv=np.empty((m, d)), ev=np.empty(m), av=np.empty(d),
+                      g=np.empty(d), sv=np.empty((m, d)), ev=np.empty(m), av=np.empty(d),
                       mv=np.empty(d), gp=np.empty((d, d)))
     return w, jw, sw, hw, aw
 
@@ -389,12 +389,13 @@ def sample(terms, t, y, options, model, E_hat, u_max, limits, w, hw):
 @inline
 def identifier_field(y, n, ident, aw, dx):
     """The identifier's part of dx: theta_hat', Omega_0', Omega', Gamma' from the state y and the
-    signals aw.fk, aw.phi, aw.xv, aw.th of ``adaptive_field`` (equations: ``iac_gym.adaptation``)."""
-    basis, low, high, law = ident.basis, ident.low, ident.high, ident.law
-    d = basis.shape[0]
-    m = basis.shape[1]
+    signals aw.fk, aw.phi, aw.xv, aw.th of ``adaptive_field`` (equations: ``iac_gym.adaptation``;
+    the law's sums are ``identifier_partials``', shared with the Jacobian)."""
+    low, high, law = ident.low, ident.high, ident.law
+    d = ident.basis.shape[0]
+    m = ident.basis.shape[1]
     i_theta, i_omega0, i_omega, i_gamma, N = adaptive_layout(n, m, d, law)
-    fk, phi, xv, th, g, gw = aw.fk, aw.phi, aw.xv, aw.th, aw.g, aw.gw
+    fk, phi, xv = aw.fk, aw.phi, aw.xv
     for k in range(d):
         dx[i_theta + k] = 0.0
     if law == LAW_OFF:
@@ -406,42 +407,17 @@ def identifier_field(y, n, ident, aw, dx):
             dx[i_omega + i * d + k] = -a0 * y[i_omega + i * d + k] + phi[i, k]
     if law == LAW_FILTERS:
         return
-    ls = law == LAW_LEAST_SQUARES
-    G = ident.gain
-    norm = 1.0
+    norm = identifier_partials(y, n, ident, aw)
+    sv, av, mv = aw.sv, aw.av, aw.mv
     for k in range(d):
-        g[k] = 0.0
-    for i in range(m):
-        eps = xv[i] - y[i_omega0 + i]
-        for k in range(d):
-            eps -= y[i_omega + i * d + k] * th[k]
-        for k in range(d):
-            g[k] += y[i_omega + i * d + k] * eps
-            acc = 0.0  # (Gamma Omega_i)_k
-            for l in range(d):
-                acc += (y[i_gamma + k * d + l] if ls else G[k, l]) * y[i_omega + i * d + l]
-            norm += ident.normalisation * y[i_omega + i * d + k] * acc
-    for k in range(d):
-        acc = 0.0
-        for l in range(d):
-            acc += (y[i_gamma + k * d + l] if ls else G[k, l]) * g[l]
-        acc /= norm
-        v = y[i_theta + k]
-        if (v >= high[k] and acc > 0.0) or (v <= low[k] and acc < 0.0):
-            acc = 0.0  # projection onto the box: the estimate does not leave it
-        dx[i_theta + k] = acc
-    if ls:
+        dx[i_theta + k] = av[k] if mv[k] != 0.0 else 0.0  # projection onto the box: the estimate stays in it
+    if law == LAW_LEAST_SQUARES:
         for k in range(d * d):
             dx[i_gamma + k] = 0.0
-        for i in range(m):
-            for k in range(d):
-                acc = 0.0
-                for l in range(d):
-                    acc += y[i_gamma + k * d + l] * y[i_omega + i * d + l]
-                gw[k] = acc  # (Gamma Omega_i)_k
+        for i in range(m):  # Gamma' = -sum_i (Gamma Omega_i)(Gamma Omega_i)^T / norm
             for k in range(d):
                 for l in range(d):
-                    dx[i_gamma + k * d + l] -= gw[k] * gw[l] / norm
+                    dx[i_gamma + k * d + l] -= sv[i, k] * sv[i, l] / norm
 
 
 @hook
@@ -624,9 +600,9 @@ def identifier_partials(y, n, ident, aw):
     gradient or least-squares law; G the gain, the state Gamma for least squares): s_ik =
     (G Omega_i)_k into aw.sv (m, d), eps_i = x_i - Omega_0,i - Omega_i . th into aw.ev (m,),
     g = sum_i Omega_i eps_i into aw.g, a = G g / norm (theta_hat' before the projection) into
-    aw.av, 1.0 where theta_hat' is not projected (else 0.0) into aw.mv (d,), and, for least
-    squares, Gamma' into aw.gp (d, d). Returns the normalisation 1 + nu sum_i Omega_i^T G
-    Omega_i. The same sums, in the same order, as ``identifier_field``."""
+    aw.av, 1.0 where theta_hat' is not projected (else 0.0) into aw.mv (d,). Returns the
+    normalisation 1 + nu sum_i Omega_i^T G Omega_i. ``identifier_field`` and
+    ``identifier_columns`` both build on these."""
     low, high, law, G, nu = ident.low, ident.high, ident.law, ident.gain, ident.normalisation
     d = ident.basis.shape[0]
     m = ident.basis.shape[1]
@@ -656,13 +632,6 @@ def identifier_partials(y, n, ident, aw):
         av[k] = acc
         v = y[i_theta + k]
         mv[k] = 0.0 if (v >= high[k] and acc > 0.0) or (v <= low[k] and acc < 0.0) else 1.0
-    if ls:
-        for k in range(d):
-            for l in range(d):
-                acc = 0.0
-                for i in range(m):
-                    acc += sv[i, k] * sv[i, l]
-                aw.gp[k, l] = -acc / norm
     return norm
 
 
@@ -692,6 +661,13 @@ def identifier_columns(y, n, ident, aw, jac):
     G = ident.gain
     norm = identifier_partials(y, n, ident, aw)
     sv, ev, av, mv, th, g, gp = aw.sv, aw.ev, aw.av, aw.mv, aw.th, aw.g, aw.gp
+    if ls:  # Gamma' (d, d) into aw.gp
+        for k in range(d):
+            for l in range(d):
+                acc = 0.0
+                for i in range(m):
+                    acc += sv[i, k] * sv[i, l]
+                gp[k, l] = -acc / norm
     for j in range(m):
         for k in range(d):  # Omega_0,j: eps_j falls with it
             jac[i_theta + k, i_omega0 + j] = -mv[k] * sv[j, k] / norm
