@@ -390,8 +390,8 @@ def sample(terms, t, y, options, model, E_hat, u_max, limits, w, hw):
 def identifier_field(y, n, ident, aw, dx):
     """The identifier's part of dx: theta_hat', Omega_0', Omega', Gamma' from the state y and the
     signals aw.fk, aw.phi, aw.xv, aw.th of ``adaptive_field`` (equations: ``iac_gym.adaptation``;
-    the law's sums are ``identifier_partials``', shared with the Jacobian)."""
-    low, high, law = ident.low, ident.high, ident.law
+    the law's sums and the projection: ``identifier_partials``, shared with the Jacobian)."""
+    law = ident.law
     d = ident.basis.shape[0]
     m = ident.basis.shape[1]
     i_theta, i_omega0, i_omega, i_gamma, N = adaptive_layout(n, m, d, law)
