@@ -82,7 +82,8 @@ class Rules:
         fit_every_trial_until: fit: up to this many observations the hyperparameters are fitted
             after every trial (each fit O(n^3)); beyond, only on the ``restart_growth`` schedule,
             the trials in between appended to the posterior with the hyperparameters kept
-            (``GaussianProcess.append``, O(n^2)). Not with a ``window``.
+            (``GaussianProcess.append``, O(n^2)); should the kernel matrix then not factorise, the
+            hyperparameters are fitted after all. Not with a ``window``.
         locate: query (``acquisition="auto"``): the candidate whose cost would most lower the
             posterior variance of the minimiser (``locate_scores``); False: the minimiser of the
             lower confidence bound mu - kappa sigma over the box.
@@ -344,8 +345,11 @@ class QuadGP(SafetyOption, Agent):
         # the last ones (a geometric schedule); in between the fit starts from the previous optimum only.
         restart = self.model_ is None or n >= rules.restart_growth * self.restarted_at_
         if not restart and n > rules.fit_every_trial_until and self.window is None:
-            self.model_.append(self.U_[-1], self.y_[-1])
-            return
+            try:
+                self.model_.append(self.U_[-1], self.y_[-1])
+                return
+            except np.linalg.LinAlgError:  # no factor with these hyperparameters: fit them (its noise fallback)
+                pass
         if restart:
             self.restarted_at_ = n
         U, y = self._data()

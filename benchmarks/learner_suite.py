@@ -569,10 +569,11 @@ def ablations(args: Args, results: dict) -> None:
     print("\nablations: `best` with one rule switched off (`agents.quadgp.Rules.without`), on the configurations "
           "it ran; targets as above (median, worst seed); ratios: geometric mean over those targets' "
           "configurations and budgets of the ablated learner's median error (worst seed) over `best`'s, > 1: the "
-          "rule helps\n")
+          "rule helps; under noise, the same ratios at `best`'s longer budgets (50 and 100 trials: does the "
+          "error keep falling?)\n")
     print(markdown_table(["rule switched off", "configurations", "targets met: median", "worst seed",
                           "`best`: median", "worst seed", "median error ratio", "worst-seed ratio",
-                          "largest worst-seed ratio (where)"]))
+                          "largest worst-seed ratio (where)", "under noise, longer budgets: median / worst ratio"]))
     best = {(kind, name, k): (met, value) for kind, name, k, met, value, *_ in outcomes_of(args, results)}
     for learner in ablated:
         mine = [o for o in outcomes_of(args, results, learner) if (o[0], o[1], o[2]) in best]
@@ -588,7 +589,21 @@ def ablations(args: Args, results: dict) -> None:
         geo = {kind: float(np.exp(np.mean([np.log(r) for r, *_ in ratios[kind]]))) for kind in ratios}
         top = max(ratios["worst"], default=(np.nan, "", 0))
         print(markdown_row([f"`{ABLATED[learner]}` ({learner})", len(names), counts[0], counts[2], counts[1], counts[3],
-                            f"{geo['median']:.2f}", f"{geo['worst']:.2f}", f"{top[0]:.1f} ({top[1]} at {top[2]})"]))
+                            f"{geo['median']:.2f}", f"{geo['worst']:.2f}", f"{top[0]:.1f} ({top[1]} at {top[2]})",
+                            long_budget_ratios(results, learner, names)]))
+
+
+def long_budget_ratios(results: dict, learner: str, names: list[str]) -> str:
+    """The geometric means, over the noisy configurations of ``names`` and their longer budgets, of
+    ``learner``'s median error and worst seed over `best`'s (the same seeds): "median / worst", or ""
+    where neither ran a longer budget."""
+    pairs = [(results[(name, learner)], results[(name, "best")], k) for name in names
+             for k in CONFIGS[name].long_budgets if (name, learner) in results and (name, "best") in results]
+    if not pairs:
+        return ""
+    logs = [[np.log(max(f(errors_at(mine, k)), 1e-12) / max(f(errors_at(ours, k)), 1e-12)) for mine, ours, k in pairs]
+            for f in (np.median, np.max)]
+    return f"{np.exp(np.mean(logs[0])):.2f} / {np.exp(np.mean(logs[1])):.2f} ({len(pairs)} rows)"
 
 
 def bounds(args: Args, results: dict) -> list[tuple[str, str, int, bool]]:

@@ -315,6 +315,10 @@ MUTATIONS = [
              "cov = self.y_scale_ * (prior - v.T @ v)",
              ("tests/unit/test_quadgp.py::test_posterior_draws_have_the_posterior_spread_on_a_cost_scale_far_from_one",)),
     # The one GP layer and QuadGP's stages (Rules): each rule, and the derivatives behind them.
+    Mutation("quadgp-append-failure-stops-the-run", "agents/quadgp.py",
+             "            except np.linalg.LinAlgError:  # no factor with these hyperparameters",
+             "            except ZeroDivisionError:  # no factor with these hyperparameters",
+             ("tests/unit/test_quadgp.py::test_a_trial_whose_append_does_not_factorise_is_fitted_instead",)),
     Mutation("quadgp-fit-without-its-hyperprior", "agents/quadgp.py",
              "model = QuadraticGP(self.length_scale_bounds, self.noise_bounds, prior=rules.hyperprior)",
              "model = QuadraticGP(self.length_scale_bounds, self.noise_bounds, prior=False)",

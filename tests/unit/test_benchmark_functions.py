@@ -5,6 +5,7 @@ No trial runs: the learning runs and the environment fingerprint are replaced by
 
 from __future__ import annotations
 
+import math
 import shutil
 import sys
 from pathlib import Path
@@ -111,6 +112,26 @@ def test_the_targets_compare_medians_and_worst_seeds_at_every_budget(capsys):
     assert [(kind, k, met) for kind, _, k, met in outcomes if kind in ("median", "worst")] == [
         ("median", 10, False), ("worst", 10, False), ("median", 15, True), ("worst", 15, True),
         ("median", 20, True), ("worst", 20, True)]
+
+
+def test_long_budget_ratios_are_geometric_means_over_the_noisy_configurations_longer_budgets():
+    """Two seeds at 50 and 100 trials: the ablated learner's median and worst over `best`'s, by hand."""
+    def runs(at_50, at_100):
+        out = []
+        for a, b in zip(at_50, at_100):
+            error = [1.0] * 100
+            error[49], error[99] = a, b
+            out.append({"error": error})
+        return out
+
+    results = {("noise-0.01", "best"): runs([1e-3, 4e-3], [1e-4, 2e-4]),
+               ("noise-0.01", "best-no-centre"): runs([2e-3, 4e-3], [4e-4, 8e-4]),
+               ("default", "best-no-centre"): runs([9.0, 9.0], [9.0, 9.0])}  # noiseless: no longer budgets
+    median = math.sqrt((3e-3 / 2.5e-3) * (6e-4 / 1.5e-4))
+    worst = math.sqrt((4e-3 / 4e-3) * (8e-4 / 2e-4))
+    assert learner_suite.long_budget_ratios(results, "best-no-centre", ["noise-0.01", "default"]) == (
+        f"{median:.2f} / {worst:.2f} (2 rows)")
+    assert learner_suite.long_budget_ratios(results, "best-no-centre", ["default"]) == ""
 
 
 # ---- model_based_vs_model_free: the number of trials until a target is reached -------------------

@@ -318,6 +318,26 @@ def test_the_estimate_stays_within_the_trust_radius_of_the_best_observation():
     assert not outside, outside
 
 
+def test_a_trial_whose_append_does_not_factorise_is_fitted_instead(monkeypatch):
+    # Past Rules.fit_every_trial_until the trials are appended with the hyperparameters kept; where
+    # the kernel matrix then does not factorise (seen on ThreeLinkISSFull-v0 past 100 trials), the
+    # trial is fitted with its hyperparameters instead of the run stopping with a LinAlgError.
+    from agents.quadgp import Rules
+    from agents.surrogate import QuadraticGP
+
+    calls = []
+
+    def not_positive_definite(self, x, y):
+        calls.append(len(self.z_))
+        raise np.linalg.LinAlgError("Matrix is not positive definite")
+
+    monkeypatch.setattr(QuadraticGP, "append", not_positive_definite)
+    learner, estimates = run(noisy_bowl(0.01), 2, 30, seed=0, rules=Rules(fit_every_trial_until=2))
+    assert calls, "no trial was appended: the test tests nothing"
+    assert learner.model_.n == 30 and np.all(np.isfinite(estimates))
+    assert np.linalg.norm(estimates[-1] - X_STAR) < 0.05
+
+
 @pytest.mark.parametrize("noise", [0.3, 0.0])
 def test_a_trial_appended_gives_the_posterior_of_a_fit_with_the_hyperparameters_kept(noise):
     """``QuadraticGP.append`` (one Cholesky row) against scikit-learn's GP refitted on all the data
