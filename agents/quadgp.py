@@ -83,7 +83,9 @@ class Rules:
             after every trial (each fit O(n^3)); beyond, only on the ``restart_growth`` schedule,
             the trials in between appended to the posterior with the hyperparameters kept
             (``GaussianProcess.append``, O(n^2)); should the kernel matrix then not factorise, the
-            hyperparameters are fitted after all. Not with a ``window``.
+            hyperparameters are fitted after all. Not with a ``window``. A fit that starts from the
+            previous optimum and ends where the kernel matrix does not factorise (seen with a
+            window, once the data has moved) is done again from the prior's defaults, with restarts.
         locate: query (``acquisition="auto"``): the candidate whose cost would most lower the
             posterior variance of the minimiser (``locate_scores``); False: the minimiser of the
             lower confidence bound mu - kappa sigma over the box.
@@ -352,10 +354,15 @@ class QuadGP(SafetyOption, Agent):
                 pass
         if restart:
             self.restarted_at_ = n
-        U, y = self._data()
-        model = QuadraticGP(self.length_scale_bounds, self.noise_bounds, prior=rules.hyperprior)
-        self.model_ = model.fit(U, y, int(self.rng_.integers(2**31)), previous=self.model_,
-                                restarts=int(self.gp_restarts) if restart else 0)
+        U, y, seed = *self._data(), int(self.rng_.integers(2**31))
+        try:
+            self.model_ = self._new_model().fit(U, y, seed, previous=self.model_,
+                                                restarts=int(self.gp_restarts) if restart else 0)
+        except np.linalg.LinAlgError:  # the previous optimum fits no longer (a window's data): start afresh
+            self.model_ = self._new_model().fit(U, y, seed, previous=None, restarts=int(self.gp_restarts))
+
+    def _new_model(self) -> QuadraticGP:
+        return QuadraticGP(self.length_scale_bounds, self.noise_bounds, prior=self.rules_.hyperprior)
 
     # -- inner minimisations ------------------------------------------------------------------------
     def _minimise(self, kappa: float, low=None, high=None) -> np.ndarray:

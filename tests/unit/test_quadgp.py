@@ -338,6 +338,27 @@ def test_a_trial_whose_append_does_not_factorise_is_fitted_instead(monkeypatch):
     assert np.linalg.norm(estimates[-1] - X_STAR) < 0.05
 
 
+def test_a_fit_stuck_where_the_kernel_matrix_does_not_factorise_starts_afresh(monkeypatch):
+    # With a window the data moves on; a fit warm-started from the previous optimum can end where
+    # the kernel matrix does not factorise (seen in the realism benchmark's tracking runs). The fit
+    # is then done again from the prior's defaults instead of the run stopping with a LinAlgError.
+    from agents.surrogate import QuadraticGP
+
+    fit, warm = QuadraticGP.fit, []
+
+    def stuck_when_warm(self, U, y, seed, previous=None, restarts=0):
+        if previous is not None and len(y) in (12, 20):
+            warm.append(len(y))
+            raise np.linalg.LinAlgError("Matrix is not positive definite")
+        return fit(self, U, y, seed, previous=previous, restarts=restarts)
+
+    monkeypatch.setattr(QuadraticGP, "fit", stuck_when_warm)
+    learner, estimates = run(noisy_bowl(0.0), 2, 30, seed=0)
+    assert warm == [12, 20], "the stuck fit never happened: the test tests nothing"
+    assert learner.model_.n == 30 and np.all(np.isfinite(estimates))
+    assert np.linalg.norm(estimates[-1] - X_STAR) < 0.01
+
+
 @pytest.mark.parametrize("noise", [0.3, 0.0])
 def test_a_trial_appended_gives_the_posterior_of_a_fit_with_the_hyperparameters_kept(noise):
     """``QuadraticGP.append`` (one Cholesky row) against scikit-learn's GP refitted on all the data
