@@ -9,7 +9,7 @@ each without noise and at both noise levels; ``ThreeLinkISSFull-v0``, d = 9; the
 URDFs, ``PandaISS-v0``, d = 7, ``UR5ISS-v0``, d = 6, and ``PandaISSFull-v0``, d = 49), 10 seeds each
 (5 at d = 9, 3 at d = 49), and prints per configuration the median and the worst estimate error
 ``|theta_hat - theta|`` over the seeds at its budgets (d = 2: 10, 15, 20 trials; d > 2: 5d, 10d,
-20d; d = 9: 5d and 10d, 20d for QuadGP only; d = 49: 5d, 10d for QuadGP only; on the robots
+20d; d = 49: 5d against Optuna's GPSampler and BoTorch, 10d against the GPSampler; on the robots
 this repository's ``gpucb`` and ``mes`` beside them, with their defaults). Each
 library's estimate is given twice: its best observed point, and the minimiser of its own model's
 posterior mean fitted on the same trials. QuadGP's estimate is always its posterior-mean
@@ -18,7 +18,7 @@ converge?). Then the targets, each met or not with the figures,
 the learners' overhead (wall time minus time in the environment) and the coverage of QuadGP's
 90 % credible regions (``QuadGP.credible_region``) of the truth.
 
-    python benchmarks/learner_suite.py                       # the configurations before the robots: about 2 hours
+    python benchmarks/learner_suite.py                       # every configuration: about 2 hours on 2 idle cores
     python benchmarks/learner_suite.py --configs panda-d7 ur5-d6 panda-d49 --learners best optuna --seeds 0 1 2
     python benchmarks/learner_suite.py --configs default noise-0.01 --seeds 0 1 2
     python benchmarks/learner_suite.py --backend dask --scheduler tcp://HOST:8786   # on a Dask cluster
@@ -150,15 +150,17 @@ CONFIGS = {
     "full-E-d4-edge": SuiteConfig("TwoLinkISSFull-v0", {"true_theta": (0.9, -0.7, -0.9, 0.5)}, (20, 40, 80)),
     "full-E-d4-noise-0.01": SuiteConfig("TwoLinkISSFull-v0", {"noise_std": 0.01}, (20, 40, 80)),
     "full-E-d4-noise-0.05": SuiteConfig("TwoLinkISSFull-v0", {"noise_std": 0.05}, (20, 40, 80)),
-    # seeds beyond 5, the ablations and the libraries' 20d = 180 trials left out: one 90-trial run of BoTorch
-    # takes about 200 s on this machine, of gp_minimize 110 s
-    "three-link-d9": SuiteConfig("ThreeLinkISSFull-v0", {}, (45, 90), (180,), max_seeds=5, ablations=False),
+    # seeds beyond 5 and the ablations left out: the libraries' runs of 180 trials take minutes each
+    "three-link-d9": SuiteConfig("ThreeLinkISSFull-v0", {}, (45, 90, 180), max_seeds=5, ablations=False),
     "panda-d7": SuiteConfig("PandaISS-v0", {}, (35, 70, 140), compared=True),
     "ur5-d6": SuiteConfig("UR5ISS-v0", {}, (30, 60, 120), compared=True),
-    # The libraries' Gaussian processes in 49 dimensions: Optuna's GPSampler took 6 s per trial at
-    # 40 trials on this machine (load 11), so their 10d = 490 trials would take hours per run.
+    # The libraries' Gaussian processes in 49 dimensions: 5d = 245 trials against Optuna's GPSampler and
+    # BoTorch, 10d = 490 against the GPSampler only (one 245-trial run of BoTorch takes about 9
+    # minutes on this machine, so its 490 trials are left out).
     "panda-d49": SuiteConfig("PandaISSFull-v0", {}, (245,), (490,), max_seeds=3, ablations=False,
                              learners=("best", "optuna", "botorch")),
+    "panda-d49-10d": SuiteConfig("PandaISSFull-v0", {}, (490,), max_seeds=3, ablations=False,
+                                 learners=("best", "optuna")),
 }
 
 

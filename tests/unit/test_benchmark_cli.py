@@ -142,7 +142,8 @@ INVALID = {
                           "three-link-d3-noise-0.05", "full-E-d4-noise-0.01", "full-E-d4-noise-0.05", "edge-soft",
                           "edge-stiff", "corner-velocity", "corner-soft", "edge-velocity-stiff",
                           "noise-0.01-edge-stiff", "noise-0.05-corner-velocity", "actuator-edge", "actuator-corner",
-                          "three-link-d3-edge", "full-E-d4-edge", "panda-d7", "ur5-d6", "panda-d49"])},
+                          "three-link-d3-edge", "full-E-d4-edge", "panda-d7", "ur5-d6", "panda-d49",
+                          "panda-d49-10d"])},
     "learner_overhead": {**COMMON, "--seeds": count(0), "--learners": name_not_in(["best", "optuna"]),
                          "--runs": one(st.sampled_from(
         ["2", "2:", ":5", "a:5", "0:10", "2:1", "2:-5", "2:5:7", "2.5:10", "x"]))
