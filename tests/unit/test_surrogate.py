@@ -208,8 +208,10 @@ def test_the_locating_score_is_the_drop_in_the_minimisers_variance_from_one_more
 
     def gradient_covariance_drop(first, second):
         """H^-1-weighted trace of Cov(g) under ``first`` minus under ``second``, Cov(g) by central
-        differences (step h) of the difference of their joint posterior covariances."""
-        h, e = 1e-3, np.eye(2)
+        differences (step h) of the difference of their joint posterior covariances. h = 2e-3
+        balances the differences' truncation error (~h^2) against the round-off of subtracting two
+        posteriors (~1/h^2): at 1e-3 the round-off alone reaches 2e-4 of the smallest drop here."""
+        h, e = 2e-3, np.eye(2)
         C = np.empty((2, 2))
         for i in range(2):
             for j in range(2):
