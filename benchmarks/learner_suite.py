@@ -561,6 +561,10 @@ def targets(args: Args, results: dict) -> list[tuple[str, str, int, bool]]:
     return outcomes
 
 
+RATIO_FLOOR = 1e-12
+"""Errors below this count as it in the ablation ratios."""
+
+
 def ablations(args: Args, results: dict) -> None:
     """Each rule of ``best`` switched off in turn: its targets met against ``best``'s on the same
     configurations, and the geometric mean (over the targets' configurations and budgets) of its
@@ -587,8 +591,8 @@ def ablations(args: Args, results: dict) -> None:
             rows = [o for o in mine if o[0] == kind]
             counts.append(f"{sum(o[3] for o in rows)} of {len(rows)}")
             counts.append(f"{sum(best[(kind, o[1], o[2])][0] for o in rows)} of {len(rows)}")
-            ratios[kind] = [(max(o[4], 1e-12) / max(best[(kind, o[1], o[2])][1], 1e-12), o[1], o[2]) for o in rows]
-        geo = {kind: float(np.exp(np.mean([np.log(r) for r, *_ in ratios[kind]]))) for kind in ratios}
+            ratios[kind] = [(error_ratio(o[4], best[(kind, o[1], o[2])][1]), o[1], o[2]) for o in rows]
+        geo = {kind: geometric_mean([r for r, *_ in ratios[kind]]) for kind in ratios}
         top = max(ratios["worst"], default=(np.nan, "", 0))
         print(markdown_row([f"`{ABLATED[learner]}` ({learner})", len(names), counts[0], counts[2], counts[1], counts[3],
                             f"{geo['median']:.2f}", f"{geo['worst']:.2f}", f"{top[0]:.1f} ({top[1]} at {top[2]})",
@@ -603,9 +607,18 @@ def long_budget_ratios(results: dict, learner: str, names: list[str]) -> str:
              for k in CONFIGS[name].long_budgets if (name, learner) in results and (name, "best") in results]
     if not pairs:
         return ""
-    logs = [[np.log(max(f(errors_at(mine, k)), 1e-12) / max(f(errors_at(ours, k)), 1e-12)) for mine, ours, k in pairs]
-            for f in (np.median, np.max)]
-    return f"{np.exp(np.mean(logs[0])):.2f} / {np.exp(np.mean(logs[1])):.2f} ({len(pairs)} rows)"
+    median, worst = (geometric_mean([error_ratio(f(errors_at(mine, k)), f(errors_at(ours, k)))
+                                     for mine, ours, k in pairs]) for f in (np.median, np.max))
+    return f"{median:.2f} / {worst:.2f} ({len(pairs)} rows)"
+
+
+def error_ratio(mine: float, ours: float) -> float:
+    """mine / ours, each error floored at ``RATIO_FLOOR`` (an exact solve's 0 keeps the ratio finite)."""
+    return max(mine, RATIO_FLOOR) / max(ours, RATIO_FLOOR)
+
+
+def geometric_mean(values: list[float]) -> float:
+    return float(np.exp(np.mean(np.log(values))))
 
 
 def bounds(args: Args, results: dict) -> list[tuple[str, str, int, bool]]:
