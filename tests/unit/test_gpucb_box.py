@@ -54,3 +54,27 @@ def test_the_estimate_is_never_an_unsupported_point_far_below_every_trial(seed):
     _, sd = learner._posterior(return_std=True, points=learner.estimate[None, :])
     observed = np.any(np.all(np.asarray(learner.X_) == learner.estimate, axis=1))
     assert observed or sd[0] <= agents.gpucb.SUPPORTED_STD
+
+
+def normalised(x, low, high):
+    """The paper's coordinates: the box mapped to [-1, 1] per coordinate."""
+    return 2.0 * (np.asarray(x) - low) / (high - low) - 1.0
+
+
+def test_the_kernels_length_scale_is_the_papers_in_normalised_coordinates():
+    """GP-UCB's and the safety model's kernels, on a box other than [-1, 1]^d, against their closed
+    forms in normalised coordinates with the length scale as given (0.2): the squared exponential
+    exp(-r^2 / 2) and the Matern 5/2 (1 + sqrt5 r + 5 r^2 / 3) exp(-sqrt5 r), r = |z1 - z2| / l."""
+    from agents.safety import GPModel
+
+    low, high = np.array([0.0, -3.0]), np.array([4.0, 1.0])
+    learner = agents.GPUCB(spaces.Box(low, high, dtype=np.float64), seed=0, length_scale=0.2)
+    model = GPModel(np.full(2, 0.2), 1e-4, fit=False, fit_min=10)
+    X = np.array([[1.0, -1.0], [1.1, -0.8], [3.0, 0.5]])
+    Z = normalised(X, low, high)
+    r = np.linalg.norm(Z[:, None, :] - Z[None, :, :], axis=2) / 0.2
+    learner.ask()  # the learner sets itself up at its first ask
+    U = (X - low) / (high - low)  # the unit cube the kernels live on
+    np.testing.assert_allclose(learner.gp_.kernel(U, U), np.exp(-0.5 * r**2), rtol=1e-12)
+    matern = (1 + np.sqrt(5) * r + 5 * r**2 / 3) * np.exp(-np.sqrt(5) * r)
+    np.testing.assert_allclose(model.gp.kernel(U, U), matern, rtol=1e-12)
